@@ -1,0 +1,171 @@
+//! [`SeaboConfig`]: every knob of the reward, with the paper's defaults.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, SeaboError};
+
+/// Which parts of a transition form the search key.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum KeyMode {
+    /// `(s, a, s')` concatenated in that order (the paper's default).
+    #[default]
+    Sas,
+    /// `(s, a)`.
+    Sa,
+    /// `(s, s')`: state-only imitation, no expert actions needed.
+    Ss,
+}
+
+/// Distance between two keys.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Metric {
+    /// L2 distance (the paper's default).
+    #[default]
+    Euclidean,
+    /// L1 distance.
+    Manhattan,
+    /// `1 - cos(angle)` between the two keys.
+    Cosine,
+}
+
+/// Which exact search algorithm answers the queries. All give the same distances.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Backend {
+    /// Pick from the key width, expert size and query count.
+    #[default]
+    Auto,
+    /// `kiddo` KD-tree (widths up to [`crate::MAX_KDTREE_WIDTH`]).
+    Kdtree,
+    /// Blocked SIMD brute force (GEMM screening with an exact re-check).
+    Brute,
+}
+
+/// The SEABO reward `r = alpha * exp(-beta * d / |A|) - bias * alpha`, where `d` is the
+/// distance from a transition's key to its `k`-th nearest expert key.
+///
+/// Defaults follow Lyu et al. (ICLR 2024) and the authors' code.
+///
+/// ```
+/// let c = seabo_core::SeaboConfig::default();
+/// assert_eq!((c.alpha, c.beta, c.k), (1.0, 0.5, 1));
+/// ```
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SeaboConfig {
+    /// Reward scale, > 0. Default 1.
+    pub alpha: f64,
+    /// Squashing strength, >= 0. Default 0.5.
+    pub beta: f64,
+    /// Use the distance to the k-th nearest expert key (1-based). Default 1.
+    pub k: usize,
+    /// Key layout. Default `sas`.
+    pub mode: KeyMode,
+    /// Distance. Default `euclidean`.
+    pub metric: Metric,
+    /// Divide the distance by the action dimension `|A|` (false = the authors' `--no_action_dim`). Default true.
+    pub divide_by_action_dim: bool,
+    /// Subtracted as `bias * alpha` from every reward (sparse-goal tasks). Default 0.
+    pub bias: f64,
+    /// Search backend. Default `auto`.
+    pub backend: Backend,
+}
+
+impl Default for SeaboConfig {
+    fn default() -> Self {
+        Self {
+            alpha: 1.0,
+            beta: 0.5,
+            k: 1,
+            mode: KeyMode::Sas,
+            metric: Metric::Euclidean,
+            divide_by_action_dim: true,
+            bias: 0.0,
+            backend: Backend::Auto,
+        }
+    }
+}
+
+impl SeaboConfig {
+    /// Checks value ranges: `alpha > 0`, `beta >= 0`, `k >= 1`, all finite.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.alpha.is_finite() && self.alpha > 0.0) {
+            return Err(SeaboError::InvalidConfig(format!("alpha must be a finite number > 0, got {}", self.alpha)));
+        }
+        if !(self.beta.is_finite() && self.beta >= 0.0) {
+            return Err(SeaboError::InvalidConfig(format!("beta must be a finite number >= 0, got {}", self.beta)));
+        }
+        if !self.bias.is_finite() {
+            return Err(SeaboError::InvalidConfig(format!("bias must be finite, got {}", self.bias)));
+        }
+        if self.k == 0 {
+            return Err(SeaboError::InvalidConfig("k must be >= 1 (1 = nearest neighbour)".into()));
+        }
+        Ok(())
+    }
+
+    /// Turns a distance into a reward with this config's squashing.
+    #[inline]
+    pub fn squash(&self, distance: f64, action_dim: usize) -> f64 {
+        let scale = if self.divide_by_action_dim { action_dim.max(1) as f64 } else { 1.0 };
+        self.alpha * (-self.beta * distance / scale).exp() - self.bias * self.alpha
+    }
+}
+
+impl std::fmt::Display for KeyMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self { KeyMode::Sas => "sas", KeyMode::Sa => "sa", KeyMode::Ss => "ss" })
+    }
+}
+
+impl std::str::FromStr for KeyMode {
+    type Err = SeaboError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s.to_ascii_lowercase().as_str() {
+            "sas" => Ok(KeyMode::Sas),
+            "sa" => Ok(KeyMode::Sa),
+            "ss" => Ok(KeyMode::Ss),
+            _ => Err(SeaboError::InvalidConfig(format!("unknown mode {s:?}: expected \"sas\", \"sa\" or \"ss\""))),
+        }
+    }
+}
+
+impl std::str::FromStr for Metric {
+    type Err = SeaboError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s.to_ascii_lowercase().as_str() {
+            "euclidean" | "l2" => Ok(Metric::Euclidean),
+            "manhattan" | "l1" | "cityblock" => Ok(Metric::Manhattan),
+            "cosine" => Ok(Metric::Cosine),
+            _ => Err(SeaboError::InvalidConfig(format!(
+                "unknown metric {s:?}: expected \"euclidean\", \"manhattan\" or \"cosine\""
+            ))),
+        }
+    }
+}
+
+impl std::str::FromStr for Backend {
+    type Err = SeaboError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s.to_ascii_lowercase().as_str() {
+            "auto" => Ok(Backend::Auto),
+            "kdtree" | "kd-tree" | "kiddo" => Ok(Backend::Kdtree),
+            "brute" | "brute-force" | "bruteforce" => Ok(Backend::Brute),
+            _ => Err(SeaboError::InvalidConfig(format!("unknown backend {s:?}: expected \"auto\", \"kdtree\" or \"brute\""))),
+        }
+    }
+}
+
+impl std::fmt::Display for Metric {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self { Metric::Euclidean => "euclidean", Metric::Manhattan => "manhattan", Metric::Cosine => "cosine" })
+    }
+}
+
+impl std::fmt::Display for Backend {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self { Backend::Auto => "auto", Backend::Kdtree => "kdtree", Backend::Brute => "brute" })
+    }
+}

@@ -1,0 +1,172 @@
+//! [`ExpertIndex`]: built once from the expert's keys, queried batch after batch.
+
+use rayon::prelude::*;
+
+use crate::backend::{self, Prepared, Search};
+use crate::config::{Backend, KeyMode, SeaboConfig};
+use crate::error::{Result, SeaboError};
+use crate::keys::{build_keys, key_width, Transitions};
+
+/// The expert's keys behind an exact nearest-neighbour backend, plus the squashing config.
+///
+/// ```
+/// use seabo_core::{ExpertIndex, SeaboConfig};
+/// // two expert keys of width 2, action dimension 1
+/// let index = ExpertIndex::new(&[0.0, 0.0, 3.0, 4.0], 2, 1, SeaboConfig::default()).unwrap();
+/// let r = index.rewards(&[3.0, 4.0, 0.0, 1.0]).unwrap();
+/// assert!((r[0] - 1.0).abs() < 1e-12);                 // on an expert key: reward alpha
+/// assert!((r[1] - (-0.5f64).exp()).abs() < 1e-12);     // distance 1: exp(-beta * 1 / |A|)
+/// ```
+pub struct ExpertIndex {
+    config: SeaboConfig,
+    width: usize,
+    action_dim: usize,
+    len: usize,
+    search: Box<dyn Search>,
+    backend: Backend,
+}
+
+impl std::fmt::Debug for ExpertIndex {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ExpertIndex")
+            .field("len", &self.len)
+            .field("width", &self.width)
+            .field("action_dim", &self.action_dim)
+            .field("backend", &self.backend)
+            .field("config", &self.config)
+            .finish()
+    }
+}
+
+/// Queries per rayon task: large enough to amortise scheduling, small enough to balance 2..64 cores.
+const QUERY_CHUNK: usize = 2048;
+
+impl ExpertIndex {
+    /// Builds an index over `keys` (row-major, `width` columns). `action_dim` is `|A|` in the reward.
+    ///
+    /// Errors on an empty expert, `k` larger than the expert, non-finite values or an invalid config.
+    pub fn new(keys: &[f64], width: usize, action_dim: usize, config: SeaboConfig) -> Result<Self> {
+        config.validate()?;
+        if width == 0 {
+            return Err(SeaboError::Shape("expert keys have zero columns".into()));
+        }
+        if keys.len() % width != 0 {
+            return Err(SeaboError::Shape(format!(
+                "expert keys hold {} values, which is not a whole number of rows of width {width}",
+                keys.len()
+            )));
+        }
+        let len = keys.len() / width;
+        if len == 0 {
+            return Err(SeaboError::EmptyExpert);
+        }
+        if config.k > len {
+            return Err(SeaboError::InvalidK { k: config.k, expert_len: len });
+        }
+        check_finite(keys, width, "expert keys")?;
+        let prepared = Prepared::new(keys, width, config.metric, "expert keys")?;
+        let backend = backend::choose(config.backend, config.metric, width, len);
+        let search = backend::build(backend, prepared)?;
+        Ok(Self { config, width, action_dim, len, search, backend })
+    }
+
+    /// Builds the index from expert transitions, with keys laid out per `config.mode`.
+    pub fn from_transitions(expert: &Transitions<'_>, config: SeaboConfig) -> Result<Self> {
+        let keys = build_keys(config.mode, expert)?;
+        let width = key_width(config.mode, expert.obs_dim, expert.action_dim);
+        Self::new(&keys, width, expert.action_dim, config)
+    }
+
+    /// Distance from each query key (row-major, [`Self::width`] columns) to its `k`-th nearest expert key.
+    pub fn distances(&self, queries: &[f64]) -> Result<Vec<f64>> {
+        let n = self.check_queries(queries)?;
+        let mut out = vec![0.0; n];
+        let w = self.width;
+        out.par_chunks_mut(QUERY_CHUNK).enumerate().try_for_each(|(c, out)| -> Result<()> {
+            let start = c * QUERY_CHUNK;
+            let rows = &queries[start * w..(start + out.len()) * w];
+            let prepared = Prepared::new(rows, w, self.config.metric, "query keys")
+                .map_err(|e| e.offset_row(start))?;
+            self.search.kth(&prepared, self.config.k, out);
+            Ok(())
+        })?;
+        Ok(out)
+    }
+
+    /// SEABO reward of each query key: `alpha * exp(-beta * d / |A|) - bias * alpha`.
+    pub fn rewards(&self, queries: &[f64]) -> Result<Vec<f64>> {
+        let mut d = self.distances(queries)?;
+        d.iter_mut().for_each(|x| *x = self.config.squash(*x, self.action_dim));
+        Ok(d)
+    }
+
+    /// SEABO reward of each transition, keys built per `config.mode`.
+    pub fn rewards_for_transitions(&self, t: &Transitions<'_>) -> Result<Vec<f64>> {
+        let width = key_width(self.config.mode, t.obs_dim, t.action_dim);
+        if width != self.width {
+            return Err(SeaboError::WidthMismatch { what: "query transitions' keys", expected: self.width, found: width });
+        }
+        if t.action_dim != self.action_dim && self.config.mode != KeyMode::Ss {
+            return Err(SeaboError::Shape(format!(
+                "the expert's actions have {} columns but the queries' have {}",
+                self.action_dim, t.action_dim
+            )));
+        }
+        self.rewards(&build_keys(self.config.mode, t)?)
+    }
+
+    /// The config the index was built with.
+    pub fn config(&self) -> &SeaboConfig {
+        &self.config
+    }
+    /// Key width.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+    /// `|A|`, the action dimension used by the squashing.
+    pub fn action_dim(&self) -> usize {
+        self.action_dim
+    }
+    /// Number of expert keys.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+    /// Always false: an index is never empty.
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+    /// The backend actually in use (never [`Backend::Auto`]).
+    pub fn backend(&self) -> Backend {
+        self.backend
+    }
+
+    fn check_queries(&self, queries: &[f64]) -> Result<usize> {
+        if queries.len() % self.width != 0 {
+            return Err(SeaboError::Shape(format!(
+                "query keys hold {} values, which is not a whole number of rows of width {} (the expert's key width)",
+                queries.len(),
+                self.width
+            )));
+        }
+        check_finite(queries, self.width, "query keys")?;
+        Ok(queries.len() / self.width)
+    }
+}
+
+/// Errors on the first NaN or infinity, naming its position.
+pub(crate) fn check_finite(data: &[f64], width: usize, what: &'static str) -> Result<()> {
+    if data.iter().all(|x| x.is_finite()) {
+        return Ok(());
+    }
+    let i = data.iter().position(|x| !x.is_finite()).expect("a non-finite value exists");
+    Err(SeaboError::NonFinite { what, row: i / width, col: i % width, value: data[i] })
+}
+
+impl SeaboError {
+    fn offset_row(self, start: usize) -> Self {
+        match self {
+            SeaboError::ZeroNorm { what, row } => SeaboError::ZeroNorm { what, row: row + start },
+            e => e,
+        }
+    }
+}

@@ -1,0 +1,93 @@
+//! Building search keys `(s, a, s')`, `(s, a)` or `(s, s')` from transitions.
+
+use crate::config::KeyMode;
+use crate::error::{Result, SeaboError};
+
+/// Row-major transitions: `observations` and `next_observations` are `n x obs_dim`,
+/// `actions` is `n x action_dim` (it may be empty in [`KeyMode::Ss`], which ignores actions).
+#[derive(Debug, Clone, Copy)]
+pub struct Transitions<'a> {
+    /// `n x obs_dim`, row-major.
+    pub observations: &'a [f64],
+    /// `n x action_dim`, row-major.
+    pub actions: &'a [f64],
+    /// `n x obs_dim`, row-major.
+    pub next_observations: &'a [f64],
+    /// Width of one observation.
+    pub obs_dim: usize,
+    /// Width of one action (`|A|` in the reward).
+    pub action_dim: usize,
+}
+
+impl<'a> Transitions<'a> {
+    /// Number of transitions, after checking that the three arrays agree.
+    pub fn len(&self, mode: KeyMode) -> Result<usize> {
+        if self.obs_dim == 0 {
+            return Err(SeaboError::Shape("observations have zero columns".into()));
+        }
+        let rows = |buf: &[f64], width: usize, what: &str| -> Result<usize> {
+            if width == 0 || buf.len() % width != 0 {
+                return Err(SeaboError::Shape(format!(
+                    "{what} hold {} values, which is not a whole number of rows of width {width}",
+                    buf.len()
+                )));
+            }
+            Ok(buf.len() / width)
+        };
+        let n = rows(self.observations, self.obs_dim, "observations")?;
+        let n_next = rows(self.next_observations, self.obs_dim, "next_observations")?;
+        if n_next != n {
+            return Err(SeaboError::Shape(format!("{n} observations but {n_next} next_observations")));
+        }
+        let actions_needed = mode != KeyMode::Ss || !self.actions.is_empty();
+        if actions_needed {
+            let n_act = rows(self.actions, self.action_dim, "actions")?;
+            if n_act != n {
+                return Err(SeaboError::Shape(format!("{n} observations but {n_act} actions")));
+            }
+        }
+        Ok(n)
+    }
+
+    /// True when there are no transitions.
+    pub fn is_empty(&self) -> bool {
+        self.observations.is_empty()
+    }
+}
+
+/// Width of a key for the given mode.
+pub fn key_width(mode: KeyMode, obs_dim: usize, action_dim: usize) -> usize {
+    match mode {
+        KeyMode::Sas => 2 * obs_dim + action_dim,
+        KeyMode::Sa => obs_dim + action_dim,
+        KeyMode::Ss => 2 * obs_dim,
+    }
+}
+
+/// Concatenates each transition's parts into one row-major key matrix (`n x key_width`).
+///
+/// ```
+/// use seabo_core::{build_keys, KeyMode, Transitions};
+/// let t = Transitions { observations: &[1.0, 2.0], actions: &[9.0], next_observations: &[3.0, 4.0], obs_dim: 2, action_dim: 1 };
+/// assert_eq!(build_keys(KeyMode::Sas, &t).unwrap(), vec![1.0, 2.0, 9.0, 3.0, 4.0]);
+/// assert_eq!(build_keys(KeyMode::Ss, &t).unwrap(), vec![1.0, 2.0, 3.0, 4.0]);
+/// ```
+pub fn build_keys(mode: KeyMode, t: &Transitions<'_>) -> Result<Vec<f64>> {
+    let n = t.len(mode)?;
+    let (od, ad) = (t.obs_dim, t.action_dim);
+    let width = key_width(mode, od, ad);
+    let mut keys = Vec::with_capacity(n * width);
+    for i in 0..n {
+        let s = &t.observations[i * od..(i + 1) * od];
+        let s2 = &t.next_observations[i * od..(i + 1) * od];
+        keys.extend_from_slice(s);
+        match mode {
+            KeyMode::Sas | KeyMode::Sa => keys.extend_from_slice(&t.actions[i * ad..(i + 1) * ad]),
+            KeyMode::Ss => {}
+        }
+        if mode != KeyMode::Sa {
+            keys.extend_from_slice(s2);
+        }
+    }
+    Ok(keys)
+}
