@@ -1,0 +1,129 @@
+//! Exact k-th-nearest-neighbour search backends behind one trait.
+//!
+//! Every backend answers the same question — the distance from each query key to its k-th
+//! nearest expert key — exactly (to float precision). Cosine distance is reduced to Euclidean
+//! distance between unit vectors (`1 - cos = |u - v|^2 / 2`), so backends only implement
+//! squared-L2 and L1.
+
+mod brute;
+mod kdtree;
+mod kth;
+
+use std::borrow::Cow;
+
+use crate::config::{Backend, Metric};
+use crate::error::{Result, SeaboError};
+
+pub use kdtree::MAX_KDTREE_WIDTH;
+
+/// The metric a backend actually searches in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Space {
+    /// Squared Euclidean; Euclidean and cosine reduce to it.
+    SquaredL2,
+    /// Manhattan.
+    L1,
+}
+
+/// Keys made ready for a metric: unit-normalised for cosine, borrowed otherwise.
+pub(crate) struct Prepared<'a> {
+    rows: Cow<'a, [f64]>,
+    width: usize,
+    metric: Metric,
+}
+
+impl<'a> Prepared<'a> {
+    /// Wraps row-major keys, normalising rows for the cosine metric.
+    pub(crate) fn new(rows: &'a [f64], width: usize, metric: Metric, what: &'static str) -> Result<Self> {
+        let rows = match metric {
+            Metric::Cosine => {
+                let mut owned = rows.to_vec();
+                for (i, row) in owned.chunks_exact_mut(width).enumerate() {
+                    let norm = row.iter().map(|x| x * x).sum::<f64>().sqrt();
+                    if norm == 0.0 {
+                        return Err(SeaboError::ZeroNorm { what, row: i });
+                    }
+                    row.iter_mut().for_each(|x| *x /= norm);
+                }
+                Cow::Owned(owned)
+            }
+            Metric::Euclidean | Metric::Manhattan => Cow::Borrowed(rows),
+        };
+        Ok(Self { rows, width, metric })
+    }
+
+    pub(crate) fn len(&self) -> usize {
+        self.rows.len() / self.width
+    }
+
+    pub(crate) fn row(&self, i: usize) -> &[f64] {
+        &self.rows[i * self.width..(i + 1) * self.width]
+    }
+
+    pub(crate) fn space(&self) -> Space {
+        space(self.metric)
+    }
+
+    fn into_owned(self) -> Prepared<'static> {
+        Prepared { rows: Cow::Owned(self.rows.into_owned()), width: self.width, metric: self.metric }
+    }
+}
+
+fn space(metric: Metric) -> Space {
+    match metric {
+        Metric::Euclidean | Metric::Cosine => Space::SquaredL2,
+        Metric::Manhattan => Space::L1,
+    }
+}
+
+/// Turns a raw search value (squared L2 or L1) into the metric's distance.
+#[inline]
+pub(crate) fn finish(metric: Metric, raw: f64) -> f64 {
+    match metric {
+        Metric::Euclidean => raw.max(0.0).sqrt(),
+        Metric::Cosine => (raw / 2.0).max(0.0),
+        Metric::Manhattan => raw,
+    }
+}
+
+/// Exact raw distance between two rows in a space, in f64.
+#[inline]
+pub(crate) fn exact(space: Space, a: &[f64], b: &[f64]) -> f64 {
+    match space {
+        Space::SquaredL2 => a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum(),
+        Space::L1 => a.iter().zip(b).map(|(x, y)| (x - y).abs()).sum(),
+    }
+}
+
+/// One exact search backend over prepared expert keys.
+pub(crate) trait Search: Send + Sync {
+    /// Writes the metric distance from each query row to its `k`-th nearest expert row into `out`.
+    fn kth(&self, queries: &Prepared<'_>, k: usize, out: &mut [f64]);
+}
+
+/// Resolves [`Backend::Auto`]: the KD-tree prunes well in low dimensions and for large experts;
+/// the GEMM-screened brute force wins for wide keys against small experts (one expert episode).
+pub(crate) fn choose(requested: Backend, metric: Metric, width: usize, expert_len: usize) -> Backend {
+    match requested {
+        Backend::Auto => {
+            if width > MAX_KDTREE_WIDTH {
+                Backend::Brute
+            } else if space(metric) == Space::L1 {
+                Backend::Kdtree
+            } else if width <= 8 || expert_len >= 200_000 {
+                Backend::Kdtree
+            } else {
+                Backend::Brute
+            }
+        }
+        b => b,
+    }
+}
+
+/// Builds the chosen backend over the expert's prepared keys.
+pub(crate) fn build(backend: Backend, expert: Prepared<'_>) -> Result<Box<dyn Search>> {
+    match backend {
+        Backend::Kdtree => kdtree::build(&expert),
+        Backend::Brute | Backend::Auto => Ok(Box::new(brute::Brute::new(expert.into_owned()))),
+    }
+}
