@@ -1,0 +1,345 @@
+//! `seabo._core`: the Rust kernel seen from Python. numpy in, numpy out; every kernel error
+//! becomes a `ValueError` carrying its message; no panic crosses the boundary.
+
+use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use seabo_core::{build_keys, key_width, ExpertIndex, KeyMode, SeaboConfig, SeaboError, Transitions};
+
+fn value_error(e: SeaboError) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+/// A C-contiguous float64 view of any array-like (zero-copy for C-contiguous float64 input).
+struct Matrix<'py> {
+    array: PyReadonlyArray2<'py, f64>,
+}
+
+impl<'py> Matrix<'py> {
+    fn new(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Self> {
+        let np = obj.py().import("numpy")?;
+        let converted = np
+            .call_method1("ascontiguousarray", (obj, "float64"))
+            .map_err(|e| PyValueError::new_err(format!("{name} must be a numeric array: {e}")))?;
+        let ndim: usize = converted.getattr("ndim")?.extract()?;
+        if ndim != 2 {
+            let shape: Vec<usize> = converted.getattr("shape")?.extract()?;
+            return Err(PyValueError::new_err(format!(
+                "{name} must be a 2-D array (rows, columns), got shape {shape:?}; reshape a single row with x[None, :]"
+            )));
+        }
+        Ok(Self { array: converted.extract()? })
+    }
+    fn rows(&self) -> usize {
+        self.array.shape()[0]
+    }
+    fn cols(&self) -> usize {
+        self.array.shape()[1]
+    }
+    fn slice(&self) -> &[f64] {
+        self.array.as_slice().expect("ascontiguousarray returns a C-contiguous array")
+    }
+}
+
+fn optional_matrix<'py>(obj: Option<&Bound<'py, PyAny>>, name: &str) -> PyResult<Option<Matrix<'py>>> {
+    match obj {
+        Some(o) if !o.is_none() => Ok(Some(Matrix::new(o, name)?)),
+        _ => Ok(None),
+    }
+}
+
+fn parse<T: std::str::FromStr<Err = SeaboError>>(s: &str) -> PyResult<T> {
+    s.parse().map_err(value_error)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn make_config(alpha: f64, beta: f64, k: usize, mode: &str, metric: &str, divide_by_action_dim: bool, bias: f64, backend: &str) -> PyResult<SeaboConfig> {
+    let config = SeaboConfig {
+        alpha,
+        beta,
+        k,
+        mode: parse(mode)?,
+        metric: parse(metric)?,
+        divide_by_action_dim,
+        bias,
+        backend: parse(backend)?,
+    };
+    config.validate().map_err(value_error)?;
+    Ok(config)
+}
+
+/// Builds key rows from (observations, actions, next_observations) per `mode`.
+fn keys_of(mode: KeyMode, obs: &Matrix, act: Option<&Matrix>, next: &Matrix, action_dim: Option<usize>, who: &str) -> PyResult<(Vec<f64>, usize, usize)> {
+    if next.cols() != obs.cols() {
+        return Err(PyValueError::new_err(format!(
+            "{who}: observations have {} columns but next_observations have {}",
+            obs.cols(),
+            next.cols()
+        )));
+    }
+    let action_dim = match (act, action_dim) {
+        (Some(a), _) => a.cols(),
+        (None, Some(d)) if mode == KeyMode::Ss => d,
+        (None, _) if mode == KeyMode::Ss => {
+            return Err(PyValueError::new_err(format!("{who}: without actions, pass action_dim= (|A| in the reward)")))
+        }
+        (None, _) => return Err(PyValueError::new_err(format!("{who}: mode {mode:?} needs actions").to_lowercase())),
+    };
+    let t = Transitions {
+        observations: obs.slice(),
+        actions: act.map(|a| a.slice()).unwrap_or(&[]),
+        next_observations: next.slice(),
+        obs_dim: obs.cols(),
+        action_dim,
+    };
+    let keys = build_keys(mode, &t).map_err(|e| PyValueError::new_err(format!("{who}: {e}")))?;
+    Ok((keys, key_width(mode, obs.cols(), action_dim), action_dim))
+}
+
+/// SEABO reward annotator: an index over one expert's transitions.
+///
+/// The reward of a transition is ``alpha * exp(-beta * d / |A|) - bias * alpha`` where ``d`` is
+/// the distance from its key ``(s, a, s')`` (or ``(s, a)``, ``(s, s')``) to the k-th nearest
+/// expert key. Arrays may be float32 or float64 (any array-like); rewards are float64.
+///
+/// Example:
+///     >>> import numpy as np, seabo
+///     >>> obs = np.zeros((4, 2)); act = np.zeros((4, 1)); nxt = np.ones((4, 2))
+///     >>> ann = seabo.Annotator(obs, act, nxt)
+///     >>> ann.rewards(obs, act, nxt)
+///     array([1., 1., 1., 1.])
+#[pyclass(module = "seabo._core", frozen)]
+struct Annotator {
+    index: ExpertIndex,
+    keys: Vec<f64>,
+}
+
+#[pymethods]
+impl Annotator {
+    #[new]
+    #[pyo3(signature = (expert_observations, expert_actions, expert_next_observations, *, alpha=1.0, beta=0.5, k=1, mode="sas", metric="euclidean", divide_by_action_dim=true, bias=0.0, backend="auto", action_dim=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        expert_observations: &Bound<'_, PyAny>,
+        expert_actions: Option<&Bound<'_, PyAny>>,
+        expert_next_observations: &Bound<'_, PyAny>,
+        alpha: f64,
+        beta: f64,
+        k: usize,
+        mode: &str,
+        metric: &str,
+        divide_by_action_dim: bool,
+        bias: f64,
+        backend: &str,
+        action_dim: Option<usize>,
+    ) -> PyResult<Self> {
+        let config = make_config(alpha, beta, k, mode, metric, divide_by_action_dim, bias, backend)?;
+        let obs = Matrix::new(expert_observations, "expert_observations")?;
+        let act = optional_matrix(expert_actions, "expert_actions")?;
+        let next = Matrix::new(expert_next_observations, "expert_next_observations")?;
+        if obs.rows() != next.rows() || act.as_ref().is_some_and(|a| a.rows() != obs.rows()) {
+            return Err(PyValueError::new_err(format!(
+                "expert arrays disagree on the number of transitions: {} observations, {} actions, {} next_observations",
+                obs.rows(),
+                act.as_ref().map_or(0, |a| a.rows()),
+                next.rows()
+            )));
+        }
+        let (keys, width, action_dim) = keys_of(config.mode, &obs, act.as_ref(), &next, action_dim, "expert")?;
+        Self::build(py, keys, width, action_dim, config)
+    }
+
+    /// Builds an annotator from a ready ``(n, width)`` key matrix; ``action_dim`` is ``|A|``.
+    #[staticmethod]
+    #[pyo3(signature = (keys, action_dim, *, alpha=1.0, beta=0.5, k=1, mode="sas", metric="euclidean", divide_by_action_dim=true, bias=0.0, backend="auto"))]
+    #[allow(clippy::too_many_arguments)]
+    fn from_keys(
+        py: Python<'_>,
+        keys: &Bound<'_, PyAny>,
+        action_dim: usize,
+        alpha: f64,
+        beta: f64,
+        k: usize,
+        mode: &str,
+        metric: &str,
+        divide_by_action_dim: bool,
+        bias: f64,
+        backend: &str,
+    ) -> PyResult<Self> {
+        let config = make_config(alpha, beta, k, mode, metric, divide_by_action_dim, bias, backend)?;
+        let m = Matrix::new(keys, "keys")?;
+        Self::build(py, m.slice().to_vec(), m.cols(), action_dim, config)
+    }
+
+    /// SEABO reward of each transition: a float64 array with one entry per row.
+    #[pyo3(signature = (observations, actions, next_observations))]
+    fn rewards<'py>(
+        &self,
+        py: Python<'py>,
+        observations: &Bound<'py, PyAny>,
+        actions: Option<&Bound<'py, PyAny>>,
+        next_observations: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let keys = self.query_keys(observations, actions, next_observations)?;
+        let out = py.detach(|| self.index.rewards(&keys)).map_err(value_error)?;
+        Ok(PyArray1::from_vec(py, out))
+    }
+
+    /// Distance of each transition's key to its k-th nearest expert key (float64).
+    #[pyo3(signature = (observations, actions, next_observations))]
+    fn distances<'py>(
+        &self,
+        py: Python<'py>,
+        observations: &Bound<'py, PyAny>,
+        actions: Option<&Bound<'py, PyAny>>,
+        next_observations: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let keys = self.query_keys(observations, actions, next_observations)?;
+        let out = py.detach(|| self.index.distances(&keys)).map_err(value_error)?;
+        Ok(PyArray1::from_vec(py, out))
+    }
+
+    /// SEABO reward of each row of a ready ``(n, key_width)`` key matrix.
+    fn rewards_from_keys<'py>(&self, py: Python<'py>, keys: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let m = Matrix::new(keys, "keys")?;
+        if m.cols() != self.index.width() {
+            return Err(value_error(SeaboError::WidthMismatch { what: "keys", expected: self.index.width(), found: m.cols() }));
+        }
+        let keys = m.slice();
+        let out = py.detach(|| self.index.rewards(keys)).map_err(value_error)?;
+        Ok(PyArray1::from_vec(py, out))
+    }
+
+    /// The full config as a dict (alpha, beta, k, mode, metric, divide_by_action_dim, bias, backend).
+    #[getter]
+    fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let c = self.index.config();
+        let d = PyDict::new(py);
+        d.set_item("alpha", c.alpha)?;
+        d.set_item("beta", c.beta)?;
+        d.set_item("k", c.k)?;
+        d.set_item("mode", c.mode.to_string())?;
+        d.set_item("metric", c.metric.to_string())?;
+        d.set_item("divide_by_action_dim", c.divide_by_action_dim)?;
+        d.set_item("bias", c.bias)?;
+        d.set_item("backend", c.backend.to_string())?;
+        Ok(d)
+    }
+
+    /// Width of one key.
+    #[getter]
+    fn key_width(&self) -> usize {
+        self.index.width()
+    }
+    /// ``|A|``, the action dimension the squashing divides by.
+    #[getter]
+    fn action_dim(&self) -> usize {
+        self.index.action_dim()
+    }
+    /// Number of expert transitions in the index.
+    #[getter]
+    fn expert_size(&self) -> usize {
+        self.index.len()
+    }
+    /// The search backend in use ("kdtree" or "brute").
+    #[getter]
+    fn backend(&self) -> String {
+        self.index.backend().to_string()
+    }
+
+    fn __len__(&self) -> usize {
+        self.index.len()
+    }
+
+    fn __repr__(&self) -> String {
+        let c = self.index.config();
+        format!(
+            "Annotator(expert_size={}, key_width={}, action_dim={}, mode={:?}, metric={:?}, k={}, alpha={}, beta={}, bias={}, backend={:?})",
+            self.index.len(),
+            self.index.width(),
+            self.index.action_dim(),
+            c.mode.to_string(),
+            c.metric.to_string(),
+            c.k,
+            c.alpha,
+            c.beta,
+            c.bias,
+            self.index.backend().to_string()
+        )
+    }
+
+    /// Pickles as its expert keys plus config (the index is rebuilt on load).
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+        let py = slf.py();
+        let this = slf.get();
+        let width = this.index.width();
+        let keys = PyArray1::from_slice(py, &this.keys).reshape([this.keys.len() / width, width])?;
+        let ctor = py.import("seabo._core")?.getattr("_annotator_from_state")?;
+        let args = (keys, this.index.action_dim(), this.config(py)?).into_pyobject(py)?.into_any();
+        Ok((ctor, args))
+    }
+}
+
+impl Annotator {
+    fn build(py: Python<'_>, keys: Vec<f64>, width: usize, action_dim: usize, config: SeaboConfig) -> PyResult<Self> {
+        let index = py.detach(|| ExpertIndex::new(&keys, width, action_dim, config)).map_err(value_error)?;
+        Ok(Self { index, keys })
+    }
+
+    fn query_keys(&self, obs: &Bound<'_, PyAny>, act: Option<&Bound<'_, PyAny>>, next: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+        let obs = Matrix::new(obs, "observations")?;
+        let act = optional_matrix(act, "actions")?;
+        let next = Matrix::new(next, "next_observations")?;
+        if obs.rows() != next.rows() || act.as_ref().is_some_and(|a| a.rows() != obs.rows()) {
+            return Err(PyValueError::new_err(format!(
+                "arrays disagree on the number of transitions: {} observations, {} actions, {} next_observations",
+                obs.rows(),
+                act.as_ref().map_or(0, |a| a.rows()),
+                next.rows()
+            )));
+        }
+        let mode = self.index.config().mode;
+        let (keys, width, action_dim) = keys_of(mode, &obs, act.as_ref(), &next, Some(self.index.action_dim()), "queries")?;
+        if width != self.index.width() {
+            return Err(value_error(SeaboError::WidthMismatch { what: "queries' keys", expected: self.index.width(), found: width }));
+        }
+        if mode != KeyMode::Ss && action_dim != self.index.action_dim() {
+            return Err(PyValueError::new_err(format!(
+                "the expert's actions have {} columns but the queries' have {action_dim}",
+                self.index.action_dim()
+            )));
+        }
+        Ok(keys)
+    }
+}
+
+/// Rebuilds a pickled [`Annotator`].
+#[pyfunction]
+fn _annotator_from_state(py: Python<'_>, keys: &Bound<'_, PyAny>, action_dim: usize, config: &Bound<'_, PyDict>) -> PyResult<Annotator> {
+    let get = |k: &str| -> PyResult<Bound<'_, PyAny>> {
+        config.get_item(k)?.ok_or_else(|| PyValueError::new_err(format!("pickled Annotator lacks {k}")))
+    };
+    let config = make_config(
+        get("alpha")?.extract()?,
+        get("beta")?.extract()?,
+        get("k")?.extract()?,
+        &get("mode")?.extract::<String>()?,
+        &get("metric")?.extract::<String>()?,
+        get("divide_by_action_dim")?.extract()?,
+        get("bias")?.extract()?,
+        &get("backend")?.extract::<String>()?,
+    )?;
+    let m = Matrix::new(keys, "keys")?;
+    Annotator::build(py, m.slice().to_vec(), m.cols(), action_dim, config)
+}
+
+/// The compiled core of seabo.
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Annotator>()?;
+    m.add_function(wrap_pyfunction!(_annotator_from_state, m)?)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

@@ -1,0 +1,18 @@
+"""seabo: SEABO rewards (Lyu et al., ICLR 2024) from one expert trajectory.
+
+Every transition gets ``r = alpha * exp(-beta * d / |A|)``, where ``d`` is the distance from its
+key ``(s, a, s')`` to the nearest transition of an expert. The search runs in a Rust kernel.
+
+Example:
+    >>> import numpy as np, seabo
+    >>> rng = np.random.default_rng(0)
+    >>> s, a, s2 = rng.normal(size=(100, 11)), rng.normal(size=(100, 3)), rng.normal(size=(100, 11))
+    >>> ann = seabo.Annotator(s, a, s2)            # the expert's transitions
+    >>> r = ann.rewards(s[:5], a[:5], s2[:5])      # on the expert itself: reward 1
+    >>> bool(np.allclose(r, 1.0))
+    True
+"""
+
+from seabo._core import Annotator, __version__
+
+__all__ = ["Annotator", "__version__"]

@@ -1,0 +1,74 @@
+"""Type stubs for the compiled kernel ``seabo._core``."""
+
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+Mode = Literal["sas", "sa", "ss"]
+MetricName = Literal["euclidean", "manhattan", "cosine"]
+BackendName = Literal["auto", "kdtree", "brute"]
+
+class Annotator:
+    """SEABO reward annotator: an exact nearest-neighbour index over one expert's transitions.
+
+    ``r = alpha * exp(-beta * d / |A|) - bias * alpha`` with ``d`` the distance from a
+    transition's key to its ``k``-th nearest expert key. Inputs may be float32 or float64
+    (any array-like, 2-D); outputs are float64. Every error is a ``ValueError``.
+    The GIL is released while the kernel computes.
+    """
+
+    def __init__(
+        self,
+        expert_observations: npt.ArrayLike,
+        expert_actions: npt.ArrayLike | None,
+        expert_next_observations: npt.ArrayLike,
+        *,
+        alpha: float = 1.0,
+        beta: float = 0.5,
+        k: int = 1,
+        mode: Mode = "sas",
+        metric: MetricName = "euclidean",
+        divide_by_action_dim: bool = True,
+        bias: float = 0.0,
+        backend: BackendName = "auto",
+        action_dim: int | None = None,
+    ) -> None: ...
+    @staticmethod
+    def from_keys(
+        keys: npt.ArrayLike,
+        action_dim: int,
+        *,
+        alpha: float = 1.0,
+        beta: float = 0.5,
+        k: int = 1,
+        mode: Mode = "sas",
+        metric: MetricName = "euclidean",
+        divide_by_action_dim: bool = True,
+        bias: float = 0.0,
+        backend: BackendName = "auto",
+    ) -> Annotator:
+        """Builds an annotator from a ready ``(n, width)`` key matrix."""
+    def rewards(
+        self, observations: npt.ArrayLike, actions: npt.ArrayLike | None, next_observations: npt.ArrayLike
+    ) -> npt.NDArray[np.float64]:
+        """SEABO reward of each transition (one float64 per row)."""
+    def distances(
+        self, observations: npt.ArrayLike, actions: npt.ArrayLike | None, next_observations: npt.ArrayLike
+    ) -> npt.NDArray[np.float64]:
+        """Distance of each transition's key to its k-th nearest expert key."""
+    def rewards_from_keys(self, keys: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """SEABO reward of each row of a ready ``(n, key_width)`` key matrix."""
+    @property
+    def config(self) -> dict[str, Any]: ...
+    @property
+    def key_width(self) -> int: ...
+    @property
+    def action_dim(self) -> int: ...
+    @property
+    def expert_size(self) -> int: ...
+    @property
+    def backend(self) -> str: ...
+    def __len__(self) -> int: ...

@@ -1,0 +1,53 @@
+"""Shared fixtures: the ../shared Minari hopper datasets, read with h5py (independent of seabo)."""
+
+import os
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+SHARED = Path(os.environ.get("SEABO_SHARED", Path(__file__).resolve().parents[1] / ".." / "shared")).resolve()
+MINARI_ROOT = SHARED / "minari"
+
+
+def read_episodes(dataset_id: str):
+    """All episodes of a shared Minari hdf5 dataset as dicts of numpy arrays."""
+    path = MINARI_ROOT / dataset_id / "data" / "main_data.hdf5"
+    if not path.exists():
+        pytest.skip(f"shared dataset {dataset_id} not found at {path}")
+    episodes = []
+    with h5py.File(path, "r") as f:
+        for name in sorted(f.keys(), key=lambda n: int(n.split("_")[1])):
+            g = f[name]
+            episodes.append({
+                "id": int(name.split("_")[1]),
+                "observations": g["observations"][()],
+                "actions": g["actions"][()],
+                "rewards": g["rewards"][()],
+                "terminations": g["terminations"][()],
+                "truncations": g["truncations"][()],
+            })
+    return episodes
+
+
+def transitions(episodes):
+    """(observations, actions, next_observations) stacked over episodes."""
+    s = np.concatenate([e["observations"][:-1] for e in episodes])
+    a = np.concatenate([e["actions"] for e in episodes])
+    s2 = np.concatenate([e["observations"][1:] for e in episodes])
+    return s, a, s2
+
+
+@pytest.fixture(scope="session")
+def hopper_expert():
+    """The best-return episode of seabo-bench/hopper/expert-v0, as (s, a, s')."""
+    eps = read_episodes("seabo-bench/hopper/expert-v0")
+    best = max(eps, key=lambda e: e["rewards"].sum())
+    return transitions([best])
+
+
+@pytest.fixture(scope="session")
+def hopper_medium():
+    """All transitions of seabo-bench/hopper/medium-v0, as (s, a, s')."""
+    return transitions(read_episodes("seabo-bench/hopper/medium-v0"))
