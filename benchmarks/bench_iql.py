@@ -1,0 +1,74 @@
+#!/usr/bin/env python3
+"""IQL gradient steps per second at Hopper shapes (obs 11, action 3, batch 256): seabo-iql
+(Rust, burn flex backend) next to a PyTorch implementation of the same update, same number
+of threads, in one run.
+
+    CARGO_TARGET_DIR=... python benchmarks/bench_iql.py [--threads 2] [--steps 300]
+
+Builds the Rust side with `cargo build --release -p seabo-iql --example bench_update`.
+"""
+import argparse
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import time
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+
+def rust(steps, threads, batch, reps):
+    target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
+    subprocess.run(["cargo", "build", "--release", "-q", "-p", "seabo-iql", "--example", "bench_update"],
+                   cwd=ROOT, check=True)
+    exe = target / "release" / "examples" / "bench_update"
+    env = dict(os.environ, RAYON_NUM_THREADS=str(threads))
+    best = None
+    for _ in range(reps):
+        out = subprocess.run([str(exe), str(steps), str(batch)], env=env, check=True,
+                             capture_output=True, text=True).stdout
+        r = json.loads(out.strip().splitlines()[-1])
+        best = r if best is None or r["steps_per_s"] > best["steps_per_s"] else best
+    return best["steps_per_s"]
+
+
+def torch_rate(steps, threads, batch, reps):
+    import torch
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from iql_torch import TorchIQL
+    torch.set_num_threads(threads)
+    torch.manual_seed(0)
+    agent = TorchIQL(11, 3)
+    g = torch.Generator().manual_seed(1)
+    batches = [(torch.rand(batch, 11, generator=g) * 2 - 1, torch.rand(batch, 3, generator=g) * 2 - 1,
+                torch.rand(batch, 1, generator=g), torch.rand(batch, 11, generator=g) * 2 - 1,
+                torch.ones(batch, 1)) for _ in range(16)]
+    for i in range(30):
+        agent.update(*batches[i % 16])
+    best = 0.0
+    for _ in range(reps):
+        t = time.perf_counter()
+        for i in range(steps):
+            agent.update(*batches[i % 16])
+        best = max(best, steps / (time.perf_counter() - t))
+    return best, torch.__version__
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--steps", type=int, default=300)
+    ap.add_argument("--batch", type=int, default=256)
+    ap.add_argument("--reps", type=int, default=3, help="timed repetitions; the best is reported")
+    a = ap.parse_args()
+    r = rust(a.steps, a.threads, a.batch, a.reps)
+    t, tv = torch_rate(a.steps, a.threads, a.batch, a.reps)
+    print(f"IQL update, Hopper shapes, batch {a.batch}, {a.threads} thread(s), best of {a.reps} x {a.steps} steps")
+    print(f"{'implementation':<28}{'steps/s':>10}{'ms/step':>10}{'vs torch':>10}")
+    print(f"{'seabo-iql (burn flex)':<28}{r:>10.1f}{1000 / r:>10.2f}{r / t:>9.2f}x")
+    print(f"{'PyTorch ' + tv + ' (CPU)':<28}{t:>10.1f}{1000 / t:>10.2f}{1.0:>9.2f}x")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,477 @@
+//! The IQL agent: twin critics, value network and actor stored as one stack of four MLPs,
+//! so every layer of all four networks is a single batched matmul, and one backward pass
+//! over the sum of the (independent) losses gives each network its own gradient.
+
+use burn::tensor::activation::relu;
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::config::{ActorKind, IqlConfig};
+use crate::error::{IqlError, Result};
+use crate::losses::{
+    adam_step, awr_deterministic_loss, awr_gaussian_loss, awr_weights, cosine_lr, critic_loss,
+    expectile_loss,
+};
+
+/// Index of each network in the stack.
+const Q1: usize = 0;
+const Q2: usize = 1;
+const VALUE: usize = 2;
+const ACTOR: usize = 3;
+/// Networks in the stack.
+const STACK: usize = 4;
+
+/// One minibatch, row-major `f32`, observations already normalised.
+#[derive(Clone, Debug, Default)]
+pub struct Batch {
+    /// Rows in the batch.
+    pub size: usize,
+    /// `size x obs_dim`.
+    pub observations: Vec<f32>,
+    /// `size x action_dim`.
+    pub actions: Vec<f32>,
+    /// `size` rewards (already scaled).
+    pub rewards: Vec<f32>,
+    /// `size x obs_dim`.
+    pub next_observations: Vec<f32>,
+    /// `size` values `1 - termination`.
+    pub not_done: Vec<f32>,
+}
+
+/// Losses and statistics of one update.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct UpdateStats {
+    /// Twin-critic loss.
+    pub critic_loss: f64,
+    /// Expectile value loss.
+    pub value_loss: f64,
+    /// AWR actor loss.
+    pub actor_loss: f64,
+    /// Mean of `Q1(s, a)` over the batch.
+    pub q_mean: f64,
+    /// Mean of `V(s)` over the batch.
+    pub v_mean: f64,
+    /// Mean AWR weight.
+    pub weight_mean: f64,
+}
+
+impl UpdateStats {
+    /// Field-wise sum (for averaging over a logging window).
+    pub fn add(&mut self, o: &UpdateStats) {
+        self.critic_loss += o.critic_loss;
+        self.value_loss += o.value_loss;
+        self.actor_loss += o.actor_loss;
+        self.q_mean += o.q_mean;
+        self.v_mean += o.v_mean;
+        self.weight_mean += o.weight_mean;
+    }
+    /// Field-wise division.
+    pub fn scale(&mut self, f: f64) {
+        self.critic_loss *= f;
+        self.value_loss *= f;
+        self.actor_loss *= f;
+        self.q_mean *= f;
+        self.v_mean *= f;
+        self.weight_mean *= f;
+    }
+}
+
+/// A named host copy of one tensor, for checkpoints.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NamedArray {
+    /// Name, e.g. `params.2`.
+    pub name: String,
+    /// Shape.
+    pub shape: Vec<usize>,
+    /// Row-major values.
+    pub values: Vec<f32>,
+}
+
+/// IQL learner state: parameters, target critics, Adam moments and the step counter.
+pub struct IqlAgent {
+    cfg: IqlConfig,
+    obs_dim: usize,
+    action_dim: usize,
+    total_steps: u64,
+    step: u64,
+    device: Device,
+    /// `[w0, b0, w1, b1, w2, b2]` stacked over the four networks (plus `log_std` `[1,1,A]`
+    /// for a Gaussian actor).
+    params: Vec<Tensor<3>>,
+    /// Target critics: the first six params restricted to `Q1, Q2`.
+    target: Vec<Tensor<3>>,
+    adam_m: Vec<Tensor<3>>,
+    adam_v: Vec<Tensor<3>>,
+    obs_mean: Option<Vec<f64>>,
+    obs_std: Option<Vec<f64>>,
+}
+
+impl IqlAgent {
+    /// A freshly initialised agent (PyTorch's default `Linear` initialisation, seeded).
+    /// `total_steps` is the length of the actor's cosine schedule.
+    pub fn new(
+        cfg: IqlConfig,
+        obs_dim: usize,
+        action_dim: usize,
+        total_steps: u64,
+        seed: u64,
+    ) -> Result<Self> {
+        cfg.validate()?;
+        if obs_dim == 0 || action_dim == 0 {
+            return Err(IqlError::Config(format!(
+                "obs_dim and action_dim must be positive, got {obs_dim} and {action_dim}"
+            )));
+        }
+        let device = Device::flex();
+        let h = cfg.hidden_size;
+        let inp = obs_dim + action_dim;
+        let out = action_dim;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x1a2b_3c4d_5e6f_7788);
+        let mut params = Vec::new();
+        // (padded in, padded out) of each layer.
+        let dims = [(inp, h), (h, h), (h, out)];
+        for (layer, &(din, dout)) in dims.iter().enumerate() {
+            let mut w = vec![0f32; STACK * din * dout];
+            let mut b = vec![0f32; STACK * dout];
+            for k in 0..STACK {
+                let real_in = match (layer, k) {
+                    (0, Q1 | Q2) => inp,
+                    (0, _) => obs_dim,
+                    _ => din,
+                };
+                let real_out = match (layer, k) {
+                    (2, ACTOR) => action_dim,
+                    (2, _) => 1,
+                    _ => dout,
+                };
+                let bound = 1.0 / (real_in as f64).sqrt();
+                for i in 0..real_in {
+                    for j in 0..real_out {
+                        w[k * din * dout + i * dout + j] = rng.random_range(-bound..bound) as f32;
+                    }
+                }
+                for j in 0..real_out {
+                    b[k * dout + j] = rng.random_range(-bound..bound) as f32;
+                }
+            }
+            params.push(Tensor::from_data(TensorData::new(w, [STACK, din, dout]), &device));
+            params.push(Tensor::from_data(TensorData::new(b, [STACK, 1, dout]), &device));
+        }
+        if cfg.actor == ActorKind::Gaussian {
+            params.push(Tensor::zeros([1, 1, action_dim], &device));
+        }
+        let target = params[..6].iter().map(|p| p.clone().narrow(0, 0, 2)).collect();
+        let adam_m = params.iter().map(|p| p.zeros_like()).collect();
+        let adam_v = params.iter().map(|p| p.zeros_like()).collect();
+        Ok(Self {
+            cfg,
+            obs_dim,
+            action_dim,
+            total_steps: total_steps.max(1),
+            step: 0,
+            device,
+            params,
+            target,
+            adam_m,
+            adam_v,
+            obs_mean: None,
+            obs_std: None,
+        })
+    }
+
+    /// Sets the observation normalisation `(obs - mean) / std` applied by [`IqlAgent::act`].
+    pub fn set_normalization(&mut self, mean: Vec<f64>, std: Vec<f64>) -> Result<()> {
+        if mean.len() != self.obs_dim || std.len() != self.obs_dim {
+            return Err(IqlError::Config(format!(
+                "normalisation has {} means and {} stds for observations of width {}",
+                mean.len(),
+                std.len(),
+                self.obs_dim
+            )));
+        }
+        self.obs_mean = Some(mean);
+        self.obs_std = Some(std);
+        Ok(())
+    }
+
+    /// The observation normalisation, if any.
+    pub fn normalization(&self) -> Option<(&[f64], &[f64])> {
+        Some((self.obs_mean.as_deref()?, self.obs_std.as_deref()?))
+    }
+
+    /// Normalises raw observations (row-major) into `f32`.
+    pub fn normalize(&self, obs: &[f64]) -> Vec<f32> {
+        match (&self.obs_mean, &self.obs_std) {
+            (Some(m), Some(s)) => obs
+                .chunks(self.obs_dim)
+                .flat_map(|row| row.iter().zip(m).zip(s).map(|((x, m), s)| ((x - m) / s) as f32))
+                .collect(),
+            _ => obs.iter().map(|&x| x as f32).collect(),
+        }
+    }
+
+    /// Hyper-parameters.
+    pub fn config(&self) -> &IqlConfig {
+        &self.cfg
+    }
+    /// Observation width.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+    /// Action width.
+    pub fn action_dim(&self) -> usize {
+        self.action_dim
+    }
+    /// Gradient steps taken.
+    pub fn step(&self) -> u64 {
+        self.step
+    }
+    /// Length of the cosine schedule.
+    pub fn total_steps(&self) -> u64 {
+        self.total_steps
+    }
+
+    fn input(&self, rows: usize, obs: &[f32], actions: Option<&[f32]>, copies: usize, with_action: usize) -> Tensor<3> {
+        // `copies` slices of `[obs, action]` rows; the first `with_action` carry the action,
+        // the others zeros in its place.
+        let (o, a) = (self.obs_dim, self.action_dim);
+        let w = o + a;
+        let mut x = vec![0f32; copies * rows * w];
+        for k in 0..copies {
+            for r in 0..rows {
+                let dst = &mut x[(k * rows + r) * w..(k * rows + r + 1) * w];
+                dst[..o].copy_from_slice(&obs[r * o..(r + 1) * o]);
+                if k < with_action {
+                    if let Some(act) = actions {
+                        dst[o..].copy_from_slice(&act[r * a..(r + 1) * a]);
+                    }
+                }
+            }
+        }
+        Tensor::from_data(TensorData::new(x, [copies, rows, w]), &self.device)
+    }
+
+    /// One IQL gradient step on `batch`: value expectile regression toward the target
+    /// critics, twin-critic regression toward `r + γ (1 - d) V(s')`, advantage-weighted
+    /// regression of the actor, Adam on all, then the Polyak update of the target critics.
+    pub fn update(&mut self, batch: &Batch) -> Result<UpdateStats> {
+        let b = batch.size;
+        let (o, a) = (self.obs_dim, self.action_dim);
+        if b == 0
+            || batch.observations.len() != b * o
+            || batch.next_observations.len() != b * o
+            || batch.actions.len() != b * a
+            || batch.rewards.len() != b
+            || batch.not_done.len() != b
+        {
+            return Err(IqlError::Dataset(format!(
+                "batch of {b} rows has arrays of the wrong length for obs {o}, action {a}"
+            )));
+        }
+        let dev = &self.device;
+        let x = self.input(b, &batch.observations, Some(&batch.actions), STACK, 2);
+        let xn = self.input(b, &batch.next_observations, None, 1, 0);
+        let col = |v: &[f32]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), [b, 1]), dev);
+        let rewards = col(&batch.rewards);
+        let not_done = col(&batch.not_done);
+        let actions = Tensor::<2>::from_data(TensorData::new(batch.actions.clone(), [b, a]), dev);
+
+        // Targets, without autodiff.
+        let tq = mlp(&self.target, x.clone().narrow(0, 0, 2));
+        let tq1 = tq.clone().narrow(0, 0, 1).narrow(2, 0, 1).reshape([b, 1]);
+        let tq2 = tq.narrow(0, 1, 1).narrow(2, 0, 1).reshape([b, 1]);
+        let q_target = tq1.min_pair(tq2);
+        let vparams: Vec<Tensor<3>> =
+            self.params[..6].iter().map(|p| p.clone().narrow(0, VALUE, 1)).collect();
+        let v_next = mlp(&vparams, xn).narrow(2, 0, 1).reshape([b, 1]);
+        let y = rewards + not_done * v_next.mul_scalar(self.cfg.discount);
+
+        // One forward of the four networks with autodiff.
+        let tracked: Vec<Tensor<3>> =
+            self.params.iter().map(|p| p.clone().autodiff().require_grad()).collect();
+        let out = mlp(&tracked[..6], x);
+        let pick = |k: usize| out.clone().narrow(0, k, 1).narrow(2, 0, 1).reshape([b, 1]);
+        let (q1, q2, v) = (pick(Q1), pick(Q2), pick(VALUE));
+        let mean = out.narrow(0, ACTOR, 1).reshape([b, a]).tanh();
+
+        let value_loss = expectile_loss(q_target.clone(), v.clone(), self.cfg.expectile);
+        let critic = critic_loss(q1.clone(), q2, y);
+        let adv = q_target - v.clone().detach().inner();
+        let weights = awr_weights(adv, self.cfg.temperature, self.cfg.max_weight);
+        let actor_loss = match self.cfg.actor {
+            ActorKind::Deterministic => awr_deterministic_loss(weights.clone(), mean, actions),
+            ActorKind::Gaussian => {
+                let log_std = tracked[6]
+                    .clone()
+                    .reshape([1, a])
+                    .clamp(self.cfg.log_std_min, self.cfg.log_std_max);
+                awr_gaussian_loss(weights.clone(), mean, log_std, actions)
+            }
+        };
+        let stats = Tensor::cat(
+            vec![
+                critic.clone().detach().inner(),
+                value_loss.clone().detach().inner(),
+                actor_loss.clone().detach().inner(),
+                q1.detach().inner().mean(),
+                v.detach().inner().mean(),
+                weights.mean(),
+            ],
+            0,
+        );
+        let total = value_loss + critic + actor_loss;
+        let mut grads = total.backward();
+
+        // Adam, with one learning rate per stacked network.
+        self.step += 1;
+        let actor_lr = if self.cfg.cosine_actor_lr {
+            cosine_lr(self.cfg.actor_lr, self.step - 1, self.total_steps)
+        } else {
+            self.cfg.actor_lr
+        };
+        let lrs = [self.cfg.critic_lr, self.cfg.critic_lr, self.cfg.value_lr, actor_lr];
+        let lr_stack = Tensor::<3>::from_data(
+            TensorData::new(lrs.iter().map(|&l| l as f32).collect::<Vec<_>>(), [STACK, 1, 1]),
+            dev,
+        );
+        let lr_actor = Tensor::<3>::from_data(TensorData::new(vec![actor_lr as f32], [1, 1, 1]), dev);
+        for i in 0..self.params.len() {
+            let g = tracked[i].grad_remove(&mut grads).ok_or_else(|| {
+                IqlError::Config(format!("internal: no gradient for parameter {i}"))
+            })?;
+            let lr = if i < 6 { lr_stack.clone() } else { lr_actor.clone() };
+            let (p, m, v) = adam_step(
+                self.params[i].clone(),
+                g,
+                self.adam_m[i].clone(),
+                self.adam_v[i].clone(),
+                lr,
+                self.step,
+                self.cfg.adam_beta1,
+                self.cfg.adam_beta2,
+                self.cfg.adam_eps,
+            );
+            self.params[i] = p;
+            self.adam_m[i] = m;
+            self.adam_v[i] = v;
+        }
+        drop(tracked);
+        let tau = self.cfg.tau;
+        for i in 0..6 {
+            let online = self.params[i].clone().narrow(0, 0, 2);
+            let t = self.target[i].clone();
+            self.target[i] = t.mul_scalar(1.0 - tau) + online.mul_scalar(tau);
+        }
+        let s = stats.into_data().try_to_vec::<f32>().map_err(|e| {
+            IqlError::Config(format!("internal: reading statistics: {e:?}"))
+        })?;
+        let stats = UpdateStats {
+            critic_loss: s[0] as f64,
+            value_loss: s[1] as f64,
+            actor_loss: s[2] as f64,
+            q_mean: s[3] as f64,
+            v_mean: s[4] as f64,
+            weight_mean: s[5] as f64,
+        };
+        if !stats.critic_loss.is_finite() || !stats.value_loss.is_finite() || !stats.actor_loss.is_finite() {
+            return Err(IqlError::Dataset(format!(
+                "training diverged at step {}: losses {stats:?} (check reward scale and learning rates)",
+                self.step
+            )));
+        }
+        Ok(stats)
+    }
+
+    /// Deterministic actions `tanh(μ(s))` for `n` raw observations (row-major, `n x obs_dim`).
+    pub fn act(&self, observations: &[f64]) -> Result<Vec<f64>> {
+        if observations.is_empty() || observations.len() % self.obs_dim != 0 {
+            return Err(IqlError::Eval(format!(
+                "{} observation values are not rows of width {}",
+                observations.len(),
+                self.obs_dim
+            )));
+        }
+        let n = observations.len() / self.obs_dim;
+        let x = self.input(n, &self.normalize(observations), None, 1, 0);
+        let actor: Vec<Tensor<3>> =
+            self.params[..6].iter().map(|p| p.clone().narrow(0, ACTOR, 1)).collect();
+        let out = mlp(&actor, x).reshape([n, self.action_dim]).tanh();
+        let v = out.into_data().try_to_vec::<f32>().map_err(|e| IqlError::Eval(format!("{e:?}")))?;
+        Ok(v.into_iter().map(|x| x as f64).collect())
+    }
+
+    /// `V(s)` and `min(Q1, Q2)(s, a)` of the online networks, for inspection and tests.
+    pub fn values(&self, observations: &[f64], actions: &[f64]) -> Result<(Vec<f64>, Vec<f64>)> {
+        let n = observations.len() / self.obs_dim;
+        let obs = self.normalize(observations);
+        let act: Vec<f32> = actions.iter().map(|&x| x as f32).collect();
+        let x = self.input(n, &obs, Some(&act), 3, 2);
+        let p: Vec<Tensor<3>> = self.params[..6].iter().map(|p| p.clone().narrow(0, 0, 3)).collect();
+        let out = mlp(&p, x).narrow(2, 0, 1).into_data().try_to_vec::<f32>().unwrap();
+        let q: Vec<f64> = (0..n).map(|i| out[i].min(out[n + i]) as f64).collect();
+        let v: Vec<f64> = (0..n).map(|i| out[2 * n + i] as f64).collect();
+        Ok((v, q))
+    }
+
+    /// Host copies of every tensor of the learner state.
+    pub fn export(&self) -> Vec<NamedArray> {
+        let mut out = Vec::new();
+        let groups: [(&str, &Vec<Tensor<3>>); 4] = [
+            ("params", &self.params),
+            ("target", &self.target),
+            ("adam_m", &self.adam_m),
+            ("adam_v", &self.adam_v),
+        ];
+        for (g, ts) in groups {
+            for (i, t) in ts.iter().enumerate() {
+                out.push(NamedArray {
+                    name: format!("{g}.{i}"),
+                    shape: t.dims().to_vec(),
+                    values: t.clone().into_data().try_to_vec::<f32>().expect("f32 tensors"),
+                });
+            }
+        }
+        out
+    }
+
+    /// Replaces the learner state by `arrays` (as made by [`IqlAgent::export`]) at `step`.
+    pub fn import(&mut self, arrays: &[NamedArray], step: u64) -> Result<()> {
+        let find = |name: &str, like: &Tensor<3>| -> Result<Tensor<3>> {
+            let a = arrays.iter().find(|a| a.name == name).ok_or_else(|| {
+                IqlError::Config(format!("state has no tensor `{name}`"))
+            })?;
+            if a.shape != like.dims().to_vec() {
+                return Err(IqlError::Config(format!(
+                    "tensor `{name}` has shape {:?}, this agent needs {:?} (different widths or config?)",
+                    a.shape,
+                    like.dims()
+                )));
+            }
+            Ok(Tensor::from_data(TensorData::new(a.values.clone(), a.shape.clone()), &self.device))
+        };
+        let mut next = Vec::new();
+        for (g, ts) in [
+            ("params", &self.params),
+            ("target", &self.target),
+            ("adam_m", &self.adam_m),
+            ("adam_v", &self.adam_v),
+        ] {
+            let v: Result<Vec<_>> =
+                ts.iter().enumerate().map(|(i, t)| find(&format!("{g}.{i}"), t)).collect();
+            next.push(v?);
+        }
+        self.adam_v = next.pop().unwrap();
+        self.adam_m = next.pop().unwrap();
+        self.target = next.pop().unwrap();
+        self.params = next.pop().unwrap();
+        self.step = step;
+        Ok(())
+    }
+}
+
+fn mlp(p: &[Tensor<3>], x: Tensor<3>) -> Tensor<3> {
+    let h = relu(x.matmul(p[0].clone()) + p[1].clone());
+    let h = relu(h.matmul(p[2].clone()) + p[3].clone());
+    h.matmul(p[4].clone()) + p[5].clone()
+}

@@ -1,0 +1,243 @@
+//! A plain in-memory offline dataset of transitions, independent of any file format.
+
+use crate::config::RewardScaling;
+use crate::error::{IqlError, Result};
+
+/// Offline transitions, concatenated episode after episode, all arrays row-major.
+///
+/// Transition `i` is `(observations[i], actions[i], rewards[i], next_observations[i])`; an
+/// episode ends at a transition whose `terminations` or `truncations` flag is set (and at the
+/// last transition). Terminations stop bootstrapping, truncations do not.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct OfflineDataset {
+    /// Gymnasium id of the environment the data comes from (e.g. `Hopper-v5`).
+    pub env_id: String,
+    /// Width of one observation.
+    pub obs_dim: usize,
+    /// Width of one action.
+    pub action_dim: usize,
+    /// `n x obs_dim`.
+    pub observations: Vec<f64>,
+    /// `n x action_dim`.
+    pub actions: Vec<f64>,
+    /// `n` rewards.
+    pub rewards: Vec<f64>,
+    /// `n x obs_dim`.
+    pub next_observations: Vec<f64>,
+    /// `n` flags: the episode ended in a terminal state.
+    pub terminations: Vec<bool>,
+    /// `n` flags: the episode was cut (time limit) after this transition.
+    pub truncations: Vec<bool>,
+    /// Return of a random policy, for normalised scores.
+    pub ref_min_score: Option<f64>,
+    /// Return of an expert policy, for normalised scores.
+    pub ref_max_score: Option<f64>,
+}
+
+impl OfflineDataset {
+    /// Number of transitions.
+    pub fn len(&self) -> usize {
+        self.rewards.len()
+    }
+
+    /// Whether there are no transitions.
+    pub fn is_empty(&self) -> bool {
+        self.rewards.is_empty()
+    }
+
+    /// Checks shapes and values, naming the first problem.
+    pub fn validate(&self) -> Result<()> {
+        let n = self.len();
+        let bad = |m: String| Err(IqlError::Dataset(m));
+        if n == 0 {
+            return bad("no transitions".into());
+        }
+        if self.obs_dim == 0 || self.action_dim == 0 {
+            return bad(format!(
+                "obs_dim and action_dim must be positive (got {} and {})",
+                self.obs_dim, self.action_dim
+            ));
+        }
+        let checks = [
+            ("observations", self.observations.len(), n * self.obs_dim),
+            ("next_observations", self.next_observations.len(), n * self.obs_dim),
+            ("actions", self.actions.len(), n * self.action_dim),
+            ("terminations", self.terminations.len(), n),
+            ("truncations", self.truncations.len(), n),
+        ];
+        for (name, got, want) in checks {
+            if got != want {
+                return bad(format!("{name} has {got} values, expected {want} for {n} transitions"));
+            }
+        }
+        for (name, v) in [
+            ("observations", &self.observations),
+            ("next_observations", &self.next_observations),
+            ("actions", &self.actions),
+            ("rewards", &self.rewards),
+        ] {
+            if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+                return bad(format!("{name} holds a non-finite value at flat index {i}"));
+            }
+        }
+        Ok(())
+    }
+
+    /// `(start, end)` index ranges of the episodes (end exclusive).
+    pub fn episode_ranges(&self) -> Vec<(usize, usize)> {
+        let mut out = Vec::new();
+        let mut start = 0;
+        for i in 0..self.len() {
+            if self.terminations[i] || self.truncations[i] {
+                out.push((start, i + 1));
+                start = i + 1;
+            }
+        }
+        if start < self.len() {
+            out.push((start, self.len()));
+        }
+        out
+    }
+
+    /// Undiscounted return of every episode.
+    pub fn episode_returns(&self) -> Vec<f64> {
+        self.episode_ranges().iter().map(|&(a, b)| self.rewards[a..b].iter().sum()).collect()
+    }
+
+    /// The episode with the highest return, as a dataset of its own.
+    pub fn best_episode(&self) -> OfflineDataset {
+        let ranges = self.episode_ranges();
+        let returns = self.episode_returns();
+        let best = (0..ranges.len())
+            .max_by(|&a, &b| returns[a].total_cmp(&returns[b]))
+            .expect("validated datasets have an episode");
+        self.subset(ranges[best].0, ranges[best].1)
+    }
+
+    /// Transitions `start..end` as a dataset of their own (metadata copied).
+    pub fn subset(&self, start: usize, end: usize) -> OfflineDataset {
+        let (o, a) = (self.obs_dim, self.action_dim);
+        OfflineDataset {
+            env_id: self.env_id.clone(),
+            obs_dim: o,
+            action_dim: a,
+            observations: self.observations[start * o..end * o].to_vec(),
+            actions: self.actions[start * a..end * a].to_vec(),
+            rewards: self.rewards[start..end].to_vec(),
+            next_observations: self.next_observations[start * o..end * o].to_vec(),
+            terminations: self.terminations[start..end].to_vec(),
+            truncations: self.truncations[start..end].to_vec(),
+            ref_min_score: self.ref_min_score,
+            ref_max_score: self.ref_max_score,
+        }
+    }
+
+    /// `100 * (ret - ref_min) / (ref_max - ref_min)`, when the dataset has reference scores.
+    pub fn normalized_score(&self, ret: f64) -> Option<f64> {
+        match (self.ref_min_score, self.ref_max_score) {
+            (Some(lo), Some(hi)) if hi != lo => Some(100.0 * (ret - lo) / (hi - lo)),
+            _ => None,
+        }
+    }
+
+    /// Per-dimension mean and standard deviation of the observations (std floored at 1e-3).
+    pub fn observation_stats(&self) -> (Vec<f64>, Vec<f64>) {
+        let d = self.obs_dim;
+        let n = self.len() as f64;
+        let mut mean = vec![0.0; d];
+        for row in self.observations.chunks_exact(d) {
+            for (m, x) in mean.iter_mut().zip(row) {
+                *m += x;
+            }
+        }
+        mean.iter_mut().for_each(|m| *m /= n);
+        let mut var = vec![0.0; d];
+        for row in self.observations.chunks_exact(d) {
+            for ((v, x), m) in var.iter_mut().zip(row).zip(&mean) {
+                *v += (x - m) * (x - m);
+            }
+        }
+        let std = var.iter().map(|v| (v / n).sqrt().max(1e-3)).collect();
+        (mean, std)
+    }
+}
+
+/// Rewards after `scaling`. Locomotion scaling divides by the spread of episode returns and
+/// fails when all episodes have the same return.
+pub fn scale_rewards(
+    rewards: &[f64],
+    dataset: &OfflineDataset,
+    scaling: RewardScaling,
+) -> Result<Vec<f64>> {
+    match scaling {
+        RewardScaling::None => Ok(rewards.to_vec()),
+        RewardScaling::Locomotion => {
+            let probe = OfflineDataset { rewards: rewards.to_vec(), ..dataset.clone() };
+            let returns = probe.episode_returns();
+            let max = returns.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            let min = returns.iter().cloned().fold(f64::INFINITY, f64::min);
+            let spread = max - min;
+            if !(spread > 0.0) {
+                return Err(IqlError::Dataset(format!(
+                    "locomotion reward scaling needs episodes with different returns \
+                     ({} episodes, all returning {max}); use reward scaling `none`",
+                    returns.len()
+                )));
+            }
+            Ok(rewards.iter().map(|r| r * 1000.0 / spread).collect())
+        }
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+
+    pub(crate) fn two_episodes() -> OfflineDataset {
+        OfflineDataset {
+            env_id: "Test-v0".into(),
+            obs_dim: 1,
+            action_dim: 1,
+            observations: vec![0.0, 1.0, 2.0, 10.0, 11.0],
+            actions: vec![0.1, 0.2, 0.3, 0.4, 0.5],
+            rewards: vec![1.0, 1.0, 1.0, 5.0, 7.0],
+            next_observations: vec![1.0, 2.0, 3.0, 11.0, 12.0],
+            terminations: vec![false, false, true, false, false],
+            truncations: vec![false, false, false, false, true],
+            ref_min_score: Some(0.0),
+            ref_max_score: Some(20.0),
+        }
+    }
+
+    #[test]
+    fn episodes_returns_and_best() {
+        let d = two_episodes();
+        d.validate().unwrap();
+        assert_eq!(d.episode_ranges(), vec![(0, 3), (3, 5)]);
+        assert_eq!(d.episode_returns(), vec![3.0, 12.0]);
+        let best = d.best_episode();
+        assert_eq!(best.observations, vec![10.0, 11.0]);
+        assert_eq!(d.normalized_score(10.0), Some(50.0));
+    }
+
+    #[test]
+    fn locomotion_scaling_divides_by_return_spread() {
+        let d = two_episodes();
+        let r = scale_rewards(&d.rewards, &d, RewardScaling::Locomotion).unwrap();
+        let f = 1000.0 / 9.0;
+        assert!((r[0] - f).abs() < 1e-9 && (r[4] - 7.0 * f).abs() < 1e-9);
+        let flat = OfflineDataset { rewards: vec![1.0, 1.0, 1.0, 1.0, 2.0], ..d };
+        let e = scale_rewards(&flat.rewards, &flat, RewardScaling::Locomotion).unwrap_err();
+        assert!(e.to_string().contains("different returns"), "{e}");
+    }
+
+    #[test]
+    fn validation_names_the_bad_array() {
+        let mut d = two_episodes();
+        d.actions.pop();
+        assert!(d.validate().unwrap_err().to_string().contains("actions has 4 values"));
+        let mut d = two_episodes();
+        d.rewards[2] = f64::NAN;
+        assert!(d.validate().unwrap_err().to_string().contains("rewards"));
+    }
+}

@@ -1,0 +1,295 @@
+//! Evaluation in real Gymnasium environments through pyo3, and the learning-curve plot.
+//!
+//! Works with the host interpreter when called from Python, and with an embedded one when a
+//! Rust binary calls [`init_embedded_python`] first.
+
+use std::ffi::CString;
+use std::path::{Path, PathBuf};
+
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+
+use crate::error::{IqlError, Result};
+use crate::eval::{Evaluator, Policy};
+
+fn py_err(py: Python<'_>, context: &str, e: PyErr) -> IqlError {
+    let tb = e
+        .traceback(py)
+        .and_then(|t| t.format().ok())
+        .map(|t| format!("\n{t}"))
+        .unwrap_or_default();
+    IqlError::Eval(format!("{context}: {e}{tb}"))
+}
+
+/// Starts the embedded interpreter (a no-op inside a running Python) and makes the packages
+/// of a virtual environment importable: `venv`, else `$VIRTUAL_ENV`, else nothing. Checks
+/// that `gymnasium` imports.
+pub fn init_embedded_python(venv: Option<&Path>) -> Result<()> {
+    Python::initialize();
+    let venv: Option<PathBuf> =
+        venv.map(Path::to_path_buf).or_else(|| std::env::var_os("VIRTUAL_ENV").map(PathBuf::from));
+    Python::attach(|py| -> Result<()> {
+        if let Some(venv) = &venv {
+            let code = CString::new(
+                "import sys, site, glob, os\n\
+                 def add(venv):\n\
+                 \x20   v = f'python{sys.version_info[0]}.{sys.version_info[1]}'\n\
+                 \x20   cands = [os.path.join(venv, 'lib', v, 'site-packages'), os.path.join(venv, 'Lib', 'site-packages')]\n\
+                 \x20   found = [c for c in cands if os.path.isdir(c)]\n\
+                 \x20   for c in found:\n\
+                 \x20       site.addsitedir(c)\n\
+                 \x20   return found\n",
+            )
+            .expect("no NUL");
+            let m = PyModule::from_code(py, &code, c"seabo_venv.py", c"seabo_venv")
+                .map_err(|e| py_err(py, "setting up sys.path", e))?;
+            let found: Vec<String> = m
+                .getattr("add")
+                .and_then(|f| f.call1((venv.to_string_lossy().into_owned(),)))
+                .and_then(|r| r.extract())
+                .map_err(|e| py_err(py, "setting up sys.path", e))?;
+            if found.is_empty() {
+                let ver = py.version_info();
+                return Err(IqlError::Eval(format!(
+                    "{} has no lib/python{}.{}/site-packages: is it a virtual environment of the \
+                     Python this binary embeds ({})?",
+                    venv.display(),
+                    ver.major,
+                    ver.minor,
+                    py.version().lines().next().unwrap_or("")
+                )));
+            }
+        }
+        py.import("gymnasium").map_err(|e| {
+            IqlError::Eval(format!(
+                "cannot import gymnasium ({e}); install it (pip install 'gymnasium[mujoco]') and \
+                 activate its virtual environment, or pass --python VENV"
+            ))
+        })?;
+        Ok(())
+    })
+}
+
+/// Runs episodes of a Gymnasium environment with a Rust policy, several in lockstep.
+pub struct GymEvaluator {
+    env_id: String,
+    lockstep: usize,
+    obs_dim: usize,
+    action_low: Vec<f64>,
+    action_high: Vec<f64>,
+}
+
+impl GymEvaluator {
+    /// Checks that `env_id` exists in Gymnasium and has a Box observation of width `obs_dim`
+    /// and a Box action space of width `action_dim`; `lockstep` episodes run as one batch.
+    pub fn new(env_id: &str, obs_dim: usize, action_dim: usize, lockstep: usize) -> Result<Self> {
+        Python::attach(|py| -> Result<Self> {
+            let gym = py
+                .import("gymnasium")
+                .map_err(|e| IqlError::Eval(format!("cannot import gymnasium: {e}")))?;
+            let env = gym.call_method1("make", (env_id,)).map_err(|e| {
+                IqlError::Eval(format!("Gymnasium cannot make environment `{env_id}`: {e}"))
+            })?;
+            let describe = |space: &Bound<'_, PyAny>| -> String {
+                space.repr().map(|r| r.to_string()).unwrap_or_else(|_| "?".into())
+            };
+            let spaces = py.import("gymnasium.spaces").map_err(|e| py_err(py, "gymnasium.spaces", e))?;
+            let boxcls = spaces.getattr("Box").map_err(|e| py_err(py, "gymnasium.spaces.Box", e))?;
+            let aspace = env.getattr("action_space").map_err(|e| py_err(py, "action_space", e))?;
+            let ospace = env.getattr("observation_space").map_err(|e| py_err(py, "observation_space", e))?;
+            let is_box = |s: &Bound<'_, PyAny>| s.is_instance(&boxcls).unwrap_or(false);
+            if !is_box(&aspace) {
+                let _ = env.call_method0("close");
+                return Err(IqlError::ActionSpace(format!("`{env_id}` has actions {}", describe(&aspace))));
+            }
+            if !is_box(&ospace) {
+                let _ = env.call_method0("close");
+                return Err(IqlError::Eval(format!(
+                    "`{env_id}` has observations {}, not a Box",
+                    describe(&ospace)
+                )));
+            }
+            let flat = |s: &Bound<'_, PyAny>, attr: &str| -> PyResult<Vec<f64>> {
+                s.getattr(attr)?.call_method1("astype", ("float64",))?.call_method0("ravel")?.call_method0("tolist")?.extract()
+            };
+            let low = flat(&aspace, "low").map_err(|e| py_err(py, "action_space.low", e))?;
+            let high = flat(&aspace, "high").map_err(|e| py_err(py, "action_space.high", e))?;
+            let olow = flat(&ospace, "low").map_err(|e| py_err(py, "observation_space.low", e))?;
+            let _ = env.call_method0("close");
+            if low.len() != action_dim {
+                return Err(IqlError::ActionSpace(format!(
+                    "`{env_id}` has {} action dimensions, the policy {action_dim}",
+                    low.len()
+                )));
+            }
+            if olow.len() != obs_dim {
+                return Err(IqlError::Eval(format!(
+                    "`{env_id}` has {} observation dimensions, the policy {obs_dim}",
+                    olow.len()
+                )));
+            }
+            if low.iter().chain(&high).any(|x| !x.is_finite()) {
+                return Err(IqlError::ActionSpace(format!("`{env_id}` has unbounded actions")));
+            }
+            Ok(GymEvaluator {
+                env_id: env_id.to_string(),
+                lockstep: lockstep.max(1),
+                obs_dim,
+                action_low: low,
+                action_high: high,
+            })
+        })
+    }
+
+    /// The environment id.
+    pub fn env_id(&self) -> &str {
+        &self.env_id
+    }
+}
+
+impl Evaluator for GymEvaluator {
+    fn evaluate(&mut self, policy: &Policy<'_>, episodes: usize, seed: u64) -> Result<Vec<f64>> {
+        let a_dim = self.action_low.len();
+        Python::attach(|py| -> Result<Vec<f64>> {
+            let gym = py.import("gymnasium").map_err(|e| py_err(py, "import gymnasium", e))?;
+            let np = py.import("numpy").map_err(|e| py_err(py, "import numpy", e))?;
+            let width = self.lockstep.min(episodes.max(1));
+            let mut envs = Vec::new();
+            for _ in 0..width {
+                envs.push(
+                    gym.call_method1("make", (self.env_id.as_str(),))
+                        .map_err(|e| py_err(py, &format!("gymnasium.make({})", self.env_id), e))?,
+                );
+            }
+            let to_vec = |obs: &Bound<'_, PyAny>| -> PyResult<Vec<f64>> {
+                np.call_method1("asarray", (obs, "float64"))?.call_method0("ravel")?.call_method0("tolist")?.extract()
+            };
+            let mut returns = vec![0.0; episodes];
+            // slot -> (episode, observation)
+            let mut slots: Vec<Option<(usize, Vec<f64>)>> = vec![None; width];
+            let mut next_episode = 0;
+            let mut reset = |slot: usize, ep: usize| -> Result<(usize, Vec<f64>)> {
+                let kw = PyDict::new(py);
+                kw.set_item("seed", seed.wrapping_add(ep as u64)).map_err(|e| py_err(py, "reset", e))?;
+                let out = envs[slot].call_method("reset", (), Some(&kw)).map_err(|e| py_err(py, "env.reset", e))?;
+                let obs = out.get_item(0).and_then(|o| to_vec(&o)).map_err(|e| py_err(py, "env.reset", e))?;
+                Ok((ep, obs))
+            };
+            for (slot, s) in slots.iter_mut().enumerate() {
+                if next_episode < episodes {
+                    *s = Some(reset(slot, next_episode)?);
+                    next_episode += 1;
+                }
+            }
+            loop {
+                let active: Vec<usize> = (0..width).filter(|&i| slots[i].is_some()).collect();
+                if active.is_empty() {
+                    break;
+                }
+                let mut obs = Vec::with_capacity(active.len() * self.obs_dim);
+                for &i in &active {
+                    obs.extend_from_slice(&slots[i].as_ref().unwrap().1);
+                }
+                let actions = policy(&obs)?;
+                if actions.len() != active.len() * a_dim {
+                    return Err(IqlError::Eval(format!(
+                        "policy returned {} values for {} rows of {a_dim} actions",
+                        actions.len(),
+                        active.len()
+                    )));
+                }
+                for (row, &i) in active.iter().enumerate() {
+                    let act: Vec<f64> = actions[row * a_dim..(row + 1) * a_dim]
+                        .iter()
+                        .enumerate()
+                        .map(|(j, &x)| {
+                            let (lo, hi) = (self.action_low[j], self.action_high[j]);
+                            (lo + (x.clamp(-1.0, 1.0) + 1.0) * 0.5 * (hi - lo)).clamp(lo, hi)
+                        })
+                        .collect();
+                    let arr = np
+                        .call_method1("asarray", (PyList::new(py, &act).map_err(|e| py_err(py, "action", e))?, "float32"))
+                        .map_err(|e| py_err(py, "action", e))?;
+                    let out = envs[i].call_method1("step", (arr,)).map_err(|e| py_err(py, "env.step", e))?;
+                    let (o, r, term, trunc): (Bound<'_, PyAny>, f64, bool, bool) = (
+                        out.get_item(0).map_err(|e| py_err(py, "env.step", e))?,
+                        out.get_item(1).and_then(|x| x.extract()).map_err(|e| py_err(py, "env.step reward", e))?,
+                        out.get_item(2).and_then(|x| x.extract()).map_err(|e| py_err(py, "env.step terminated", e))?,
+                        out.get_item(3).and_then(|x| x.extract()).map_err(|e| py_err(py, "env.step truncated", e))?,
+                    );
+                    let ep = slots[i].as_ref().unwrap().0;
+                    returns[ep] += r;
+                    if term || trunc {
+                        slots[i] = if next_episode < episodes {
+                            next_episode += 1;
+                            Some(reset(i, next_episode - 1)?)
+                        } else {
+                            None
+                        };
+                    } else {
+                        slots[i].as_mut().unwrap().1 = to_vec(&o).map_err(|e| py_err(py, "observation", e))?;
+                    }
+                }
+            }
+            for env in &envs {
+                let _ = env.call_method0("close");
+            }
+            Ok(returns)
+        })
+    }
+}
+
+const PLOT_CODE: &str = r#"
+import json
+def plot(metrics, png, title):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    steps, ys, sd, label = [], [], [], "return"
+    with open(metrics) as f:
+        for line in f:
+            try:
+                r = json.loads(line)
+            except ValueError:
+                continue
+            if r.get("kind") != "eval":
+                continue
+            steps.append(r["step"])
+            if r.get("normalized_mean") is not None:
+                label = "normalized score"
+                ys.append(r["normalized_mean"]); sd.append(r["normalized_std"])
+            else:
+                ys.append(r["return_mean"]); sd.append(r["return_std"])
+    if not steps:
+        return False
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(steps, ys, marker="o")
+    ax.fill_between(steps, [y - s for y, s in zip(ys, sd)], [y + s for y, s in zip(ys, sd)], alpha=0.2)
+    ax.set_xlabel("gradient steps"); ax.set_ylabel(label); ax.set_title(title); ax.grid(alpha=0.3)
+    fig.tight_layout(); fig.savefig(png, dpi=100); plt.close(fig)
+    return True
+"#;
+
+/// Draws the evaluation curve of `metrics.jsonl` in `run_dir` into `learning_curve.png` with
+/// matplotlib; returns the PNG's path, or `None` when the run has no evaluations.
+pub fn plot_learning_curve(run_dir: &Path, title: &str) -> Result<Option<PathBuf>> {
+    let metrics = run_dir.join(crate::train::METRICS_FILE);
+    let png = run_dir.join("learning_curve.png");
+    Python::attach(|py| -> Result<Option<PathBuf>> {
+        let code = CString::new(PLOT_CODE).expect("no NUL");
+        let m = PyModule::from_code(py, &code, c"seabo_plot.py", c"seabo_plot")
+            .map_err(|e| py_err(py, "plot code", e))?;
+        let drew: bool = m
+            .getattr("plot")
+            .and_then(|f| {
+                f.call1((
+                    metrics.to_string_lossy().into_owned(),
+                    png.to_string_lossy().into_owned(),
+                    title,
+                ))
+            })
+            .and_then(|r| r.extract())
+            .map_err(|e| py_err(py, "plotting the learning curve (is matplotlib installed?)", e))?;
+        Ok(drew.then_some(png))
+    })
+}
