@@ -1,0 +1,81 @@
+//! `seabo annotate`: relabel rewards with SEABO into a new Minari dataset.
+
+use anyhow::{Context, Result};
+use seabo_data::{AnnotateOptions, ExpertSelect, ExpertSpec, Format};
+
+use crate::args::{D4rlArgs, ExpertArgs, OutputArgs, RewardArgs, RootArgs};
+
+/// Arguments of `seabo annotate`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The dataset to relabel: a Minari id (under $MINARI_DATASETS_PATH), a dataset folder, or a D4RL .hdf5 file.
+    pub dataset: String,
+    #[command(flatten)]
+    pub expert: ExpertArgs,
+    /// Id of the new dataset (e.g. mujoco/hopper/medium-seabo-v0).
+    #[arg(long)]
+    pub out: String,
+    /// Storage format of the new dataset: hdf5 or arrow [default: the source's].
+    #[arg(long, value_parser = parse_format)]
+    pub format: Option<Format>,
+    /// Replace the output dataset if it exists.
+    #[arg(long)]
+    pub force: bool,
+    #[command(flatten)]
+    pub reward: RewardArgs,
+    #[command(flatten)]
+    pub d4rl: D4rlArgs,
+    #[command(flatten)]
+    pub root: RootArgs,
+    #[command(flatten)]
+    pub output: OutputArgs,
+}
+
+pub(crate) fn parse_format(s: &str) -> Result<Format, String> {
+    s.parse().map_err(|e: seabo_data::DataError| e.to_string())
+}
+
+/// Runs `seabo annotate`.
+pub fn run(a: &Args) -> Result<()> {
+    let expert = a.expert.spec()?.unwrap_or(ExpertSpec { dataset: None, select: ExpertSelect::Best(1) });
+    if a.expert.expert.is_none() {
+        anyhow::bail!("annotate needs --expert: an expert dataset id or path, or \"self\" for the dataset's own best episode(s)");
+    }
+    let opts = AnnotateOptions {
+        dataset: a.dataset.clone(),
+        expert,
+        out_id: a.out.clone(),
+        config: a.reward.config(),
+        format: a.format,
+        force: a.force,
+        root: a.root.root.clone(),
+        d4rl: a.d4rl.options(),
+    };
+    let report = seabo_data::annotate(&opts, &a.output.progress())
+        .with_context(|| format!("cannot annotate {}", a.dataset))?;
+    if a.output.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        println!("wrote {} ({}, {} episodes, {} steps) to {}", report.out_id, report.format, report.episodes, report.steps, report.path.display());
+        println!(
+            "expert: {} episode(s) {:?} of {} ({} transitions, returns {:?})",
+            report.expert.episode_ids.len(),
+            report.expert.episode_ids,
+            report.expert.dataset_id,
+            report.expert.transitions,
+            report.expert.episode_returns.iter().map(|r| (r * 10.0).round() / 10.0).collect::<Vec<_>>()
+        );
+        let c = &report.config;
+        println!(
+            "config: mode {} k {} alpha {} beta {} metric {} divide_by_action_dim {} bias {}",
+            c.mode, c.k, c.alpha, c.beta, c.metric, c.divide_by_action_dim, c.bias
+        );
+        println!(
+            "reward per step: mean {:.4} std {:.4} min {:.4} max {:.4}; per episode: mean {:.2} min {:.2} max {:.2}",
+            report.reward.mean, report.reward.std, report.reward.min, report.reward.max,
+            report.episode_return.mean, report.episode_return.min, report.episode_return.max
+        );
+        println!("done in {:.2} s", report.seconds);
+    }
+    Ok(())
+}

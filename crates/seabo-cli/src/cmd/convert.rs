@@ -1,0 +1,51 @@
+//! `seabo convert`: D4RL HDF5 -> Minari, Minari hdf5 <-> arrow.
+
+use anyhow::{Context, Result};
+use seabo_data::{Format, Source};
+
+use crate::args::{D4rlArgs, OutputArgs, RootArgs};
+
+/// Arguments of `seabo convert`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The dataset to convert: a D4RL .hdf5 file, a Minari id or a dataset folder.
+    pub dataset: String,
+    /// Id of the new Minari dataset.
+    #[arg(long)]
+    pub out: String,
+    /// Storage format of the new dataset [default: arrow for a Minari hdf5 source, hdf5 otherwise].
+    #[arg(long, value_parser = super::annotate::parse_format)]
+    pub format: Option<Format>,
+    /// Replace the output dataset if it exists.
+    #[arg(long)]
+    pub force: bool,
+    #[command(flatten)]
+    pub d4rl: D4rlArgs,
+    #[command(flatten)]
+    pub root: RootArgs,
+    #[command(flatten)]
+    pub output: OutputArgs,
+}
+
+/// Runs `seabo convert`.
+pub fn run(a: &Args) -> Result<()> {
+    let source = seabo_data::resolve(&a.dataset).with_context(|| format!("cannot open {}", a.dataset))?;
+    let format = a.format.unwrap_or(match source {
+        Source::Minari { format: Format::Hdf5, .. } => Format::Arrow,
+        _ => Format::Hdf5,
+    });
+    let t0 = std::time::Instant::now();
+    let (path, ds) = seabo_data::convert(&a.dataset, &a.out, format, a.force, a.root.root.clone(), &a.d4rl.options(), &a.output.progress())
+        .with_context(|| format!("cannot convert {}", a.dataset))?;
+    let secs = t0.elapsed().as_secs_f64();
+    if a.output.json {
+        let v = serde_json::json!({
+            "out_id": a.out, "path": path, "format": format.name(), "source_id": ds.id,
+            "episodes": ds.episodes.len(), "steps": ds.total_steps(), "seconds": secs,
+        });
+        println!("{v}");
+    } else {
+        println!("wrote {} ({}, {} episodes, {} steps) to {} in {:.2} s", a.out, format, ds.episodes.len(), ds.total_steps(), path.display(), secs);
+    }
+    Ok(())
+}

@@ -1,0 +1,107 @@
+//! `seabo info`: what a dataset holds; with `--expert`, how SEABO's rewards agree with its own.
+
+use anyhow::{Context, Result};
+use seabo_data::annotate::{build_index, choose_expert, episode_rewards};
+use seabo_data::stats::{pearson, spearman, Stats};
+use serde_json::{json, Value};
+
+use crate::args::{D4rlArgs, ExpertArgs, OutputArgs, RewardArgs};
+
+/// Arguments of `seabo info`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// A Minari id, a dataset folder, or a D4RL .hdf5 file.
+    pub dataset: String,
+    #[command(flatten)]
+    pub expert: ExpertArgs,
+    #[command(flatten)]
+    pub reward: RewardArgs,
+    #[command(flatten)]
+    pub d4rl: D4rlArgs,
+    #[command(flatten)]
+    pub output: OutputArgs,
+}
+
+fn stats_json(s: &Stats) -> Value {
+    json!({"mean": s.mean, "std": s.std, "min": s.min, "max": s.max})
+}
+
+/// Runs `seabo info`.
+pub fn run(a: &Args) -> Result<()> {
+    let progress = a.output.progress();
+    let d4rl = a.d4rl.options();
+    let ds = seabo_data::load(&a.dataset, &d4rl, &progress).with_context(|| format!("cannot read {}", a.dataset))?;
+    let returns: Vec<f64> = ds.episodes.iter().map(|e| e.ret()).collect();
+    let lengths: Vec<f64> = ds.episodes.iter().map(|e| e.steps() as f64).collect();
+    let terminated = ds.episodes.iter().filter(|e| e.terminations.last().copied().unwrap_or(false)).count();
+    let truncated = ds.episodes.iter().filter(|e| e.truncations.last().copied().unwrap_or(false)).count();
+    let best = returns.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map(|(i, _)| i);
+    let env_id = ds.metadata.get("env_spec").and_then(Value::as_str).and_then(|s| serde_json::from_str::<Value>(s).ok()).and_then(|v| v.get("id").and_then(Value::as_str).map(str::to_string));
+    let mut out = json!({
+        "dataset_id": ds.id,
+        "format": ds.metadata.get("data_format"),
+        "env_id": env_id,
+        "episodes": ds.episodes.len(),
+        "steps": ds.total_steps(),
+        "observation_space": {"shape": ds.observation_space.shape, "dtype": ds.observation_space.dtype.name()},
+        "action_space": {"shape": ds.action_space.shape, "dtype": ds.action_space.dtype.name()},
+        "episode_length": stats_json(&Stats::of(&lengths)),
+        "episode_return": stats_json(&Stats::of(&returns)),
+        "best_episode": best,
+        "episodes_terminated": terminated,
+        "episodes_truncated": truncated,
+        "ref_min_score": ds.metadata.get("ref_min_score"),
+        "ref_max_score": ds.metadata.get("ref_max_score"),
+        "seabo": ds.metadata.get("seabo"),
+    });
+    if let Some(spec) = a.expert.spec()? {
+        let config = a.reward.config();
+        let (expert_ds, expert) = choose_expert(&ds, &spec, &d4rl, &progress)?;
+        let index = build_index(&ds, expert_ds.as_ref().unwrap_or(&ds), &expert, &config)?;
+        let rewards = episode_rewards(&ds, &index, &progress)?;
+        let flat: Vec<f64> = rewards.iter().flatten().copied().collect();
+        let true_flat: Vec<f64> = ds.episodes.iter().flat_map(|e| e.rewards.iter().copied()).collect();
+        let seabo_returns: Vec<f64> = rewards.iter().map(|r| r.iter().sum()).collect();
+        out["seabo_rewards"] = json!({
+            "expert": expert,
+            "config": config,
+            "reward": stats_json(&Stats::of(&flat)),
+            "episode_return": stats_json(&Stats::of(&seabo_returns)),
+            "pearson_per_step": pearson(&flat, &true_flat),
+            "spearman_per_episode": spearman(&seabo_returns, &returns),
+        });
+    }
+    if a.output.json {
+        println!("{}", serde_json::to_string(&out)?);
+        return Ok(());
+    }
+    let f = |v: &Value, k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+    println!("dataset   {}  ({})", ds.id, out["format"].as_str().unwrap_or("?"));
+    if let Some(e) = out["env_id"].as_str() {
+        println!("env       {e}");
+    }
+    println!("episodes  {}  (terminated {terminated}, truncated {truncated})", ds.episodes.len());
+    println!("steps     {}", ds.total_steps());
+    println!("obs       Box{:?} {}", ds.observation_space.shape, ds.observation_space.dtype.name());
+    println!("actions   Box{:?} {}", ds.action_space.shape, ds.action_space.dtype.name());
+    let l = &out["episode_length"];
+    println!("length    mean {:.1}  min {:.0}  max {:.0}", f(l, "mean"), f(l, "min"), f(l, "max"));
+    let r = &out["episode_return"];
+    println!("return    mean {:.2}  std {:.2}  min {:.2}  max {:.2}  (best episode {})", f(r, "mean"), f(r, "std"), f(r, "min"), f(r, "max"), best.map(|b| b.to_string()).unwrap_or("-".into()));
+    if let (Some(lo), Some(hi)) = (out["ref_min_score"].as_f64(), out["ref_max_score"].as_f64()) {
+        println!("ref score min {lo:.2}  max {hi:.2}  (normalized mean return {:.1})", 100.0 * (f(r, "mean") - lo) / (hi - lo));
+    }
+    if let Some(p) = out["seabo"].as_object() {
+        println!("seabo     relabelled from {} (expert {} episodes {})", p["source_dataset_id"], p["expert_dataset_id"], p["expert_episode_ids"]);
+    }
+    if let Some(s) = out.get("seabo_rewards") {
+        let e = &s["expert"];
+        println!("SEABO     expert {} episodes {} ({} transitions)", e["dataset_id"], e["episode_ids"], e["transitions"]);
+        let rr = &s["reward"];
+        println!("  reward  mean {:.4}  std {:.4}  min {:.4}  max {:.4}", f(rr, "mean"), f(rr, "std"), f(rr, "min"), f(rr, "max"));
+        let er = &s["episode_return"];
+        println!("  return  mean {:.2}  min {:.2}  max {:.2}", f(er, "mean"), f(er, "min"), f(er, "max"));
+        println!("  agreement with the true rewards: Pearson per step {:.3}, Spearman per episode {:.3}", f(s, "pearson_per_step"), f(s, "spearman_per_episode"));
+    }
+    Ok(())
+}

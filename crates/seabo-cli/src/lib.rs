@@ -1,0 +1,77 @@
+//! The `seabo` command: `annotate`, `convert` and `info` for offline RL datasets.
+//!
+//! A library so that the Python package can expose the same command (`seabo` console script)
+//! by calling [`run`]. One module per subcommand under [`cmd`]; add a subcommand by adding a
+//! module and a variant to [`Command`].
+
+use std::ffi::OsString;
+
+use clap::{Parser, Subcommand};
+
+pub mod args;
+pub mod cmd;
+
+/// `seabo`: SEABO rewards for offline RL datasets (Minari, D4RL).
+#[derive(Debug, Parser)]
+#[command(name = "seabo", version, about, long_about = None, propagate_version = true)]
+pub struct Cli {
+    /// The subcommand.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Relabel a dataset's rewards with SEABO and write it as a new Minari dataset.
+    Annotate(cmd::annotate::Args),
+    /// Convert D4RL HDF5 to Minari, or Minari hdf5 <-> arrow (rewards untouched).
+    Convert(cmd::convert::Args),
+    /// Episodes, steps, spaces and return statistics; SEABO reward agreement with --expert.
+    Info(cmd::info::Args),
+}
+
+/// Exit code for a run stopped by Ctrl-C.
+pub const EXIT_INTERRUPTED: i32 = 130;
+
+/// Parses `args` (the first item is the program name), runs the subcommand and returns the
+/// process exit code: 0 success, 1 error (printed on stderr), 2 usage error, 130 interrupted.
+/// Installs a Ctrl-C handler that stops long loops cleanly (no half-written dataset).
+pub fn run<I, T>(args: I) -> i32
+where
+    I: IntoIterator<Item = T>,
+    T: Into<OsString> + Clone,
+{
+    let cli = match Cli::try_parse_from(args) {
+        Ok(c) => c,
+        Err(e) => {
+            let code = e.exit_code();
+            let _ = e.print();
+            return code;
+        }
+    };
+    let _ = ctrlc::set_handler(|| {
+        static HITS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        if HITS.fetch_add(1, std::sync::atomic::Ordering::SeqCst) > 0 {
+            std::process::exit(EXIT_INTERRUPTED);
+        }
+        eprintln!("\ninterrupted: stopping and removing partial output (Ctrl-C again to force)");
+        seabo_data::atomic::request_cancel();
+    });
+    let result = match &cli.command {
+        Command::Annotate(a) => cmd::annotate::run(a),
+        Command::Convert(a) => cmd::convert::run(a),
+        Command::Info(a) => cmd::info::run(a),
+    };
+    match result {
+        Ok(()) => 0,
+        Err(e) => {
+            if matches!(e.downcast_ref::<seabo_data::DataError>(), Some(seabo_data::DataError::Interrupted)) {
+                eprintln!("error: {e:#}");
+                return EXIT_INTERRUPTED;
+            }
+            eprintln!("error: {e:#}");
+            1
+        }
+    }
+}

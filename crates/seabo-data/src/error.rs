@@ -1,0 +1,83 @@
+//! The one error type of the data crate.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong reading, selecting, annotating or writing a dataset.
+#[derive(Debug, thiserror::Error)]
+pub enum DataError {
+    /// No dataset with this id under the datasets folder, and no such path.
+    #[error("dataset {id:?} not found: looked for {looked_in} (set MINARI_DATASETS_PATH or pass a path)")]
+    NotFound { id: String, looked_in: String },
+    /// A dataset id that Minari would reject.
+    #[error("malformed dataset id {0:?}: ids look like \"namespace/name-v0\" (letters, digits, '-', '_'; the namespace is optional)")]
+    BadId(String),
+    /// The output dataset exists already.
+    #[error("dataset {id:?} already exists at {}: choose another id or pass --force to replace it", path.display())]
+    Exists { id: String, path: PathBuf },
+    /// A space or dtype this crate cannot handle (only float Box spaces are supported).
+    #[error("unsupported {what}: {detail}")]
+    Unsupported { what: String, detail: String },
+    /// The file or folder is not a valid dataset of its claimed format.
+    #[error("{} is not a valid {format} dataset: {detail}", path.display())]
+    Corrupt { path: PathBuf, format: &'static str, detail: String },
+    /// Arrays whose lengths or widths disagree.
+    #[error("shape error: {0}")]
+    Shape(String),
+    /// Two datasets that cannot be used together (e.g. the expert's observation width differs).
+    #[error("{0}")]
+    Incompatible(String),
+    /// A bad argument (episode id out of range, N = 0, ...).
+    #[error("{0}")]
+    Invalid(String),
+    /// The reward kernel refused the data.
+    #[error("reward kernel: {0}")]
+    Kernel(#[from] seabo_core::SeaboError),
+    /// An HDF5 library error, with the file it concerns.
+    #[error("HDF5 error in {}: {source}", path.display())]
+    Hdf5 { path: PathBuf, source: hdf5::Error },
+    /// An Arrow IPC error, with the file it concerns.
+    #[error("Arrow error in {}: {source}", path.display())]
+    Arrow { path: PathBuf, source: arrow_schema::ArrowError },
+    /// A filesystem error, with the path it concerns.
+    #[error("{action} {}: {source}", path.display())]
+    Io { action: &'static str, path: PathBuf, source: std::io::Error },
+    /// A JSON file that does not parse.
+    #[error("invalid JSON in {}: {source}", path.display())]
+    Json { path: PathBuf, source: serde_json::Error },
+    /// The user interrupted the work (Ctrl-C); nothing was written.
+    #[error("interrupted: nothing was written")]
+    Interrupted,
+}
+
+/// Result alias for the data crate.
+pub type Result<T> = std::result::Result<T, DataError>;
+
+pub(crate) trait IoContext<T> {
+    fn io(self, action: &'static str, path: impl Into<PathBuf>) -> Result<T>;
+}
+
+impl<T> IoContext<T> for std::result::Result<T, std::io::Error> {
+    fn io(self, action: &'static str, path: impl Into<PathBuf>) -> Result<T> {
+        self.map_err(|source| DataError::Io { action, path: path.into(), source })
+    }
+}
+
+pub(crate) trait H5Context<T> {
+    fn h5(self, path: &std::path::Path) -> Result<T>;
+}
+
+impl<T> H5Context<T> for std::result::Result<T, hdf5::Error> {
+    fn h5(self, path: &std::path::Path) -> Result<T> {
+        self.map_err(|source| DataError::Hdf5 { path: path.to_path_buf(), source })
+    }
+}
+
+pub(crate) trait ArrowContext<T> {
+    fn arrow(self, path: &std::path::Path) -> Result<T>;
+}
+
+impl<T> ArrowContext<T> for std::result::Result<T, arrow_schema::ArrowError> {
+    fn arrow(self, path: &std::path::Path) -> Result<T> {
+        self.map_err(|source| DataError::Arrow { path: path.to_path_buf(), source })
+    }
+}

@@ -1,0 +1,67 @@
+//! Choosing the expert episodes SEABO searches against.
+
+use crate::error::{DataError, Result};
+use crate::model::Dataset;
+
+/// Which episodes form the expert.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ExpertSelect {
+    /// The `n` best-return episodes (ties: lower id first).
+    Best(usize),
+    /// These episode ids, in this order.
+    Ids(Vec<usize>),
+}
+
+impl Default for ExpertSelect {
+    fn default() -> Self {
+        ExpertSelect::Best(1)
+    }
+}
+
+/// Where the expert comes from and which of its episodes are used.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExpertSpec {
+    /// Another dataset (id or path), or `None` for the annotated dataset itself (`--expert self`).
+    pub dataset: Option<String>,
+    /// Which episodes.
+    pub select: ExpertSelect,
+}
+
+/// Ids of the `n` best-return episodes, best first.
+pub fn best_episodes(ds: &Dataset, n: usize) -> Result<Vec<usize>> {
+    if n == 0 {
+        return Err(DataError::Invalid("the number of expert episodes must be at least 1".into()));
+    }
+    if n > ds.episodes.len() {
+        return Err(DataError::Invalid(format!(
+            "asked for the best {n} episodes of {} but it has only {}",
+            ds.id,
+            ds.episodes.len()
+        )));
+    }
+    let mut order: Vec<(f64, usize)> = ds.episodes.iter().map(|e| (e.ret(), e.id)).collect();
+    order.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+    Ok(order.into_iter().take(n).map(|(_, id)| id).collect())
+}
+
+/// Resolves a selection to episode ids, checking they exist.
+pub fn select(ds: &Dataset, sel: &ExpertSelect) -> Result<Vec<usize>> {
+    match sel {
+        ExpertSelect::Best(n) => best_episodes(ds, *n),
+        ExpertSelect::Ids(ids) => {
+            if ids.is_empty() {
+                return Err(DataError::Invalid("the list of expert episode ids is empty".into()));
+            }
+            for &i in ids {
+                if i >= ds.episodes.len() {
+                    return Err(DataError::Invalid(format!(
+                        "expert episode {i} does not exist: {} has episodes 0..{}",
+                        ds.id,
+                        ds.episodes.len().saturating_sub(1)
+                    )));
+                }
+            }
+            Ok(ids.clone())
+        }
+    }
+}

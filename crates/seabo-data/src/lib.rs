@@ -1,0 +1,31 @@
+//! # seabo-data
+//!
+//! Offline RL datasets for SEABO: read Minari datasets in both storage formats (`hdf5`,
+//! `arrow`) and D4RL HDF5 files, choose expert episodes, compute SEABO rewards with
+//! [`seabo_core`], and write new Minari datasets that Minari's own loader opens, atomically
+//! (a hidden temporary folder next to the target, renamed when complete).
+//!
+//! Only Box observation and action spaces (float32/float64) are supported; others give
+//! [`DataError::Unsupported`].
+
+pub mod annotate;
+pub mod atomic;
+pub mod d4rl;
+pub mod error;
+pub mod expert;
+pub mod load;
+pub mod minari_arrow;
+pub mod minari_hdf5;
+pub mod model;
+pub mod progress;
+pub mod stats;
+pub mod store;
+
+pub use annotate::{annotate, convert, AnnotateOptions, AnnotateReport, ExpertInfo};
+pub use d4rl::D4rlOptions;
+pub use error::{DataError, Result};
+pub use expert::{ExpertSelect, ExpertSpec};
+pub use load::{load, load_source, write_dataset};
+pub use model::{BoxSpace, DType, Dataset, Episode, Format, InfoData, InfoNode};
+pub use progress::Progress;
+pub use store::{datasets_root, resolve, Source};

@@ -1,0 +1,328 @@
+//! Minari's `arrow` storage: `data/<episode>/part-0.arrow` (an Arrow IPC file with
+//! `steps + 1` rows; actions, rewards and flags padded with one zero row) and
+//! `data/<episode>/metadata.json`.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use arrow_array::cast::AsArray;
+use arrow_array::types::{Float32Type, Float64Type, Int32Type, Int64Type};
+use arrow_array::{Array, ArrayRef, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, Int32Array, Int64Array, RecordBatch, StructArray};
+use arrow_schema::{DataType, Field, Fields, Schema};
+use serde_json::{Map, Value};
+
+use crate::atomic::check_cancel;
+use crate::error::{ArrowContext, DataError, IoContext, Result};
+use crate::model::{BoxSpace, DType, Episode, InfoData, InfoNode};
+use crate::progress::Progress;
+use crate::store::{read_metadata, write_json_file};
+
+/// Name of the one IPC file per episode folder that Minari (pyarrow's `write_dataset`) writes.
+pub const PART_FILE: &str = "part-0.arrow";
+
+fn corrupt(path: &Path, detail: impl Into<String>) -> DataError {
+    DataError::Corrupt { path: path.to_path_buf(), format: "Minari arrow", detail: detail.into() }
+}
+
+/// The IPC files of one episode folder (Minari writes one, `part-0.arrow`).
+fn part_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .io("cannot read the episode folder", dir)?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| {
+            let n = p.file_name().unwrap_or_default().to_string_lossy();
+            !n.starts_with('_') && !n.starts_with('.') && n != "metadata.json" && p.is_file()
+        })
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(corrupt(dir, "the episode folder holds no .arrow file"));
+    }
+    Ok(files)
+}
+
+fn read_batches(path: &Path) -> Result<(Arc<Schema>, Vec<RecordBatch>)> {
+    let f = std::fs::File::open(path).io("cannot open", path)?;
+    let reader = arrow_ipc::reader::FileReader::try_new_buffered(f, None)
+        .map_err(|e| corrupt(path, format!("not a readable Arrow IPC file ({e}); is it truncated?")))?;
+    let schema = reader.schema();
+    let batches = reader.collect::<std::result::Result<Vec<_>, _>>().map_err(|e| corrupt(path, format!("cannot read a record batch ({e})")))?;
+    Ok((schema, batches))
+}
+
+fn column<'a>(b: &'a RecordBatch, path: &Path, name: &str) -> Result<&'a ArrayRef> {
+    b.column_by_name(name).ok_or_else(|| corrupt(path, format!("no {name:?} column")))
+}
+
+fn floats(a: &dyn Array, path: &Path, what: &str) -> Result<Vec<f64>> {
+    match a.data_type() {
+        DataType::Float64 => Ok(a.as_primitive::<Float64Type>().values().to_vec()),
+        DataType::Float32 => Ok(a.as_primitive::<Float32Type>().values().iter().map(|&x| x as f64).collect()),
+        DataType::Int64 => Ok(a.as_primitive::<Int64Type>().values().iter().map(|&x| x as f64).collect()),
+        DataType::Int32 => Ok(a.as_primitive::<Int32Type>().values().iter().map(|&x| x as f64).collect()),
+        other => Err(corrupt(path, format!("{what} has type {other}, expected a float"))),
+    }
+}
+
+fn box_column(a: &ArrayRef, path: &Path, what: &str, dim: usize) -> Result<Vec<f64>> {
+    let list = a
+        .as_fixed_size_list_opt()
+        .ok_or_else(|| DataError::Unsupported { what: format!("{what} column in {}", path.display()), detail: format!("of type {}: only Box spaces (fixed-size lists) are supported", a.data_type()) })?;
+    if list.value_length() as usize != dim {
+        return Err(corrupt(path, format!("{what} rows have {} values, the space says {dim}", list.value_length())));
+    }
+    let values = list.values().slice(list.offset() * dim, list.len() * dim);
+    floats(values.as_ref(), path, what)
+}
+
+fn bools(a: &ArrayRef, path: &Path, what: &str) -> Result<Vec<bool>> {
+    match a.data_type() {
+        DataType::Boolean => Ok(a.as_boolean().iter().map(|x| x.unwrap_or(false)).collect()),
+        _ => Ok(floats(a.as_ref(), path, what)?.into_iter().map(|x| x != 0.0).collect()),
+    }
+}
+
+/// Reads episodes `ids` from a Minari arrow `data/` folder.
+pub fn read_episodes(data_dir: &Path, ids: &[usize], obs: &BoxSpace, act: &BoxSpace, progress: &Progress) -> Result<Vec<Episode>> {
+    let bar = progress.bar(ids.len() as u64, "reading episodes");
+    let mut out = Vec::with_capacity(ids.len());
+    for &i in ids {
+        check_cancel()?;
+        out.push(read_episode(data_dir, i, obs.dim(), act.dim())?);
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok(out)
+}
+
+/// Reads one episode (all of its batches).
+pub fn read_episode(data_dir: &Path, i: usize, obs_dim: usize, act_dim: usize) -> Result<Episode> {
+    let dir = data_dir.join(i.to_string());
+    if !dir.is_dir() {
+        return Err(corrupt(data_dir, format!("episode folder {i}/ is missing")));
+    }
+    let mut e = Episode {
+        id: i,
+        observations: Vec::new(),
+        actions: Vec::new(),
+        rewards: Vec::new(),
+        terminations: Vec::new(),
+        truncations: Vec::new(),
+        infos: Vec::new(),
+        metadata: Map::new(),
+    };
+    let mut info_batches = Vec::new();
+    for file in part_files(&dir)? {
+        let (_, batches) = read_batches(&file)?;
+        for b in batches {
+            e.observations.extend(box_column(column(&b, &file, "observations")?, &file, "observations", obs_dim)?);
+            e.actions.extend(box_column(column(&b, &file, "actions")?, &file, "actions", act_dim)?);
+            e.rewards.extend(floats(column(&b, &file, "rewards")?.as_ref(), &file, "rewards")?);
+            e.terminations.extend(bools(column(&b, &file, "terminations")?, &file, "terminations")?);
+            e.truncations.extend(bools(column(&b, &file, "truncations")?, &file, "truncations")?);
+            if let Some(infos) = b.column_by_name("infos") {
+                info_batches.push((infos.clone(), file.clone()));
+            }
+        }
+    }
+    let rows = e.rewards.len();
+    if rows == 0 {
+        return Err(corrupt(&dir, "the episode has no rows"));
+    }
+    // the last row only carries the final observation: drop its padding
+    e.actions.truncate((rows - 1) * act_dim);
+    e.rewards.truncate(rows - 1);
+    e.terminations.truncate(rows - 1);
+    e.truncations.truncate(rows - 1);
+    if info_batches.len() == 1 {
+        let (a, file) = &info_batches[0];
+        e.infos = decode_infos(a, file)?;
+    } else if info_batches.len() > 1 {
+        return Err(DataError::Unsupported { what: format!("episode {i}"), detail: "infos split over several record batches".into() });
+    }
+    let meta_path = dir.join("metadata.json");
+    if meta_path.exists() {
+        e.metadata = read_metadata(&dir)?;
+    }
+    Ok(e)
+}
+
+fn decode_infos(a: &ArrayRef, path: &Path) -> Result<Vec<(String, InfoNode)>> {
+    let s = a.as_struct_opt().ok_or_else(|| corrupt(path, "the infos column is not a struct"))?;
+    let mut out = Vec::new();
+    for (field, col) in s.fields().iter().zip(s.columns()) {
+        let name = field.name().clone();
+        let rows = col.len();
+        let node = match col.data_type() {
+            DataType::Struct(_) => InfoNode::Group(decode_infos(col, path)?),
+            DataType::FixedSizeList(_, w) => {
+                let list = col.as_fixed_size_list();
+                let w = *w as usize;
+                let mut shape = vec![rows];
+                match field.metadata().get("shape") {
+                    Some(s) if !s.is_empty() => shape.extend(s.split(',').filter_map(|d| d.trim().parse::<usize>().ok())),
+                    _ => shape.push(w),
+                }
+                let values = list.values().slice(list.offset() * w, rows * w);
+                InfoNode::Array { shape, data: leaf(values.as_ref(), path, &name)? }
+            }
+            _ => InfoNode::Array { shape: vec![rows], data: leaf(col.as_ref(), path, &name)? },
+        };
+        out.push((name, node));
+    }
+    Ok(out)
+}
+
+fn leaf(a: &dyn Array, path: &Path, name: &str) -> Result<InfoData> {
+    Ok(match a.data_type() {
+        DataType::Float64 => InfoData::F64(a.as_primitive::<Float64Type>().values().to_vec()),
+        DataType::Float32 => InfoData::F32(a.as_primitive::<Float32Type>().values().to_vec()),
+        DataType::Int64 => InfoData::I64(a.as_primitive::<Int64Type>().values().to_vec()),
+        DataType::Int32 => InfoData::I32(a.as_primitive::<Int32Type>().values().to_vec()),
+        DataType::Boolean => InfoData::Bool(a.as_boolean().iter().map(|x| x.unwrap_or(false)).collect()),
+        other => {
+            return Err(DataError::Unsupported {
+                what: format!("info {name:?} in {}", path.display()),
+                detail: format!("of type {other}: only numeric and boolean infos can be converted"),
+            })
+        }
+    })
+}
+
+fn primitive(data: &InfoData) -> ArrayRef {
+    match data {
+        InfoData::F64(v) => Arc::new(Float64Array::from(v.clone())),
+        InfoData::F32(v) => Arc::new(Float32Array::from(v.clone())),
+        InfoData::I64(v) => Arc::new(Int64Array::from(v.clone())),
+        InfoData::I32(v) => Arc::new(Int32Array::from(v.clone())),
+        InfoData::Bool(v) => Arc::new(BooleanArray::from(v.clone())),
+    }
+}
+
+fn encode_infos(infos: &[(String, InfoNode)]) -> Result<StructArray> {
+    let mut fields = Vec::new();
+    let mut arrays: Vec<ArrayRef> = Vec::new();
+    for (name, node) in infos {
+        match node {
+            InfoNode::Group(children) => {
+                let s = encode_infos(children)?;
+                fields.push(Field::new(name, s.data_type().clone(), true));
+                arrays.push(Arc::new(s));
+            }
+            InfoNode::Array { shape, data } if shape.len() <= 1 => {
+                let a = primitive(data);
+                fields.push(Field::new(name, a.data_type().clone(), true));
+                arrays.push(a);
+            }
+            InfoNode::Array { shape, data } => {
+                let w: usize = shape[1..].iter().product();
+                let values = primitive(data);
+                let item = Arc::new(Field::new("item", values.data_type().clone(), true));
+                let list = FixedSizeListArray::try_new(item, w as i32, values, None).map_err(|e| DataError::Shape(format!("info {name:?}: {e}")))?;
+                let dims: Vec<String> = shape[1..].iter().map(|d| d.to_string()).collect();
+                let meta = HashMap::from([("shape".to_string(), dims.join(","))]);
+                fields.push(Field::new(name, list.data_type().clone(), true).with_metadata(meta));
+                arrays.push(Arc::new(list));
+            }
+        }
+    }
+    StructArray::try_new(Fields::from(fields), arrays, None).map_err(|e| DataError::Shape(format!("infos: {e}")))
+}
+
+fn box_array(data: &[f64], pad_rows: usize, space: &BoxSpace) -> Result<ArrayRef> {
+    let dim = space.dim();
+    let pad = std::iter::repeat_n(0.0, pad_rows * dim);
+    let values: ArrayRef = match space.dtype {
+        DType::F64 => Arc::new(Float64Array::from_iter_values(data.iter().copied().chain(pad))),
+        DType::F32 => Arc::new(Float32Array::from_iter_values(data.iter().map(|&x| x as f32).chain(pad.map(|x| x as f32)))),
+    };
+    let item = Arc::new(Field::new("item", values.data_type().clone(), true));
+    Ok(Arc::new(FixedSizeListArray::try_new(item, dim as i32, values, None).map_err(|e| DataError::Shape(e.to_string()))?))
+}
+
+fn write_ipc(path: &Path, batch: &RecordBatch) -> Result<()> {
+    let f = std::fs::File::create(path).io("cannot create", path)?;
+    let mut w = arrow_ipc::writer::FileWriter::try_new_buffered(f, &batch.schema()).arrow(path)?;
+    w.write(batch).arrow(path)?;
+    w.finish().arrow(path)?;
+    let inner = w.into_inner().arrow(path)?;
+    inner.into_inner().map_err(|e| DataError::Io { action: "cannot write", path: path.to_path_buf(), source: e.into_error() })?.sync_all().io("cannot write", path)
+}
+
+/// Writes `episodes` as a Minari arrow `data/` folder (without the dataset's `metadata.json`).
+pub fn write_episodes(data_dir: &Path, episodes: &[Episode], obs: &BoxSpace, act: &BoxSpace, progress: &Progress) -> Result<()> {
+    let bar = progress.bar(episodes.len() as u64, "writing episodes");
+    for (i, e) in episodes.iter().enumerate() {
+        check_cancel()?;
+        let dir = data_dir.join(i.to_string());
+        std::fs::create_dir(&dir).io("cannot create", &dir)?;
+        let mut cols: Vec<(&str, ArrayRef)> = vec![
+            ("observations", box_array(&e.observations, 0, obs)?),
+            ("actions", box_array(&e.actions, 1, act)?),
+            ("rewards", Arc::new(Float64Array::from_iter_values(e.rewards.iter().copied().chain([0.0])))),
+            ("terminations", Arc::new(BooleanArray::from_iter(e.terminations.iter().map(|&b| Some(b)).chain([Some(false)])))),
+            ("truncations", Arc::new(BooleanArray::from_iter(e.truncations.iter().map(|&b| Some(b)).chain([Some(false)])))),
+        ];
+        if !e.infos.is_empty() {
+            cols.push(("infos", Arc::new(encode_infos(&e.infos)?)));
+        }
+        let fields: Vec<Field> = cols.iter().map(|(n, a)| Field::new(*n, a.data_type().clone(), true)).collect();
+        let schema = Arc::new(Schema::new(fields));
+        let batch = RecordBatch::try_new(schema, cols.into_iter().map(|(_, a)| a).collect()).map_err(|err| DataError::Shape(format!("episode {}: {err}", e.id)))?;
+        write_ipc(&dir.join(PART_FILE), &batch)?;
+        let mut meta = e.metadata.clone();
+        meta.insert("id".into(), Value::from(i));
+        meta.insert("total_steps".into(), Value::from(e.steps()));
+        write_json_file(&dir.join("metadata.json"), &Value::Object(meta))?;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok(())
+}
+
+/// Writes a copy of the source's arrow episodes with only the `rewards` column replaced
+/// (as float64, padded with one zero row); every other column, the schema's metadata and the
+/// episodes' `metadata.json` are carried over unchanged.
+pub fn copy_with_rewards(src_data_dir: &Path, data_dir: &Path, rewards: &[Vec<f64>], progress: &Progress) -> Result<()> {
+    let bar = progress.bar(rewards.len() as u64, "writing rewards");
+    for (i, r) in rewards.iter().enumerate() {
+        check_cancel()?;
+        let src_dir = src_data_dir.join(i.to_string());
+        let dir = data_dir.join(i.to_string());
+        std::fs::create_dir(&dir).io("cannot create", &dir)?;
+        let mut offset = 0;
+        for file in part_files(&src_dir)? {
+            let (schema, batches) = read_batches(&file)?;
+            let idx = schema.index_of("rewards").map_err(|_| corrupt(&file, "no \"rewards\" column"))?;
+            let mut fields: Vec<Field> = schema.fields().iter().map(|f| f.as_ref().clone()).collect();
+            fields[idx] = fields[idx].clone().with_data_type(DataType::Float64);
+            let new_schema = Arc::new(Schema::new_with_metadata(fields, schema.metadata().clone()));
+            let dst = dir.join(file.file_name().unwrap_or_default());
+            let f = std::fs::File::create(&dst).io("cannot create", &dst)?;
+            let mut w = arrow_ipc::writer::FileWriter::try_new_buffered(f, &new_schema).arrow(&dst)?;
+            for b in batches {
+                let rows = b.num_rows();
+                // rows = this batch's share of steps, plus the padding row in the last batch
+                let vals: Vec<f64> = (0..rows).map(|k| r.get(offset + k).copied().unwrap_or(0.0)).collect();
+                offset += rows;
+                let mut cols = b.columns().to_vec();
+                cols[idx] = Arc::new(Float64Array::from(vals));
+                let nb = RecordBatch::try_new(new_schema.clone(), cols).arrow(&dst)?;
+                w.write(&nb).arrow(&dst)?;
+            }
+            w.finish().arrow(&dst)?;
+        }
+        if offset != r.len() + 1 {
+            return Err(corrupt(&src_dir, format!("{} rows for {} steps (expected steps + 1)", offset, r.len())));
+        }
+        let meta = src_dir.join("metadata.json");
+        if meta.exists() {
+            std::fs::copy(&meta, dir.join("metadata.json")).io("cannot copy", &meta)?;
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok(())
+}

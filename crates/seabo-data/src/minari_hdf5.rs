@@ -1,0 +1,319 @@
+//! Minari's `hdf5` storage: `data/main_data.hdf5` with one group `episode_{i}` per episode.
+
+use std::path::Path;
+
+use hdf5::types::{FloatSize, IntSize, TypeDescriptor, VarLenUnicode};
+use hdf5::{Dataset as H5Dataset, File, Group, Location};
+use serde_json::{Map, Value};
+
+use crate::atomic::check_cancel;
+use crate::error::{DataError, H5Context, Result};
+use crate::model::{BoxSpace, DType, Episode, InfoData, InfoNode};
+use crate::progress::Progress;
+
+/// File name of the single HDF5 file in a Minari `data/` folder.
+pub const MAIN_FILE: &str = "main_data.hdf5";
+
+fn corrupt(path: &Path, detail: impl Into<String>) -> DataError {
+    DataError::Corrupt { path: path.to_path_buf(), format: "Minari hdf5", detail: detail.into() }
+}
+
+/// Opens an HDF5 file for reading, turning a truncated or foreign file into a clear error.
+pub fn open(path: &Path) -> Result<File> {
+    if !path.is_file() {
+        return Err(corrupt(path, "the file does not exist"));
+    }
+    File::open(path).map_err(|e| DataError::Corrupt {
+        path: path.to_path_buf(),
+        format: "HDF5",
+        detail: format!("HDF5 cannot open it ({e}); is it truncated or not an HDF5 file?"),
+    })
+}
+
+/// Number of `episode_*` groups in the file.
+pub fn count_episodes(file: &File, path: &Path) -> Result<usize> {
+    Ok(file.member_names().h5(path)?.iter().filter(|n| n.starts_with("episode_")).count())
+}
+
+/// Reads episodes `ids` (all of it: observations, actions, rewards, flags, infos, metadata).
+pub fn read_episodes(
+    data_dir: &Path,
+    ids: &[usize],
+    obs: &BoxSpace,
+    act: &BoxSpace,
+    progress: &Progress,
+) -> Result<Vec<Episode>> {
+    let path = data_dir.join(MAIN_FILE);
+    let file = open(&path)?;
+    let bar = progress.bar(ids.len() as u64, "reading episodes");
+    let mut out = Vec::with_capacity(ids.len());
+    for &i in ids {
+        check_cancel()?;
+        out.push(read_episode(&file, &path, i, obs.dim(), act.dim())?);
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok(out)
+}
+
+fn group(file: &File, path: &Path, i: usize) -> Result<Group> {
+    file.group(&format!("episode_{i}"))
+        .map_err(|e| corrupt(path, format!("group episode_{i} is missing or unreadable ({e})")))
+}
+
+fn dataset(g: &Group, path: &Path, name: &str) -> Result<H5Dataset> {
+    g.dataset(name).map_err(|e| corrupt(path, format!("{}/{name} is missing or unreadable ({e})", g.name())))
+}
+
+fn read_f64(ds: &H5Dataset, path: &Path, rows: Option<usize>, width: usize) -> Result<Vec<f64>> {
+    let shape = ds.shape();
+    let n = shape.first().copied().unwrap_or(0);
+    let w: usize = shape.iter().skip(1).product();
+    if shape.len() < 2 && width > 1 || w != width || rows.is_some_and(|r| r != n) {
+        return Err(corrupt(path, format!(
+            "{} has shape {shape:?}, expected ({}, {width})",
+            ds.name(),
+            rows.map(|r| r.to_string()).unwrap_or_else(|| "n".into())
+        )));
+    }
+    ds.read_raw::<f64>().map_err(|e| corrupt(path, format!("cannot read {} ({e})", ds.name())))
+}
+
+fn read_bool(ds: &H5Dataset, path: &Path, n: usize) -> Result<Vec<bool>> {
+    if ds.shape() != [n] {
+        return Err(corrupt(path, format!("{} has shape {:?}, expected ({n},)", ds.name(), ds.shape())));
+    }
+    match ds.dtype().and_then(|t| t.to_descriptor()) {
+        Ok(TypeDescriptor::Boolean) => ds.read_raw::<bool>().h5(path),
+        _ => Ok(ds.read_raw::<f64>().h5(path)?.into_iter().map(|x| x != 0.0).collect()),
+    }
+}
+
+/// Reads one episode.
+pub fn read_episode(file: &File, path: &Path, i: usize, obs_dim: usize, act_dim: usize) -> Result<Episode> {
+    let g = group(file, path, i)?;
+    let rewards = dataset(&g, path, "rewards")?;
+    if rewards.ndim() != 1 {
+        return Err(corrupt(path, format!("{} has shape {:?}, expected one value per step", rewards.name(), rewards.shape())));
+    }
+    let rewards = rewards.read_raw::<f64>().map_err(|e| corrupt(path, format!("cannot read episode_{i}/rewards ({e})")))?;
+    let n = rewards.len();
+    let observations = read_f64(&dataset(&g, path, "observations")?, path, Some(n + 1), obs_dim)?;
+    let actions = read_f64(&dataset(&g, path, "actions")?, path, Some(n), act_dim)?;
+    let terminations = read_bool(&dataset(&g, path, "terminations")?, path, n)?;
+    let truncations = read_bool(&dataset(&g, path, "truncations")?, path, n)?;
+    let infos = match g.group("infos") {
+        Ok(ig) => read_info_group(&ig, path)?,
+        Err(_) => Vec::new(),
+    };
+    let metadata = read_attrs(&g, path)?;
+    Ok(Episode { id: i, observations, actions, rewards, terminations, truncations, infos, metadata })
+}
+
+fn read_info_group(g: &Group, path: &Path) -> Result<Vec<(String, InfoNode)>> {
+    let mut out = Vec::new();
+    for name in g.member_names().h5(path)? {
+        if let Ok(sub) = g.group(&name) {
+            out.push((name, InfoNode::Group(read_info_group(&sub, path)?)));
+            continue;
+        }
+        let ds = g.dataset(&name).h5(path)?;
+        let shape = ds.shape();
+        let desc = ds.dtype().and_then(|t| t.to_descriptor()).h5(path)?;
+        let data = match desc {
+            TypeDescriptor::Float(FloatSize::U8) => InfoData::F64(ds.read_raw().h5(path)?),
+            TypeDescriptor::Float(_) => InfoData::F32(ds.read_raw().h5(path)?),
+            TypeDescriptor::Integer(IntSize::U8) | TypeDescriptor::Unsigned(IntSize::U8) | TypeDescriptor::Unsigned(IntSize::U4) => {
+                InfoData::I64(ds.read_raw().h5(path)?)
+            }
+            TypeDescriptor::Integer(_) | TypeDescriptor::Unsigned(_) => InfoData::I32(ds.read_raw().h5(path)?),
+            TypeDescriptor::Boolean => InfoData::Bool(ds.read_raw().h5(path)?),
+            other => {
+                return Err(DataError::Unsupported {
+                    what: format!("info {:?}", ds.name()),
+                    detail: format!("of HDF5 type {other:?}: only numeric and boolean infos can be converted"),
+                })
+            }
+        };
+        out.push((name, InfoNode::Array { shape, data }));
+    }
+    Ok(out)
+}
+
+/// Reads an object's attributes into JSON; `a/b` names become nested objects (Minari's `unflatten_dict`).
+fn read_attrs(loc: &Location, path: &Path) -> Result<Map<String, Value>> {
+    let mut flat = Vec::new();
+    for name in loc.attr_names().h5(path)? {
+        let a = loc.attr(&name).h5(path)?;
+        let desc = a.dtype().and_then(|t| t.to_descriptor()).h5(path)?;
+        let scalar = a.is_scalar();
+        let num = |v: f64| serde_json::Number::from_f64(v).map(Value::Number).unwrap_or(Value::Null);
+        let v = match (&desc, scalar) {
+            (TypeDescriptor::Integer(_), true) => Value::from(a.read_scalar::<i64>().h5(path)?),
+            (TypeDescriptor::Unsigned(_), true) => Value::from(a.read_scalar::<u64>().h5(path)?),
+            (TypeDescriptor::Float(_), true) => num(a.read_scalar::<f64>().h5(path)?),
+            (TypeDescriptor::Boolean, true) => Value::from(a.read_scalar::<bool>().h5(path)?),
+            (TypeDescriptor::VarLenUnicode, true) => Value::from(a.read_scalar::<VarLenUnicode>().h5(path)?.as_str()),
+            (TypeDescriptor::VarLenAscii, true) => Value::from(a.read_scalar::<hdf5::types::VarLenAscii>().h5(path)?.as_str()),
+            (TypeDescriptor::Integer(_) | TypeDescriptor::Unsigned(_), false) => {
+                Value::from(a.read_raw::<i64>().h5(path)?)
+            }
+            (TypeDescriptor::Float(_), false) => Value::Array(a.read_raw::<f64>().h5(path)?.into_iter().map(num).collect()),
+            (TypeDescriptor::Boolean, false) => Value::from(a.read_raw::<bool>().h5(path)?),
+            _ => continue, // opaque attribute types are kept by the copy path, skipped when converting
+        };
+        flat.push((name, v));
+    }
+    let mut out = Map::new();
+    for (k, v) in flat {
+        let parts: Vec<&str> = k.split('/').collect();
+        let mut cur = &mut out;
+        for p in &parts[..parts.len() - 1] {
+            let e = cur.entry(p.to_string()).or_insert_with(|| Value::Object(Map::new()));
+            if !e.is_object() {
+                *e = Value::Object(Map::new());
+            }
+            cur = e.as_object_mut().expect("an object");
+        }
+        cur.insert(parts[parts.len() - 1].to_string(), v);
+    }
+    Ok(out)
+}
+
+/// Writes a Minari hdf5 `main_data.hdf5` holding `episodes` into `data_dir`.
+pub fn write_episodes(data_dir: &Path, episodes: &[Episode], obs: &BoxSpace, act: &BoxSpace, progress: &Progress) -> Result<()> {
+    let path = data_dir.join(MAIN_FILE);
+    let file = File::with_options()
+        .with_fcpl(|p| p.link_creation_order(hdf5::file::LinkCreationOrder::Indexed))
+        .create_excl(&path)
+        .h5(&path)?;
+    let bar = progress.bar(episodes.len() as u64, "writing episodes");
+    for (i, e) in episodes.iter().enumerate() {
+        check_cancel()?;
+        let g = file.create_group(&format!("episode_{i}")).h5(&path)?;
+        let mut meta = e.metadata.clone();
+        meta.insert("id".into(), Value::from(i));
+        meta.insert("total_steps".into(), Value::from(e.steps()));
+        write_attrs(&g, &path, &meta, "")?;
+        let n = e.steps();
+        write_box(&g, &path, "observations", &e.observations, n + 1, obs)?;
+        write_box(&g, &path, "actions", &e.actions, n, act)?;
+        write_1d(&g, &path, "rewards", &e.rewards)?;
+        write_1d(&g, &path, "terminations", &e.terminations)?;
+        write_1d(&g, &path, "truncations", &e.truncations)?;
+        let ig = g.create_group("infos").h5(&path)?;
+        write_info_group(&ig, &path, &e.infos)?;
+        bar.inc(1);
+    }
+    file.close().h5(&path)?;
+    bar.finish_and_clear();
+    Ok(())
+}
+
+fn write_box(g: &Group, path: &Path, name: &str, data: &[f64], rows: usize, space: &BoxSpace) -> Result<()> {
+    let mut shape = vec![rows];
+    shape.extend_from_slice(&space.shape);
+    match space.dtype {
+        DType::F64 => {
+            let ds = g.new_dataset::<f64>().shape(shape).create(name).h5(path)?;
+            ds.write_raw(data).h5(path)
+        }
+        DType::F32 => {
+            let v: Vec<f32> = data.iter().map(|&x| x as f32).collect();
+            let ds = g.new_dataset::<f32>().shape(shape).create(name).h5(path)?;
+            ds.write_raw(&v).h5(path)
+        }
+    }
+}
+
+fn write_1d<T: hdf5::H5Type>(g: &Group, path: &Path, name: &str, data: &[T]) -> Result<()> {
+    let ds = g.new_dataset::<T>().shape(data.len()).create(name).h5(path)?;
+    ds.write_raw(data).h5(path)
+}
+
+fn write_info_group(g: &Group, path: &Path, infos: &[(String, InfoNode)]) -> Result<()> {
+    for (name, node) in infos {
+        match node {
+            InfoNode::Group(children) => write_info_group(&g.create_group(name).h5(path)?, path, children)?,
+            InfoNode::Array { shape, data } => {
+                macro_rules! w {
+                    ($t:ty, $v:expr) => {{
+                        let ds = g.new_dataset::<$t>().shape(shape.clone()).create(name.as_str()).h5(path)?;
+                        ds.write_raw($v.as_slice()).h5(path)?;
+                    }};
+                }
+                match data {
+                    InfoData::F64(v) => w!(f64, v),
+                    InfoData::F32(v) => w!(f32, v),
+                    InfoData::I64(v) => w!(i64, v),
+                    InfoData::I32(v) => w!(i32, v),
+                    InfoData::Bool(v) => w!(bool, v),
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Writes JSON metadata as attributes, flattening nested objects to `a/b` names (Minari's `flatten_dict`).
+fn write_attrs(loc: &Location, path: &Path, meta: &Map<String, Value>, prefix: &str) -> Result<()> {
+    for (k, v) in meta {
+        let name = if prefix.is_empty() { k.clone() } else { format!("{prefix}/{k}") };
+        match v {
+            Value::Object(m) => write_attrs(loc, path, m, &name)?,
+            Value::Bool(b) => loc.new_attr::<bool>().create(name.as_str()).h5(path)?.write_scalar(b).h5(path)?,
+            Value::Number(n) => {
+                if let Some(i) = n.as_i64() {
+                    loc.new_attr::<i64>().create(name.as_str()).h5(path)?.write_scalar(&i).h5(path)?
+                } else if let Some(u) = n.as_u64() {
+                    loc.new_attr::<u64>().create(name.as_str()).h5(path)?.write_scalar(&u).h5(path)?
+                } else {
+                    let f = n.as_f64().unwrap_or(f64::NAN);
+                    loc.new_attr::<f64>().create(name.as_str()).h5(path)?.write_scalar(&f).h5(path)?
+                }
+            }
+            Value::String(s) => {
+                let s: VarLenUnicode = s.parse().map_err(|e| DataError::Invalid(format!("metadata {name:?}: {e}")))?;
+                loc.new_attr::<VarLenUnicode>().create(name.as_str()).h5(path)?.write_scalar(&s).h5(path)?
+            }
+            Value::Array(a) if a.iter().all(|x| x.is_i64()) && !a.is_empty() => {
+                let v: Vec<i64> = a.iter().filter_map(Value::as_i64).collect();
+                loc.new_attr::<i64>().shape(v.len()).create(name.as_str()).h5(path)?.write_raw(&v).h5(path)?
+            }
+            Value::Array(a) if a.iter().all(|x| x.is_number()) && !a.is_empty() => {
+                let v: Vec<f64> = a.iter().filter_map(Value::as_f64).collect();
+                loc.new_attr::<f64>().shape(v.len()).create(name.as_str()).h5(path)?.write_raw(&v).h5(path)?
+            }
+            Value::Null | Value::Array(_) => {}
+        }
+    }
+    Ok(())
+}
+
+/// Copies the source `main_data.hdf5` into `data_dir` and replaces every episode's rewards,
+/// leaving every other byte of data (observations, actions, flags, infos, attributes) as it was.
+pub fn copy_with_rewards(src_data_dir: &Path, data_dir: &Path, rewards: &[Vec<f64>], progress: &Progress) -> Result<()> {
+    let src = src_data_dir.join(MAIN_FILE);
+    let dst = data_dir.join(MAIN_FILE);
+    open(&src)?; // a clear error for a corrupt source before copying
+    std::fs::copy(&src, &dst).map_err(|source| DataError::Io { action: "cannot copy", path: src.clone(), source })?;
+    let file = File::open_rw(&dst).h5(&dst)?;
+    let bar = progress.bar(rewards.len() as u64, "writing rewards");
+    for (i, r) in rewards.iter().enumerate() {
+        check_cancel()?;
+        let g = group(&file, &dst, i)?;
+        let ds = dataset(&g, &dst, "rewards")?;
+        let is_f64 = matches!(ds.dtype().and_then(|t| t.to_descriptor()), Ok(TypeDescriptor::Float(FloatSize::U8)));
+        if is_f64 && ds.shape() == [r.len()] {
+            ds.write_raw(r.as_slice()).h5(&dst)?;
+        } else {
+            drop(ds);
+            g.unlink("rewards").h5(&dst)?;
+            write_1d(&g, &dst, "rewards", r)?;
+        }
+        bar.inc(1);
+    }
+    file.close().h5(&dst)?;
+    bar.finish_and_clear();
+    Ok(())
+}

@@ -1,0 +1,277 @@
+//! In-memory datasets: Box spaces, episodes, infos and the dataset-level metadata.
+
+use serde_json::{Map, Value};
+
+use crate::error::{DataError, Result};
+
+/// Element type of a Box space, as stored on disk. Values are held as `f64` in memory
+/// (lossless for both) and written back in this type.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DType {
+    /// `float32`.
+    F32,
+    /// `float64`.
+    F64,
+}
+
+impl DType {
+    /// Parses a numpy dtype name (`float32`, `float64`); anything else is unsupported.
+    pub fn parse(name: &str, what: &str) -> Result<Self> {
+        match name {
+            "float32" | "<f4" | "f4" => Ok(DType::F32),
+            "float64" | "<f8" | "f8" => Ok(DType::F64),
+            other => Err(DataError::Unsupported {
+                what: format!("{what} dtype"),
+                detail: format!("{other:?}: only float32 and float64 Box spaces are supported"),
+            }),
+        }
+    }
+    /// The numpy name.
+    pub fn name(self) -> &'static str {
+        match self {
+            DType::F32 => "float32",
+            DType::F64 => "float64",
+        }
+    }
+}
+
+/// A Gymnasium `Box` space, flattened: `dim` values per row.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BoxSpace {
+    /// Shape as serialized (e.g. `[11]`); rows are flattened to `dim = product(shape)`.
+    pub shape: Vec<usize>,
+    /// Element type on disk.
+    pub dtype: DType,
+    /// The space exactly as Minari serialized it (a JSON string), kept verbatim for writing.
+    pub serialized: String,
+}
+
+impl BoxSpace {
+    /// Parses Minari's serialized space (`{"type": "Box", "dtype": ..., "shape": ...}`).
+    /// Dict, Tuple, Discrete, Text and image spaces give [`DataError::Unsupported`].
+    pub fn parse(serialized: &str, what: &str) -> Result<Self> {
+        // Python's json writes bounds as bare Infinity/NaN, which strict JSON lacks; the bounds are not needed here
+        let strict = serialized.replace("-Infinity", "null").replace("Infinity", "null").replace("NaN", "null");
+        let v: Value = serde_json::from_str(&strict).map_err(|e| DataError::Invalid(format!(
+            "the {what} in metadata.json is not valid JSON: {e}"
+        )))?;
+        let ty = v.get("type").and_then(Value::as_str).unwrap_or("?");
+        if ty != "Box" {
+            return Err(DataError::Unsupported {
+                what: format!("{what}"),
+                detail: format!("a {ty} space: only Box spaces (flat float vectors) are supported"),
+            });
+        }
+        let dtype = DType::parse(v.get("dtype").and_then(Value::as_str).unwrap_or("?"), what)?;
+        let shape: Vec<usize> = v
+            .get("shape")
+            .and_then(Value::as_array)
+            .map(|a| a.iter().filter_map(Value::as_u64).map(|x| x as usize).collect())
+            .ok_or_else(|| DataError::Invalid(format!("the {what} has no shape")))?;
+        if shape.is_empty() || shape.iter().product::<usize>() == 0 {
+            return Err(DataError::Unsupported { what: what.into(), detail: format!("a Box of shape {shape:?}") });
+        }
+        Ok(Self { shape, dtype, serialized: serialized.to_string() })
+    }
+
+    /// A Box space of `dim` unbounded values (used when converting D4RL files).
+    pub fn unbounded(dim: usize, dtype: DType) -> Self {
+        let inf: Vec<&str> = vec!["-Infinity"; dim];
+        let sup: Vec<&str> = vec!["Infinity"; dim];
+        let serialized = format!(
+            "{{\"type\": \"Box\", \"dtype\": \"{}\", \"shape\": [{dim}], \"low\": [{}], \"high\": [{}]}}",
+            dtype.name(),
+            inf.join(", "),
+            sup.join(", ")
+        );
+        Self { shape: vec![dim], dtype, serialized }
+    }
+
+    /// Values per row.
+    pub fn dim(&self) -> usize {
+        self.shape.iter().product()
+    }
+}
+
+/// Numeric data of one info array (any shape, first axis = steps + 1).
+#[derive(Debug, Clone, PartialEq)]
+pub enum InfoData {
+    /// `float64`.
+    F64(Vec<f64>),
+    /// `float32`.
+    F32(Vec<f32>),
+    /// `int64`.
+    I64(Vec<i64>),
+    /// `int32`.
+    I32(Vec<i32>),
+    /// `bool`.
+    Bool(Vec<bool>),
+}
+
+impl InfoData {
+    /// Number of values.
+    pub fn len(&self) -> usize {
+        match self {
+            InfoData::F64(v) => v.len(),
+            InfoData::F32(v) => v.len(),
+            InfoData::I64(v) => v.len(),
+            InfoData::I32(v) => v.len(),
+            InfoData::Bool(v) => v.len(),
+        }
+    }
+    /// True when there are no values.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// One node of an episode's `infos` tree.
+#[derive(Debug, Clone, PartialEq)]
+pub enum InfoNode {
+    /// A nested dict.
+    Group(Vec<(String, InfoNode)>),
+    /// A leaf array of the given shape.
+    Array { shape: Vec<usize>, data: InfoData },
+}
+
+/// One episode: `steps + 1` observations, `steps` of everything else.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Episode {
+    /// Episode id (its index in the dataset).
+    pub id: usize,
+    /// `(steps + 1) x obs_dim`, row-major.
+    pub observations: Vec<f64>,
+    /// `steps x action_dim`, row-major.
+    pub actions: Vec<f64>,
+    /// One per step.
+    pub rewards: Vec<f64>,
+    /// One per step.
+    pub terminations: Vec<bool>,
+    /// One per step.
+    pub truncations: Vec<bool>,
+    /// The `infos` dict (empty when the episode has none).
+    pub infos: Vec<(String, InfoNode)>,
+    /// Per-episode metadata (`id`, `seed`, `total_steps`, `options`...).
+    pub metadata: Map<String, Value>,
+}
+
+impl Episode {
+    /// Number of steps (transitions).
+    pub fn steps(&self) -> usize {
+        self.rewards.len()
+    }
+    /// Sum of the rewards.
+    pub fn ret(&self) -> f64 {
+        self.rewards.iter().sum()
+    }
+    /// Checks that the arrays agree with each other and with the spaces' widths.
+    pub fn check(&self, obs_dim: usize, action_dim: usize) -> Result<()> {
+        let n = self.rewards.len();
+        let bad = |what: &str, got: usize, want: usize| {
+            DataError::Shape(format!("episode {}: {what} has {got} values, expected {want}", self.id))
+        };
+        if self.observations.len() != (n + 1) * obs_dim {
+            return Err(bad("observations", self.observations.len(), (n + 1) * obs_dim));
+        }
+        if self.actions.len() != n * action_dim {
+            return Err(bad("actions", self.actions.len(), n * action_dim));
+        }
+        if self.terminations.len() != n {
+            return Err(bad("terminations", self.terminations.len(), n));
+        }
+        if self.truncations.len() != n {
+            return Err(bad("truncations", self.truncations.len(), n));
+        }
+        Ok(())
+    }
+}
+
+/// Storage format of a Minari dataset.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    /// `data/main_data.hdf5`.
+    Hdf5,
+    /// `data/<episode>/part-0.arrow` (Arrow IPC files).
+    Arrow,
+}
+
+impl Format {
+    /// The name Minari writes in `data_format`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::Hdf5 => "hdf5",
+            Format::Arrow => "arrow",
+        }
+    }
+}
+
+impl std::str::FromStr for Format {
+    type Err = DataError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s.to_ascii_lowercase().as_str() {
+            "hdf5" | "h5" => Ok(Format::Hdf5),
+            "arrow" => Ok(Format::Arrow),
+            other => Err(DataError::Unsupported {
+                what: "storage format".into(),
+                detail: format!("{other:?}: expected \"hdf5\" or \"arrow\""),
+            }),
+        }
+    }
+}
+
+impl std::fmt::Display for Format {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A whole dataset in memory.
+#[derive(Debug, Clone)]
+pub struct Dataset {
+    /// Where it came from (an id, or a path for D4RL files and paths given directly).
+    pub id: String,
+    /// The dataset-level `metadata.json`, kept in key order.
+    pub metadata: Map<String, Value>,
+    /// Observation space.
+    pub observation_space: BoxSpace,
+    /// Action space.
+    pub action_space: BoxSpace,
+    /// The episodes in id order.
+    pub episodes: Vec<Episode>,
+}
+
+impl Dataset {
+    /// Width of one observation.
+    pub fn obs_dim(&self) -> usize {
+        self.observation_space.dim()
+    }
+    /// Width of one action.
+    pub fn action_dim(&self) -> usize {
+        self.action_space.dim()
+    }
+    /// Total number of steps.
+    pub fn total_steps(&self) -> usize {
+        self.episodes.iter().map(Episode::steps).sum()
+    }
+    /// The transitions of the given episodes, flattened: `(observations, actions, next_observations)`.
+    pub fn transitions(&self, episodes: &[usize]) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        transitions_of(self.episodes.iter().filter(|e| episodes.contains(&e.id)), self.obs_dim())
+    }
+    /// The transitions of all episodes, in order.
+    pub fn all_transitions(&self) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        transitions_of(self.episodes.iter(), self.obs_dim())
+    }
+}
+
+/// Flattens episodes into `(s, a, s')` arrays, never pairing the last observation of one
+/// episode with the first of the next.
+pub fn transitions_of<'a>(episodes: impl Iterator<Item = &'a Episode>, obs_dim: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let (mut s, mut a, mut s2) = (Vec::new(), Vec::new(), Vec::new());
+    for e in episodes {
+        let n = e.steps();
+        s.extend_from_slice(&e.observations[..n * obs_dim]);
+        s2.extend_from_slice(&e.observations[obs_dim..(n + 1) * obs_dim]);
+        a.extend_from_slice(&e.actions);
+    }
+    (s, a, s2)
+}

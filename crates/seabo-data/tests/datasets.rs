@@ -1,0 +1,272 @@
+//! Round trips, annotation and failure modes on small synthetic datasets and on the shared
+//! Hopper datasets (skipped when ../shared/minari is absent).
+
+use std::path::{Path, PathBuf};
+
+use seabo_core::{ExpertIndex, KeyMode, SeaboConfig, Transitions};
+use seabo_data::model::transitions_of;
+use seabo_data::{annotate, AnnotateOptions, BoxSpace, D4rlOptions, DType, DataError, Dataset, Episode, ExpertSelect, ExpertSpec, Format, InfoData, InfoNode, Progress};
+use serde_json::{Map, Value};
+
+fn rng(seed: &mut u64) -> f64 {
+    *seed ^= *seed << 13;
+    *seed ^= *seed >> 7;
+    *seed ^= *seed << 17;
+    (*seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+}
+
+/// A dataset of `lens.len()` episodes with obs width `od` (float64) and action width `ad` (float32).
+fn synthetic(id: &str, lens: &[usize], od: usize, ad: usize, seed: u64) -> Dataset {
+    let mut s = seed.max(1);
+    let episodes = lens
+        .iter()
+        .enumerate()
+        .map(|(i, &n)| {
+            let mut meta = Map::new();
+            meta.insert("id".into(), Value::from(i));
+            meta.insert("seed".into(), Value::from(100 + i));
+            meta.insert("total_steps".into(), Value::from(n));
+            Episode {
+                id: i,
+                observations: (0..(n + 1) * od).map(|_| rng(&mut s)).collect(),
+                actions: (0..n * ad).map(|_| rng(&mut s) as f32 as f64).collect(),
+                rewards: (0..n).map(|_| rng(&mut s) + i as f64).collect(),
+                terminations: (0..n).map(|k| k + 1 == n && i % 2 == 0).collect(),
+                truncations: (0..n).map(|k| k + 1 == n && i % 2 == 1).collect(),
+                infos: vec![
+                    ("x".into(), InfoNode::Array { shape: vec![n + 1, 2], data: InfoData::F64((0..(n + 1) * 2).map(|v| v as f64).collect()) }),
+                    ("step".into(), InfoNode::Array { shape: vec![n + 1], data: InfoData::I64((0..n as i64 + 1).collect()) }),
+                ],
+                metadata: meta,
+            }
+        })
+        .collect();
+    let observation_space = BoxSpace::unbounded(od, DType::F64);
+    let action_space = BoxSpace::parse(
+        &format!("{{\"type\": \"Box\", \"dtype\": \"float32\", \"shape\": [{ad}], \"low\": [{}], \"high\": [{}]}}", vec!["-1.0"; ad].join(", "), vec!["1.0"; ad].join(", ")),
+        "action space",
+    )
+    .unwrap();
+    let mut metadata = Map::new();
+    metadata.insert("total_episodes".into(), Value::from(lens.len()));
+    metadata.insert("data_format".into(), Value::from("hdf5"));
+    metadata.insert("observation_space".into(), Value::from(observation_space.serialized.clone()));
+    metadata.insert("action_space".into(), Value::from(action_space.serialized.clone()));
+    metadata.insert("dataset_id".into(), Value::from(id));
+    metadata.insert("minari_version".into(), Value::from("0.5.4"));
+    metadata.insert("ref_min_score".into(), Value::from(-1.0));
+    metadata.insert("ref_max_score".into(), Value::from(10.0));
+    Dataset { id: id.into(), metadata, observation_space, action_space, episodes }
+}
+
+fn write(ds: &Dataset, root: &Path, id: &str, format: Format) -> PathBuf {
+    seabo_data::write_dataset(ds, root, id, format, false, Map::new(), &Progress::hidden()).unwrap()
+}
+
+fn load(root: &Path, id: &str) -> Dataset {
+    seabo_data::load(root.join(id).to_str().unwrap(), &D4rlOptions::default(), &Progress::hidden()).unwrap()
+}
+
+fn opts(root: &Path, dataset: &str, expert: Option<&str>, out: &str) -> AnnotateOptions {
+    AnnotateOptions {
+        dataset: root.join(dataset).to_string_lossy().into(),
+        expert: ExpertSpec { dataset: expert.map(|e| root.join(e).to_string_lossy().into()), select: ExpertSelect::Best(1) },
+        out_id: out.into(),
+        config: SeaboConfig::default(),
+        format: None,
+        force: false,
+        root: Some(root.to_path_buf()),
+        d4rl: D4rlOptions::default(),
+    }
+}
+
+fn same_except_rewards(a: &Dataset, b: &Dataset) {
+    assert_eq!(a.episodes.len(), b.episodes.len());
+    assert_eq!(a.observation_space, b.observation_space);
+    assert_eq!(a.action_space, b.action_space);
+    for (x, y) in a.episodes.iter().zip(&b.episodes) {
+        assert_eq!(x.observations, y.observations, "episode {}", x.id);
+        assert_eq!(x.actions, y.actions);
+        assert_eq!(x.terminations, y.terminations);
+        assert_eq!(x.truncations, y.truncations);
+        assert_eq!(x.infos, y.infos);
+        assert_eq!(x.metadata.get("seed"), y.metadata.get("seed"));
+        assert_eq!(x.metadata.get("total_steps"), y.metadata.get("total_steps"));
+    }
+}
+
+#[test]
+fn hdf5_and_arrow_round_trip_everything() {
+    let dir = tempfile::tempdir().unwrap();
+    let ds = synthetic("t/a-v0", &[5, 9, 1], 3, 2, 7);
+    for (fmt, id) in [(Format::Hdf5, "t/h-v0"), (Format::Arrow, "t/a-v0")] {
+        write(&ds, dir.path(), id, fmt);
+        let back = load(dir.path(), id);
+        same_except_rewards(&ds, &back);
+        for (x, y) in ds.episodes.iter().zip(&back.episodes) {
+            assert_eq!(x.rewards, y.rewards);
+        }
+        assert_eq!(back.metadata["data_format"], fmt.name());
+        assert_eq!(back.metadata["total_steps"], 15);
+        assert!(dir.path().join("t/namespace_metadata.json").exists());
+    }
+}
+
+#[test]
+fn annotate_rewards_equal_the_kernels_in_both_formats() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = synthetic("t/src-v0", &[20, 30, 25], 4, 2, 3);
+    let expert = synthetic("t/exp-v0", &[10, 12], 4, 2, 99);
+    write(&expert, dir.path(), "t/exp-v0", Format::Hdf5);
+    for fmt in [Format::Hdf5, Format::Arrow] {
+        let sid = format!("t/src-{}-v0", fmt.name());
+        write(&src, dir.path(), &sid, fmt);
+        let out = format!("t/out-{}-v0", fmt.name());
+        let report = annotate(&opts(dir.path(), &sid, Some("t/exp-v0"), &out), &Progress::hidden()).unwrap();
+        // the best expert episode has the higher return: episode 1 (rewards are offset by the id)
+        assert_eq!(report.expert.episode_ids, vec![1]);
+        let e = &expert.episodes[1];
+        let (s, a, s2) = transitions_of(std::iter::once(e), 4);
+        let t = Transitions { observations: &s, actions: &a, next_observations: &s2, obs_dim: 4, action_dim: 2 };
+        let index = ExpertIndex::from_transitions(&t, SeaboConfig::default()).unwrap();
+        let (qs, qa, qs2) = src.all_transitions();
+        let q = Transitions { observations: &qs, actions: &qa, next_observations: &qs2, obs_dim: 4, action_dim: 2 };
+        let want = index.rewards_for_transitions(&q).unwrap();
+        let got = load(dir.path(), &out);
+        let flat: Vec<f64> = got.episodes.iter().flat_map(|e| e.rewards.clone()).collect();
+        assert_eq!(flat, want);
+        same_except_rewards(&src, &got);
+        let prov = &got.metadata["seabo"];
+        assert_eq!(prov["expert_episode_ids"], serde_json::json!([1]));
+        assert_eq!(prov["config"]["beta"], 0.5);
+        assert_eq!(got.metadata["dataset_id"], out.as_str());
+        assert_eq!(got.metadata["ref_max_score"], 10.0);
+    }
+}
+
+#[test]
+fn expert_self_and_format_switch() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = synthetic("t/src-v0", &[8, 6, 7], 3, 1, 5);
+    write(&src, dir.path(), "t/src-v0", Format::Hdf5);
+    let mut o = opts(dir.path(), "t/src-v0", None, "t/self-v0");
+    o.expert.select = ExpertSelect::Best(2);
+    o.format = Some(Format::Arrow);
+    o.config.mode = KeyMode::Ss;
+    let r = annotate(&o, &Progress::hidden()).unwrap();
+    assert_eq!(r.expert.episode_ids, vec![2, 1]);
+    assert!(r.expert.from_self);
+    let got = load(dir.path(), "t/self-v0");
+    assert_eq!(got.metadata["data_format"], "arrow");
+    same_except_rewards(&src, &got);
+    // expert transitions are in the expert set: reward alpha exactly
+    assert!(got.episodes[2].rewards.iter().all(|&r| r == 1.0));
+}
+
+fn tree_bytes(p: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut stack = vec![p.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap().flatten() {
+            if e.path().is_dir() {
+                stack.push(e.path());
+            } else {
+                out.push((e.path(), std::fs::read(e.path()).unwrap()));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+fn entries(p: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(p).unwrap().flatten().map(|e| e.file_name().to_string_lossy().into()).collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn bad_inputs_give_clear_errors_and_leave_no_debris() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    write(&synthetic("t/src-v0", &[5, 5], 3, 2, 1), root, "t/src-v0", Format::Hdf5);
+    write(&synthetic("t/wide-v0", &[5], 4, 2, 2), root, "t/wide-v0", Format::Hdf5);
+    let before = tree_bytes(root);
+
+    // unknown id
+    let mut o = opts(root, "t/src-v0", Some("t/nope-v0"), "t/o-v0");
+    let e = annotate(&o, &Progress::hidden()).unwrap_err();
+    assert!(matches!(e, DataError::NotFound { .. }), "{e}");
+    // expert of another observation width
+    o.expert.dataset = Some(root.join("t/wide-v0").to_string_lossy().into());
+    let e = annotate(&o, &Progress::hidden()).unwrap_err().to_string();
+    assert!(e.contains("width 4") && e.contains("3"), "{e}");
+    // existing output id
+    let mut o = opts(root, "t/src-v0", None, "t/wide-v0");
+    let e = annotate(&o, &Progress::hidden()).unwrap_err();
+    assert!(matches!(e, DataError::Exists { .. }), "{e}");
+    // the source itself, even with --force
+    o.out_id = "t/src-v0".into();
+    o.force = true;
+    let e = annotate(&o, &Progress::hidden()).unwrap_err().to_string();
+    assert!(e.contains("never modified in place"), "{e}");
+    // malformed output id
+    o.out_id = "bad id".into();
+    assert!(matches!(annotate(&o, &Progress::hidden()).unwrap_err(), DataError::BadId(_)));
+    // unwritable output folder (a file where the folder should be)
+    std::fs::write(root.join("blocker"), b"x").unwrap();
+    let mut o = opts(root, "t/src-v0", None, "x-v0");
+    o.root = Some(root.join("blocker"));
+    let e = annotate(&o, &Progress::hidden()).unwrap_err();
+    assert!(matches!(e, DataError::Io { .. }), "{e}");
+    std::fs::remove_file(root.join("blocker")).unwrap();
+    assert_eq!(tree_bytes(root), before, "sources untouched");
+    assert_eq!(entries(&root.join("t")), vec!["namespace_metadata.json", "src-v0", "wide-v0"]);
+}
+
+#[test]
+fn truncated_and_corrupt_hdf5_are_reported() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    let p = write(&synthetic("t/src-v0", &[50, 50], 3, 2, 1), root, "t/src-v0", Format::Hdf5);
+    let file = p.join("data/main_data.hdf5");
+    let bytes = std::fs::read(&file).unwrap();
+    std::fs::write(&file, &bytes[..bytes.len() / 2]).unwrap();
+    let e = seabo_data::load(p.to_str().unwrap(), &D4rlOptions::default(), &Progress::hidden()).unwrap_err().to_string();
+    assert!(e.contains("main_data.hdf5") && (e.contains("truncated") || e.contains("not a valid")), "{e}");
+    std::fs::write(&file, b"not an hdf5 file at all").unwrap();
+    let e = seabo_data::load(p.to_str().unwrap(), &D4rlOptions::default(), &Progress::hidden()).unwrap_err().to_string();
+    assert!(e.contains("not an HDF5 file"), "{e}");
+    let o = opts(root, "t/src-v0", None, "t/o-v0");
+    assert!(annotate(&o, &Progress::hidden()).is_err());
+    assert!(!root.join("t/o-v0").exists());
+}
+
+#[test]
+fn unsupported_spaces_are_named() {
+    let e = BoxSpace::parse(r#"{"type": "Dict", "subspaces": {}}"#, "observation space").unwrap_err().to_string();
+    assert!(e.contains("Dict") && e.contains("only Box"), "{e}");
+    let e = BoxSpace::parse(r#"{"type": "Discrete", "n": 4}"#, "action space").unwrap_err().to_string();
+    assert!(e.contains("Discrete"), "{e}");
+    let e = BoxSpace::parse(r#"{"type": "Box", "dtype": "uint8", "shape": [84, 84, 3]}"#, "observation space").unwrap_err().to_string();
+    assert!(e.contains("uint8"), "{e}");
+}
+
+fn shared() -> Option<PathBuf> {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/minari");
+    p.join("seabo-bench/hopper/expert-v0/data/main_data.hdf5").exists().then_some(p)
+}
+
+#[test]
+fn reads_the_shared_hopper_expert() {
+    let Some(root) = shared() else { return eprintln!("skipped: no shared/minari") };
+    let ds = seabo_data::load(root.join("seabo-bench/hopper/expert-v0").to_str().unwrap(), &D4rlOptions::default(), &Progress::hidden()).unwrap();
+    assert_eq!(ds.episodes.len(), 103);
+    assert_eq!(ds.total_steps(), 100_756);
+    assert_eq!((ds.obs_dim(), ds.action_dim()), (11, 3));
+    assert_eq!(ds.action_space.dtype, DType::F32);
+    let best = seabo_data::expert::best_episodes(&ds, 1).unwrap();
+    assert_eq!(best, vec![80]);
+    assert!((ds.episodes[80].ret() - 3637.0).abs() < 1.0);
+    assert_eq!(ds.episodes[0].metadata["seed"], 100000);
+}
