@@ -142,3 +142,13 @@ def test_force_replaces_and_info_reports(root):
     assert abs(s["spearman_per_episode"] - spearmanr([r.sum() for r in ref], [e.rewards.sum() for e in eps])[0]) < 1e-9
     text = run(["info", MEDIUM], root).stdout
     assert "455" in text and "200066" in text
+
+
+def test_info_plot_writes_a_png(root, tmp_path):
+    png = tmp_path / "returns.png"
+    out = run(["info", EXPERT, "--expert", "self", "--plot", png], root).stdout
+    assert str(png) in out
+    data = png.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+    p = run(["info", EXPERT, "--plot", png], root, check=False)
+    assert p.returncode == 1 and "--plot needs --expert" in p.stderr

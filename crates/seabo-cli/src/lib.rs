@@ -10,6 +10,7 @@ use clap::{Parser, Subcommand};
 
 pub mod args;
 pub mod cmd;
+pub mod plot;
 
 /// `seabo`: SEABO rewards for offline RL datasets (Minari, D4RL).
 #[derive(Debug, Parser)]

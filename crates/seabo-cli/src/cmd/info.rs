@@ -14,6 +14,9 @@ pub struct Args {
     pub dataset: String,
     #[command(flatten)]
     pub expert: ExpertArgs,
+    /// Draw SEABO return against true return per episode into this PNG (needs --expert).
+    #[arg(long, value_name = "PNG")]
+    pub plot: Option<std::path::PathBuf>,
     #[command(flatten)]
     pub reward: RewardArgs,
     #[command(flatten)]
@@ -54,7 +57,11 @@ pub fn run(a: &Args) -> Result<()> {
         "ref_max_score": ds.metadata.get("ref_max_score"),
         "seabo": ds.metadata.get("seabo"),
     });
-    if let Some(spec) = a.expert.spec()? {
+    let spec = a.expert.spec()?;
+    if a.plot.is_some() && spec.is_none() {
+        anyhow::bail!("--plot needs --expert: it draws SEABO returns against the true returns");
+    }
+    if let Some(spec) = spec {
         let config = a.reward.config();
         let (expert_ds, expert) = choose_expert(&ds, &spec, &d4rl, &progress)?;
         let index = build_index(&ds, expert_ds.as_ref().unwrap_or(&ds), &expert, &config)?;
@@ -70,6 +77,10 @@ pub fn run(a: &Args) -> Result<()> {
             "pearson_per_step": pearson(&flat, &true_flat),
             "spearman_per_episode": spearman(&seabo_returns, &returns),
         });
+        if let Some(png) = &a.plot {
+            crate::plot::returns_scatter(png, &ds.id, &returns, &seabo_returns, spearman(&seabo_returns, &returns))?;
+            out["plot"] = json!(png);
+        }
     }
     if a.output.json {
         println!("{}", serde_json::to_string(&out)?);
@@ -102,6 +113,9 @@ pub fn run(a: &Args) -> Result<()> {
         let er = &s["episode_return"];
         println!("  return  mean {:.2}  min {:.2}  max {:.2}", f(er, "mean"), f(er, "min"), f(er, "max"));
         println!("  agreement with the true rewards: Pearson per step {:.3}, Spearman per episode {:.3}", f(s, "pearson_per_step"), f(s, "spearman_per_episode"));
+        if let Some(p) = out["plot"].as_str() {
+            println!("plot      {p}");
+        }
     }
     Ok(())
 }
