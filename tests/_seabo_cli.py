@@ -14,22 +14,35 @@ REPO = pathlib.Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared" / "minari"
 
 
+_BIN = None
+
+
+def _works(exe) -> bool:
+    try:
+        return subprocess.run([exe, "--version"], capture_output=True, timeout=60).returncode == 0
+    except OSError:
+        return False
+
+
 def seabo_bin() -> str:
-    """$SEABO_BIN, else the cargo-built binary (built here if missing), else `seabo` on PATH."""
-    if os.environ.get("SEABO_BIN"):
-        return os.environ["SEABO_BIN"]
+    """The `seabo` command to test: $SEABO_BIN; else the `seabo` console script on PATH (the
+    release-built Python package); else a cargo-built binary (release, then debug); else build
+    one with cargo."""
+    global _BIN
+    if _BIN:
+        return _BIN
     target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", REPO / "target"))
-    for profile in ("release", "debug"):
-        p = target / profile / "seabo"
-        if p.exists():
-            return str(p)
+    candidates = [os.environ.get("SEABO_BIN"), shutil.which("seabo"),
+                  target / "release" / "seabo", target / "debug" / "seabo"]
+    for c in candidates:
+        if c and pathlib.Path(c).exists() and _works(c):
+            _BIN = str(c)
+            return _BIN
     if shutil.which("cargo"):
         subprocess.run(["cargo", "build", "--release", "-p", "seabo-cli"], cwd=REPO, check=True)
-        return str(target / "release" / "seabo")
-    found = shutil.which("seabo")
-    if found:
-        return found
-    raise RuntimeError("no seabo binary: set SEABO_BIN or build it with `cargo build --release -p seabo-cli`")
+        _BIN = str(target / "release" / "seabo")
+        return _BIN
+    raise RuntimeError("no seabo command: set SEABO_BIN, `pip install .`, or `cargo build --release -p seabo-cli`")
 
 
 def run(args, root, check=True, **kw):
