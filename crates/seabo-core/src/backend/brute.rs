@@ -13,7 +13,7 @@ use super::{exact, finish, Prepared, Search, Space};
 use crate::config::Metric;
 
 /// Query rows per GEMM.
-const ROW_BLOCK: usize = 64;
+const ROW_BLOCK: usize = 256;
 /// Expert rows per GEMM tile (bounds scratch memory for large experts).
 const EXPERT_TILE: usize = 2048;
 /// SIMD-friendly lane count for reductions.
@@ -117,7 +117,8 @@ impl Brute {
                 let e2 = &self.e2[tile_start..tile_start + tile];
                 for r in 0..rows {
                     let g = &mut gram[r * tile..(r + 1) * tile];
-                    g.iter_mut().zip(e2).for_each(|(g, e)| *g += e);
+                    add_assign(g, e2);
+                    let g = &*g;
                     // approximate squared distance = q2 + g; track the k-th smallest, then keep
                     // every expert row within twice the error bound of it.
                     if k == 1 {
@@ -149,11 +150,7 @@ impl Brute {
         let mut acc = vec![0f64; n];
         let mut ks = KSmallest::new(k);
         for (i, o) in out.iter_mut().enumerate() {
-            acc.iter_mut().for_each(|a| *a = 0.0);
-            for (l, &ql) in queries.row(i).iter().enumerate() {
-                let col = &self.columns[l * n..(l + 1) * n];
-                acc.iter_mut().zip(col).for_each(|(a, c)| *a += (ql - c).abs());
-            }
+            l1_row(queries.row(i), &self.columns, &mut acc);
             ks.clear();
             acc.iter().for_each(|&d| ks.push(d));
             *o = finish(self.metric, ks.bound());
@@ -170,7 +167,8 @@ impl Search for Brute {
     }
 }
 
-/// Minimum of a slice, in independent lanes so it vectorises.
+/// Minimum of a slice, in independent lanes so it vectorises (AVX-512 / AVX2 chosen at run time).
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx512bw+avx2+fma", "x86_64+avx2+fma"))]
 fn simd_min(v: &[f32]) -> f32 {
     let mut lanes = [f32::INFINITY; LANES];
     let chunks = v.chunks_exact(LANES);
@@ -184,18 +182,42 @@ fn simd_min(v: &[f32]) -> f32 {
 }
 
 /// Appends `(value, offset + index)` for every value `<= threshold`, testing a chunk at a time.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx512bw+avx2+fma", "x86_64+avx2+fma"))]
 fn collect_below(v: &[f32], threshold: f32, offset: u32, out: &mut Vec<(f32, u32)>) {
-    for (c, chunk) in v.chunks(LANES).enumerate() {
-        let mut any = false;
-        for &x in chunk {
-            any |= x <= threshold;
-        }
-        if any {
-            for (l, &x) in chunk.iter().enumerate() {
-                if x <= threshold {
-                    out.push((x, offset + (c * LANES + l) as u32));
-                }
+    let mut push_chunk = |start: usize, chunk: &[f32]| {
+        for (l, &x) in chunk.iter().enumerate() {
+            if x <= threshold {
+                out.push((x, offset + (start + l) as u32));
             }
         }
+    };
+    let chunks = v.chunks_exact(LANES);
+    let tail = chunks.remainder();
+    for (c, chunk) in chunks.enumerate() {
+        let mut hits = 0u32;
+        for l in 0..LANES {
+            hits |= (chunk[l] <= threshold) as u32;
+        }
+        if hits != 0 {
+            push_chunk(c * LANES, chunk);
+        }
+    }
+    push_chunk(v.len() - tail.len(), tail);
+}
+
+/// `gram[j] += e2[j]`, vectorised.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx512bw+avx2+fma", "x86_64+avx2+fma"))]
+fn add_assign(gram: &mut [f32], e2: &[f32]) {
+    gram.iter_mut().zip(e2).for_each(|(g, e)| *g += e);
+}
+
+/// `acc[j] = sum_l |q_l - columns[l][j]|`, exact in f64, vectorised over expert rows.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx512bw+avx2+fma", "x86_64+avx2+fma"))]
+fn l1_row(q: &[f64], columns: &[f64], acc: &mut [f64]) {
+    let n = acc.len();
+    acc.iter_mut().for_each(|a| *a = 0.0);
+    for (l, &ql) in q.iter().enumerate() {
+        let col = &columns[l * n..(l + 1) * n];
+        acc.iter_mut().zip(col).for_each(|(a, c)| *a += (ql - c).abs());
     }
 }
