@@ -5,6 +5,8 @@ use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+mod datasets;
+
 use seabo_core::{build_keys, key_width, ExpertIndex, KeyMode, SeaboConfig, SeaboError, Transitions};
 
 fn value_error(e: SeaboError) -> PyErr {
@@ -340,6 +342,7 @@ fn _annotator_from_state(py: Python<'_>, keys: &Bound<'_, PyAny>, action_dim: us
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Annotator>()?;
     m.add_function(wrap_pyfunction!(_annotator_from_state, m)?)?;
+    datasets::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
