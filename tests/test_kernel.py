@@ -33,11 +33,12 @@ def test_matches_scipy_on_hopper(hopper_expert, hopper_medium, mode, metric, k):
     es, ea, es2 = hopper_expert
     qs, qa, qs2 = hopper_medium
     want = reference_rewards(keys(mode, es, ea, es2), keys(mode, qs, qa, qs2), metric=metric, k=k, action_dim=ea.shape[1])
-    for backend in ["auto", "kdtree", "brute"]:
+    # every query for the fast backends; every 10th for the KD-tree, which is slow at width 25
+    for backend, step in [("auto", 1), ("brute", 1), ("kdtree", 10)]:
         ann = seabo.Annotator(es, ea, es2, mode=mode, metric=metric, k=k, backend=backend)
-        got = ann.rewards(qs, qa, qs2)
-        assert got.dtype == np.float64 and got.shape == (len(qs),)
-        rel = np.max(np.abs(got - want) / np.abs(want))
+        got = ann.rewards(qs[::step], qa[::step], qs2[::step])
+        assert got.dtype == np.float64 and got.shape == (len(qs[::step]),)
+        rel = np.max(np.abs(got - want[::step]) / np.abs(want[::step]))
         assert rel <= 1e-6, f"{backend}: max relative error {rel:.3g}"
 
 
