@@ -14,5 +14,8 @@ Example:
 """
 
 from seabo._core import Annotator, __version__
+from seabo.envs import register_all as _register_all
+
+_register_all()
 
 __all__ = ["Annotator", "__version__"]
