@@ -30,6 +30,8 @@ const TMP_PREFIX: &str = ".seabo-tmp-";
 pub struct Staging {
     tmp: PathBuf,
     target: PathBuf,
+    id: String,
+    force: bool,
     committed: bool,
 }
 
@@ -48,7 +50,7 @@ impl Staging {
         let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.subsec_nanos()).unwrap_or(0);
         let tmp = parent.join(format!("{TMP_PREFIX}{name}-{pid}-{nanos}"));
         std::fs::create_dir(&tmp).io("cannot create a temporary folder in", parent)?;
-        Ok(Self { tmp, target: target.to_path_buf(), committed: false })
+        Ok(Self { tmp, target: target.to_path_buf(), id: id.to_string(), force, committed: false })
     }
 
     /// The temporary folder to write into.
@@ -60,6 +62,10 @@ impl Staging {
     /// only after the new one is complete).
     pub fn commit(mut self) -> Result<PathBuf> {
         check_cancel()?;
+        if self.target.exists() && !self.force {
+            // another process finished the same id while this one was writing
+            return Err(DataError::Exists { id: self.id.clone(), path: self.target.clone() });
+        }
         if self.target.exists() {
             let old = self.tmp.with_file_name(format!(
                 "{}old-{}",
@@ -132,6 +138,18 @@ mod tests {
         s.commit().unwrap();
         assert!(target.join("new").exists() && !target.join("old").exists());
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn a_target_that_appears_meanwhile_is_not_replaced_without_force() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("x-v0");
+        let s = Staging::new(&target, "x-v0", false).unwrap();
+        std::fs::create_dir(&target).unwrap();
+        std::fs::write(target.join("theirs"), b"1").unwrap();
+        assert!(matches!(s.commit(), Err(DataError::Exists { .. })));
+        assert!(target.join("theirs").exists());
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "the temporary folder is removed");
     }
 
     #[test]
