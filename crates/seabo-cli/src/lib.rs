@@ -30,6 +30,10 @@ pub enum Command {
     Convert(cmd::convert::Args),
     /// Episodes, steps, spaces and return statistics; SEABO reward agreement with --expert.
     Info(cmd::info::Args),
+    /// Train IQL (burn) on a dataset's rewards or SEABO rewards; evaluate in Gymnasium.
+    Train(Box<cmd::train::TrainArgs>),
+    /// Evaluate a `seabo train` run's checkpoint in Gymnasium.
+    Eval(cmd::train::EvalArgs),
 }
 
 /// Exit code for a run stopped by Ctrl-C.
@@ -63,6 +67,8 @@ where
         Command::Annotate(a) => cmd::annotate::run(a),
         Command::Convert(a) => cmd::convert::run(a),
         Command::Info(a) => cmd::info::run(a),
+        Command::Train(a) => cmd::train::run_train(a),
+        Command::Eval(a) => cmd::train::run_eval(a),
     };
     match result {
         Ok(()) => 0,

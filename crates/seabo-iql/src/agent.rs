@@ -10,7 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::config::{ActorKind, IqlConfig};
 use crate::error::{IqlError, Result};
 use crate::losses::{
-    adam_step, awr_deterministic_loss, awr_gaussian_loss, awr_weights, cosine_lr, critic_loss,
+    adam_fused, awr_deterministic_loss, awr_gaussian_loss, awr_weights, cosine_lr, critic_loss,
     expectile_loss,
 };
 
@@ -96,13 +96,15 @@ pub struct IqlAgent {
     total_steps: u64,
     step: u64,
     device: Device,
-    /// `[w0, b0, w1, b1, w2, b2]` stacked over the four networks (plus `log_std` `[1,1,A]`
-    /// for a Gaussian actor).
-    params: Vec<Tensor<3>>,
-    /// Target critics: the first six params restricted to `Q1, Q2`.
-    target: Vec<Tensor<3>>,
-    adam_m: Vec<Tensor<3>>,
-    adam_v: Vec<Tensor<3>>,
+    /// Shapes of `params`: `[w0, b0, w1, b1, w2, b2]` stacked over the four networks
+    /// (`[4, in, out]`, `[4, 1, out]`), plus `log_std` `[1, 1, A]` for a Gaussian actor.
+    shapes: Vec<[usize; 3]>,
+    /// Parameters in host memory (the optimiser updates them in one fused pass).
+    params: Vec<Vec<f32>>,
+    /// Target critics: the `Q1, Q2` slices (a prefix) of the first six params.
+    target: Vec<Vec<f32>>,
+    adam_m: Vec<Vec<f32>>,
+    adam_v: Vec<Vec<f32>>,
     obs_mean: Option<Vec<f64>>,
     obs_std: Option<Vec<f64>>,
 }
@@ -129,6 +131,7 @@ impl IqlAgent {
         let out = action_dim;
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x1a2b_3c4d_5e6f_7788);
         let mut params = Vec::new();
+        let mut shapes = Vec::new();
         // (padded in, padded out) of each layer.
         let dims = [(inp, h), (h, h), (h, out)];
         for (layer, &(din, dout)) in dims.iter().enumerate() {
@@ -155,15 +158,18 @@ impl IqlAgent {
                     b[k * dout + j] = rng.random_range(-bound..bound) as f32;
                 }
             }
-            params.push(Tensor::from_data(TensorData::new(w, [STACK, din, dout]), &device));
-            params.push(Tensor::from_data(TensorData::new(b, [STACK, 1, dout]), &device));
+            params.push(w);
+            shapes.push([STACK, din, dout]);
+            params.push(b);
+            shapes.push([STACK, 1, dout]);
         }
         if cfg.actor == ActorKind::Gaussian {
-            params.push(Tensor::zeros([1, 1, action_dim], &device));
+            params.push(vec![0.0; action_dim]);
+            shapes.push([1, 1, action_dim]);
         }
-        let target = params[..6].iter().map(|p| p.clone().narrow(0, 0, 2)).collect();
-        let adam_m = params.iter().map(|p| p.zeros_like()).collect();
-        let adam_v = params.iter().map(|p| p.zeros_like()).collect();
+        let target = params[..6].iter().map(|p| p[..p.len() / STACK * 2].to_vec()).collect();
+        let adam_m = params.iter().map(|p| vec![0.0; p.len()]).collect();
+        let adam_v = params.iter().map(|p| vec![0.0; p.len()]).collect();
         Ok(Self {
             cfg,
             obs_dim,
@@ -171,6 +177,7 @@ impl IqlAgent {
             total_steps: total_steps.max(1),
             step: 0,
             device,
+            shapes,
             params,
             target,
             adam_m,
@@ -232,6 +239,23 @@ impl IqlAgent {
         self.total_steps
     }
 
+    fn tensor(&self, i: usize, slices: usize) -> Tensor<3> {
+        let [k, r, c] = self.shapes[i];
+        let k = slices.min(k);
+        let v = self.params[i][..k * r * c].to_vec();
+        Tensor::from_data(TensorData::new(v, [k, r, c]), &self.device)
+    }
+
+    fn slice_tensors(&self, slice: usize, count: usize) -> Vec<Tensor<3>> {
+        (0..6)
+            .map(|i| {
+                let [_, r, c] = self.shapes[i];
+                let v = self.params[i][slice * r * c..(slice + count) * r * c].to_vec();
+                Tensor::from_data(TensorData::new(v, [count, r, c]), &self.device)
+            })
+            .collect()
+    }
+
     fn input(&self, rows: usize, obs: &[f32], actions: Option<&[f32]>, copies: usize, with_action: usize) -> Tensor<3> {
         // `copies` slices of `[obs, action]` rows; the first `with_action` carry the action,
         // the others zeros in its place.
@@ -278,18 +302,24 @@ impl IqlAgent {
         let actions = Tensor::<2>::from_data(TensorData::new(batch.actions.clone(), [b, a]), dev);
 
         // Targets, without autodiff.
-        let tq = mlp(&self.target, x.clone().narrow(0, 0, 2));
+        let target: Vec<Tensor<3>> = (0..6)
+            .map(|i| {
+                let [_, r, c] = self.shapes[i];
+                Tensor::from_data(TensorData::new(self.target[i].clone(), [2, r, c]), dev)
+            })
+            .collect();
+        let tq = mlp(&target, x.clone().narrow(0, 0, 2));
         let tq1 = tq.clone().narrow(0, 0, 1).narrow(2, 0, 1).reshape([b, 1]);
         let tq2 = tq.narrow(0, 1, 1).narrow(2, 0, 1).reshape([b, 1]);
         let q_target = tq1.min_pair(tq2);
-        let vparams: Vec<Tensor<3>> =
-            self.params[..6].iter().map(|p| p.clone().narrow(0, VALUE, 1)).collect();
+        let current: Vec<Tensor<3>> = (0..self.params.len()).map(|i| self.tensor(i, STACK)).collect();
+        let vparams: Vec<Tensor<3>> = current[..6].iter().map(|p| p.clone().narrow(0, VALUE, 1)).collect();
         let v_next = mlp(&vparams, xn).narrow(2, 0, 1).reshape([b, 1]);
         let y = rewards + not_done * v_next.mul_scalar(self.cfg.discount);
 
         // One forward of the four networks with autodiff.
         let tracked: Vec<Tensor<3>> =
-            self.params.iter().map(|p| p.clone().autodiff().require_grad()).collect();
+            current.into_iter().map(|p| p.autodiff().require_grad()).collect();
         let out = mlp(&tracked[..6], x);
         let pick = |k: usize| out.clone().narrow(0, k, 1).narrow(2, 0, 1).reshape([b, 1]);
         let (q1, q2, v) = (pick(Q1), pick(Q2), pick(VALUE));
@@ -331,37 +361,37 @@ impl IqlAgent {
             self.cfg.actor_lr
         };
         let lrs = [self.cfg.critic_lr, self.cfg.critic_lr, self.cfg.value_lr, actor_lr];
-        let lr_stack = Tensor::<3>::from_data(
-            TensorData::new(lrs.iter().map(|&l| l as f32).collect::<Vec<_>>(), [STACK, 1, 1]),
-            dev,
-        );
-        let lr_actor = Tensor::<3>::from_data(TensorData::new(vec![actor_lr as f32], [1, 1, 1]), dev);
         for i in 0..self.params.len() {
             let g = tracked[i].grad_remove(&mut grads).ok_or_else(|| {
                 IqlError::Config(format!("internal: no gradient for parameter {i}"))
             })?;
-            let lr = if i < 6 { lr_stack.clone() } else { lr_actor.clone() };
-            let (p, m, v) = adam_step(
-                self.params[i].clone(),
+            let g = g.into_data();
+            let g: &[f32] = g.as_slice().map_err(|e| IqlError::Config(format!("internal: gradient {i}: {e:?}")))?;
+            let (block, stack_lrs, single) = if i < 6 {
+                (self.params[i].len() / STACK, &lrs[..], [0.0])
+            } else {
+                (self.params[i].len(), &[][..], [actor_lr])
+            };
+            adam_fused(
+                &mut self.params[i],
                 g,
-                self.adam_m[i].clone(),
-                self.adam_v[i].clone(),
-                lr,
+                &mut self.adam_m[i],
+                &mut self.adam_v[i],
+                if i < 6 { stack_lrs } else { &single },
+                block,
                 self.step,
                 self.cfg.adam_beta1,
                 self.cfg.adam_beta2,
                 self.cfg.adam_eps,
             );
-            self.params[i] = p;
-            self.adam_m[i] = m;
-            self.adam_v[i] = v;
         }
         drop(tracked);
-        let tau = self.cfg.tau;
+        let tau = self.cfg.tau as f32;
         for i in 0..6 {
-            let online = self.params[i].clone().narrow(0, 0, 2);
-            let t = self.target[i].clone();
-            self.target[i] = t.mul_scalar(1.0 - tau) + online.mul_scalar(tau);
+            let n = self.target[i].len();
+            for (t, p) in self.target[i].iter_mut().zip(&self.params[i][..n]) {
+                *t = *t * (1.0 - tau) + *p * tau;
+            }
         }
         let s = stats.into_data().try_to_vec::<f32>().map_err(|e| {
             IqlError::Config(format!("internal: reading statistics: {e:?}"))
@@ -394,8 +424,7 @@ impl IqlAgent {
         }
         let n = observations.len() / self.obs_dim;
         let x = self.input(n, &self.normalize(observations), None, 1, 0);
-        let actor: Vec<Tensor<3>> =
-            self.params[..6].iter().map(|p| p.clone().narrow(0, ACTOR, 1)).collect();
+        let actor = self.slice_tensors(ACTOR, 1);
         let out = mlp(&actor, x).reshape([n, self.action_dim]).tanh();
         let v = out.into_data().try_to_vec::<f32>().map_err(|e| IqlError::Eval(format!("{e:?}")))?;
         Ok(v.into_iter().map(|x| x as f64).collect())
@@ -407,7 +436,7 @@ impl IqlAgent {
         let obs = self.normalize(observations);
         let act: Vec<f32> = actions.iter().map(|&x| x as f32).collect();
         let x = self.input(n, &obs, Some(&act), 3, 2);
-        let p: Vec<Tensor<3>> = self.params[..6].iter().map(|p| p.clone().narrow(0, 0, 3)).collect();
+        let p = self.slice_tensors(0, 3);
         let out = mlp(&p, x).narrow(2, 0, 1).into_data().try_to_vec::<f32>().unwrap();
         let q: Vec<f64> = (0..n).map(|i| out[i].min(out[n + i]) as f64).collect();
         let v: Vec<f64> = (0..n).map(|i| out[2 * n + i] as f64).collect();
@@ -417,19 +446,18 @@ impl IqlAgent {
     /// Host copies of every tensor of the learner state.
     pub fn export(&self) -> Vec<NamedArray> {
         let mut out = Vec::new();
-        let groups: [(&str, &Vec<Tensor<3>>); 4] = [
+        for (g, vs) in [
             ("params", &self.params),
             ("target", &self.target),
             ("adam_m", &self.adam_m),
             ("adam_v", &self.adam_v),
-        ];
-        for (g, ts) in groups {
-            for (i, t) in ts.iter().enumerate() {
-                out.push(NamedArray {
-                    name: format!("{g}.{i}"),
-                    shape: t.dims().to_vec(),
-                    values: t.clone().into_data().try_to_vec::<f32>().expect("f32 tensors"),
-                });
+        ] {
+            for (i, v) in vs.iter().enumerate() {
+                let mut shape = self.shapes[i].to_vec();
+                if g == "target" {
+                    shape[0] = 2;
+                }
+                out.push(NamedArray { name: format!("{g}.{i}"), shape, values: v.clone() });
             }
         }
         out
@@ -437,29 +465,28 @@ impl IqlAgent {
 
     /// Replaces the learner state by `arrays` (as made by [`IqlAgent::export`]) at `step`.
     pub fn import(&mut self, arrays: &[NamedArray], step: u64) -> Result<()> {
-        let find = |name: &str, like: &Tensor<3>| -> Result<Tensor<3>> {
-            let a = arrays.iter().find(|a| a.name == name).ok_or_else(|| {
-                IqlError::Config(format!("state has no tensor `{name}`"))
-            })?;
-            if a.shape != like.dims().to_vec() {
-                return Err(IqlError::Config(format!(
-                    "tensor `{name}` has shape {:?}, this agent needs {:?} (different widths or config?)",
-                    a.shape,
-                    like.dims()
-                )));
+        let mut next: Vec<Vec<Vec<f32>>> = Vec::new();
+        for g in ["params", "target", "adam_m", "adam_v"] {
+            let mut group = Vec::new();
+            for i in 0..self.shapes.len().min(if g == "target" { 6 } else { usize::MAX }) {
+                let name = format!("{g}.{i}");
+                let mut want = self.shapes[i].to_vec();
+                if g == "target" {
+                    want[0] = 2;
+                }
+                let a = arrays
+                    .iter()
+                    .find(|a| a.name == name)
+                    .ok_or_else(|| IqlError::Config(format!("state has no tensor `{name}`")))?;
+                if a.shape != want || a.values.len() != want.iter().product::<usize>() {
+                    return Err(IqlError::Config(format!(
+                        "tensor `{name}` has shape {:?}, this agent needs {want:?} (different widths or config?)",
+                        a.shape
+                    )));
+                }
+                group.push(a.values.clone());
             }
-            Ok(Tensor::from_data(TensorData::new(a.values.clone(), a.shape.clone()), &self.device))
-        };
-        let mut next = Vec::new();
-        for (g, ts) in [
-            ("params", &self.params),
-            ("target", &self.target),
-            ("adam_m", &self.adam_m),
-            ("adam_v", &self.adam_v),
-        ] {
-            let v: Result<Vec<_>> =
-                ts.iter().enumerate().map(|(i, t)| find(&format!("{g}.{i}"), t)).collect();
-            next.push(v?);
+            next.push(group);
         }
         self.adam_v = next.pop().unwrap();
         self.adam_m = next.pop().unwrap();

@@ -40,6 +40,12 @@ pub enum IqlError {
         #[source]
         source: std::io::Error,
     },
+    /// Training was stopped on request (Ctrl-C); a checkpoint at `step` allows `--resume`.
+    #[error("interrupted at step {step}; checkpoint saved, continue with --resume")]
+    Interrupted {
+        /// Steps taken when stopped.
+        step: u64,
+    },
     /// A JSON or TOML file could not be parsed or written.
     #[error("{0}")]
     Format(String),

@@ -56,7 +56,7 @@ pub fn init_embedded_python(venv: Option<&Path>) -> Result<()> {
                     venv.display(),
                     ver.major,
                     ver.minor,
-                    py.version().lines().next().unwrap_or("")
+                    Python::version_str().lines().next().unwrap_or("")
                 )));
             }
         }
@@ -168,7 +168,7 @@ impl Evaluator for GymEvaluator {
             // slot -> (episode, observation)
             let mut slots: Vec<Option<(usize, Vec<f64>)>> = vec![None; width];
             let mut next_episode = 0;
-            let mut reset = |slot: usize, ep: usize| -> Result<(usize, Vec<f64>)> {
+            let reset = |slot: usize, ep: usize| -> Result<(usize, Vec<f64>)> {
                 let kw = PyDict::new(py);
                 kw.set_item("seed", seed.wrapping_add(ep as u64)).map_err(|e| py_err(py, "reset", e))?;
                 let out = envs[slot].call_method("reset", (), Some(&kw)).map_err(|e| py_err(py, "env.reset", e))?;

@@ -69,6 +69,44 @@ pub fn adam_step<const D: usize>(
     (param - update, m, v)
 }
 
+/// Adam in one fused pass over host memory, the same rule as [`adam_step`]: `p`, `m`, `v`
+/// updated in place from the gradient `g`; element `i` uses learning rate `lrs[i / block]`.
+#[allow(clippy::too_many_arguments)]
+pub fn adam_fused(
+    p: &mut [f32],
+    g: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+    lrs: &[f64],
+    block: usize,
+    step: u64,
+    beta1: f64,
+    beta2: f64,
+    eps: f64,
+) {
+    assert!(p.len() == g.len() && p.len() == m.len() && p.len() == v.len());
+    assert!(lrs.len() * block == p.len(), "one learning rate per block of {block}");
+    let bc1 = 1.0 - beta1.powi(step as i32);
+    let bc2 = 1.0 - beta2.powi(step as i32);
+    let (b1, b2) = (beta1 as f32, beta2 as f32);
+    let (c1, c2) = ((1.0 - beta1) as f32, (1.0 - beta2) as f32);
+    let inv_sqrt_bc2 = (1.0 / bc2.sqrt()) as f32;
+    let eps = eps as f32;
+    for (k, &lr) in lrs.iter().enumerate() {
+        let r = k * block..(k + 1) * block;
+        let step_size = (lr / bc1) as f32;
+        let (p, g, m, v) = (&mut p[r.clone()], &g[r.clone()], &mut m[r.clone()], &mut v[r]);
+        for i in 0..block {
+            let gi = g[i];
+            let mi = m[i] * b1 + gi * c1;
+            let vi = v[i] * b2 + (gi * gi) * c2;
+            m[i] = mi;
+            v[i] = vi;
+            p[i] -= (mi / (vi.sqrt() * inv_sqrt_bc2 + eps)) * step_size;
+        }
+    }
+}
+
 /// Actor learning rate at `step` of `total` under cosine annealing to 0 (PyTorch's
 /// `CosineAnnealingLR` with `T_max = total`).
 pub fn cosine_lr(base: f64, step: u64, total: u64) -> f64 {
@@ -160,6 +198,29 @@ mod tests {
         let v2: f64 = 0.999 * 0.00025 + 0.001 * 1.0;
         let upd = lr * (m2 / (1.0 - 0.81)) / ((v2 / (1.0 - 0.999f64.powi(2))).sqrt() + eps);
         close(scalar(p), 1.0 - lr - upd);
+    }
+
+    #[test]
+    fn fused_adam_matches_the_tensor_rule() {
+        let dev = Device::flex();
+        let n = 6;
+        let p0: Vec<f32> = (0..n).map(|i| 0.3 * i as f32 - 0.7).collect();
+        let grads: Vec<Vec<f32>> = (0..3).map(|s| (0..n).map(|i| ((i * 7 + s * 3) % 5) as f32 - 2.2).collect()).collect();
+        let lrs = [0.1, 0.01];
+        let mk = |v: &[f32]| Tensor::<1>::from_data(TensorData::new(v.to_vec(), [v.len()]), &dev);
+        let lr_t = mk(&[0.1, 0.1, 0.1, 0.01, 0.01, 0.01]);
+        let (mut p, mut m, mut v) = (mk(&p0), mk(&[0.0; 6]), mk(&[0.0; 6]));
+        let (mut hp, mut hm, mut hv) = (p0.clone(), vec![0.0; n], vec![0.0; n]);
+        for (s, g) in grads.iter().enumerate() {
+            let step = s as u64 + 1;
+            (p, m, v) = adam_step(p, mk(g), m, v, lr_t.clone(), step, 0.9, 0.999, 1e-8);
+            adam_fused(&mut hp, g, &mut hm, &mut hv, &lrs, 3, step, 0.9, 0.999, 1e-8);
+        }
+        let tp = p.into_data().try_to_vec::<f32>().unwrap();
+        for (a, b) in tp.iter().zip(&hp) {
+            assert!((a - b).abs() < 1e-6, "{tp:?} vs {hp:?}");
+        }
+        assert!(hp.iter().zip(&p0).all(|(a, b)| a != b));
     }
 
     #[test]

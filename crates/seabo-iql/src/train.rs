@@ -49,11 +49,14 @@ pub struct TrainOptions {
     /// Stop after this many steps of this call as if killed (no checkpoint at the stop, so
     /// a resume restarts from the last periodic one); for tests of resumption.
     pub stop_after: Option<u64>,
+    /// Polled every step; when it returns true the run saves a checkpoint and returns
+    /// [`IqlError::Interrupted`] (the CLI wires Ctrl-C to it).
+    pub should_stop: Option<fn() -> bool>,
 }
 
 impl Default for TrainOptions {
     fn default() -> Self {
-        Self { resume: false, progress: true, stop_after: None }
+        Self { resume: false, progress: true, stop_after: None, should_stop: None }
     }
 }
 
@@ -358,7 +361,8 @@ pub fn train(
         }
         let ckpt_now = (cfg.checkpoint_every > 0 && done % cfg.checkpoint_every == 0)
             || done == cfg.steps;
-        if ckpt_now {
+        let stop = options.should_stop.is_some_and(|f| f());
+        if ckpt_now || stop {
             let header = CheckpointHeader {
                 config: cfg.clone(),
                 step: done,
@@ -375,6 +379,10 @@ pub fn train(
                 tensors: Vec::new(),
             };
             checkpoint::save(&ckpt_path, header, &agent)?;
+        }
+        if stop {
+            bar.abandon();
+            return Err(IqlError::Interrupted { step: done });
         }
     }
     bar.finish();

@@ -3,3 +3,4 @@
 pub mod annotate;
 pub mod convert;
 pub mod info;
+pub mod train;

@@ -1,0 +1,81 @@
+"""`seabo train` / `seabo eval` end to end on the shared Hopper data: a short IQL run with
+dataset rewards and one with SEABO rewards, evaluation in Gymnasium's Hopper-v5, resume,
+and the errors for bad inputs."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+import pytest
+
+from _seabo_cli import copy_shared, run, run_json
+
+STEPS = 200
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory):
+    return copy_shared(tmp_path_factory.mktemp("iql"), ids=("expert-v0", "medium-v0"))
+
+
+def _env():
+    # The embedded interpreter finds gymnasium through the test interpreter's venv.
+    os.environ.setdefault("VIRTUAL_ENV", sys.prefix)
+
+
+def _lines(run_dir):
+    return [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+
+
+def test_train_dataset_rewards_eval_and_resume(root, tmp_path):
+    _env()
+    out = tmp_path / "run"
+    rep = run_json(["train", "seabo-bench/hopper/medium-v0", "--steps", STEPS, "--eval-every", 100,
+                    "--eval-episodes", 2, "--log-every", 50, "--checkpoint-every", 100, "--out", out], root)
+    assert rep["steps"] == STEPS
+    ev = rep["last_eval"]
+    assert ev["step"] == STEPS and ev["episodes"] == 2
+    # Normalised with the dataset's ref scores (15.98, 3560.22).
+    assert abs(ev["normalized_mean"] - 100 * (ev["return_mean"] - 15.98) / (3560.22 - 15.98)) < 1e-6
+    lines = _lines(out)
+    assert [l["step"] for l in lines if l["kind"] == "train"] == [50, 100, 150, 200]
+    assert [l["step"] for l in lines if l["kind"] == "eval"] == [100, 200]
+    assert all(l["critic_loss"] >= 0 and l["value_loss"] >= 0 for l in lines if l["kind"] == "train")
+    assert (out / "checkpoint.iql").stat().st_size > 100_000
+    assert (out / "learning_curve.png").read_bytes()[:4] == b"\x89PNG"
+    assert "expectile = 0.7" in (out / "config.toml").read_text()
+
+    # Evaluating the checkpoint again with the same seed gives the same return.
+    again = run_json(["eval", out, "--episodes", 2, "--seed", str(1_000_003 * 0 + STEPS)], root)
+    assert abs(again["return_mean"] - ev["return_mean"]) < 1e-6
+
+    # A finished run resumes as a no-op; a fresh train into it is refused.
+    rep = run_json(["train", "--resume", out, "--no-eval"], root)
+    assert rep["steps"] == STEPS
+    assert _lines(out) == lines
+    p = run(["train", "seabo-bench/hopper/medium-v0", "--steps", 10, "--out", out, "--no-eval"], root, check=False)
+    assert p.returncode != 0 and "already holds a run" in p.stderr
+
+
+def test_train_seabo_rewards_in_process(root, tmp_path):
+    _env()
+    out = tmp_path / "seabo"
+    rep = run_json(["train", "seabo-bench/hopper/medium-v0", "--expert", "seabo-bench/hopper/expert-v0",
+                    "--steps", 50, "--log-every", 25, "--no-eval", "--out", out], root)
+    assert rep["steps"] == 50 and rep["last_eval"] is None
+    inv = json.loads((out / "invocation.json").read_text())
+    assert inv["expert"] == "seabo-bench/hopper/expert-v0" and inv["seabo"]["beta"] == 0.5
+
+
+def test_bad_inputs_are_named(root, tmp_path):
+    _env()
+    p = run(["train", "seabo-bench/hopper/medium-v0", "--steps", 10, "--env-id", "NoSuchEnv-v9",
+             "--out", tmp_path / "x"], root, check=False)
+    assert p.returncode == 1 and "NoSuchEnv-v9" in p.stderr
+    p = run(["train", "seabo-bench/hopper/medium-v0", "--steps", 10, "--expectile", "1.5", "--no-eval",
+             "--out", tmp_path / "y"], root, check=False)
+    assert p.returncode == 1 and "expectile" in p.stderr
+    p = run(["eval", tmp_path / "nothing-here"], root, check=False)
+    assert p.returncode == 1 and "checkpoint" in p.stderr
