@@ -37,8 +37,11 @@ def test_train_dataset_rewards_eval_and_resume(root, tmp_path):
     assert rep["steps"] == STEPS
     ev = rep["last_eval"]
     assert ev["step"] == STEPS and ev["episodes"] == 2
-    # Normalised with the dataset's ref scores (15.98, 3560.22).
-    assert abs(ev["normalized_mean"] - 100 * (ev["return_mean"] - 15.98) / (3560.22 - 15.98)) < 1e-6
+    # Normalised with the dataset's ref scores (about 15.98 and 3560.22).
+    meta = json.loads((root / "seabo-bench/hopper/medium-v0/data/metadata.json").read_text())
+    lo, hi = meta["ref_min_score"], meta["ref_max_score"]
+    assert abs(lo - 15.98) < 0.01 and abs(hi - 3560.22) < 0.01
+    assert abs(ev["normalized_mean"] - 100 * (ev["return_mean"] - lo) / (hi - lo)) < 1e-9
     lines = _lines(out)
     assert [l["step"] for l in lines if l["kind"] == "train"] == [50, 100, 150, 200]
     assert [l["step"] for l in lines if l["kind"] == "eval"] == [100, 200]
