@@ -5,7 +5,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 export PATH="$PWD/.venv/bin:$PATH" VIRTUAL_ENV="$PWD/.venv"
-echo "==> cargo test"
-cargo test --workspace
+echo "==> cargo test (release: reuses the extension build's artifacts)"
+cargo test --workspace --release
 echo "==> pytest"
 python -m pytest tests
