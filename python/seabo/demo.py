@@ -29,27 +29,34 @@ def gait(t: int, obs: np.ndarray) -> np.ndarray:
 
 
 def collect(dataset_id: str, episodes: int, noise_levels, seed: int):
+    """Rolls out the controller (noise ``None`` = uniform random actions) and writes a Minari dataset."""
     import gymnasium as gym
     import minari
+    from minari.data_collector.episode_buffer import EpisodeBuffer
 
-    env = minari.DataCollector(gym.make("Hopper-v5"), record_infos=False)
+    env = gym.make("Hopper-v5")
+    env.action_space.seed(seed)
     rng = np.random.default_rng(seed)
+    buffers = []
     for ep in range(episodes):
         noise = noise_levels[ep % len(noise_levels)]
         obs, _ = env.reset(seed=seed + ep)
+        O, A, R, TE, TR = [obs], [], [], [], []
         done, t = False, 0
         while not done:
             if noise is None:
                 action = env.action_space.sample()
             else:
                 action = np.clip(gait(t, obs) + noise * rng.normal(size=3), -1, 1).astype(np.float32)
-            obs, _, term, trunc, _ = env.step(action)
+            obs, r, term, trunc, _ = env.step(action)
+            O.append(obs); A.append(action); R.append(r); TE.append(term); TR.append(trunc)
             done, t = term or trunc, t + 1
-    ds = env.create_dataset(dataset_id=dataset_id, algorithm_name="scripted gait", author="seabo demo",
-                            author_email="none@example.org", code_permalink="python -m seabo.demo",
-                            description=f"scripted Hopper-v5 gait, noise levels {noise_levels}")
-    env.close()
-    return ds
+        buffers.append(EpisodeBuffer(id=ep, seed=seed + ep, observations=np.array(O), actions=np.array(A, np.float32),
+                                     rewards=np.array(R), terminations=np.array(TE), truncations=np.array(TR), infos={}))
+    return minari.create_dataset_from_buffers(
+        dataset_id=dataset_id, buffer=buffers, env="Hopper-v5", algorithm_name="scripted balance controller",
+        author="seabo demo", author_email="none@example.org", code_permalink="python -m seabo.demo",
+        description=f"scripted Hopper-v5 controller, noise levels {noise_levels} (None = random actions)")
 
 
 def main(argv=None) -> int:
