@@ -36,6 +36,7 @@ def main():
     p.add_argument("--rows", type=int, default=1_000_000, help="query transitions (medium-v0 tiled)")
     p.add_argument("--repeat", type=int, default=3, help="runs per contender; the best is reported")
     p.add_argument("--skip-scipy", action="store_true", help="skip the slow scipy baseline")
+    p.add_argument("--skip-kdtree", action="store_true", help="skip seabo's KD-tree backend (slow at width 25)")
     args = p.parse_args()
 
     expert_eps = read_episodes("seabo-bench/hopper/expert-v0")
@@ -83,7 +84,7 @@ def main():
     except ImportError:
         print("faiss-cpu not installed: pip install faiss-cpu to compare with it")
 
-    for backend in ["auto", "brute", "kdtree"]:
+    for backend in ["auto", "brute"] + ([] if args.skip_kdtree else ["kdtree"]):
         def run_seabo():
             return seabo.Annotator.from_keys(ek, action_dim, backend=backend).rewards_from_keys(qk)
         t, r = best_of(run_seabo, args.repeat)
