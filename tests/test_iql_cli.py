@@ -82,3 +82,27 @@ def test_bad_inputs_are_named(root, tmp_path):
     assert p.returncode == 1 and "expectile" in p.stderr
     p = run(["eval", tmp_path / "nothing-here"], root, check=False)
     assert p.returncode == 1 and "checkpoint" in p.stderr
+
+
+def test_python_train_is_the_command(root, tmp_path, monkeypatch):
+    """seabo.train runs the same trainer as `seabo train`: same seed, same metrics; errors raise."""
+    _env()
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
+    import seabo
+
+    opts = dict(steps=60, seed=3, log_every=30, eval_every=60, eval_episodes=1)
+    r = seabo.train("seabo-bench/hopper/medium-v0", out=tmp_path / "py", quiet=True, **opts)
+    assert r.steps == 60 and r.run_dir == tmp_path / "py"
+    assert r.last_eval["step"] == 60 and r.last_eval["episodes"] == 1
+    assert r.learning_curve.read_bytes()[:4] == b"\x89PNG"
+    assert [m["step"] for m in r.metrics("train")] == [30, 60]
+    run_json(["train", "seabo-bench/hopper/medium-v0", "--steps", 60, "--seed", 3, "--log-every", 30,
+              "--eval-every", 60, "--eval-episodes", 1, "--out", tmp_path / "cli"], root)
+    assert _lines(tmp_path / "cli") == r.metrics()
+
+    with pytest.raises(ValueError, match="--bogus"):
+        seabo.train("seabo-bench/hopper/medium-v0", out=tmp_path / "a", bogus=1)
+    with pytest.raises(RuntimeError, match="NoSuchEnv-v9"):
+        seabo.train("seabo-bench/hopper/medium-v0", out=tmp_path / "b", steps=5, env_id="NoSuchEnv-v9")
+    with pytest.raises(RuntimeError, match="already holds a run"):
+        seabo.train("seabo-bench/hopper/medium-v0", out=tmp_path / "py", steps=5, no_eval=True)

@@ -10,6 +10,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import seabo  # noqa: F401  (registers the environments)
+import seabo.envs
 from seabo.wrappers import Expert, SEABOReward
 from conftest import SHARED
 
@@ -18,6 +19,21 @@ def test_registered_from_specs():
     for name in ["SEABO-Hopper-v5", "SEABO-Walker2d-v5", "SEABO-HalfCheetah-v5", "SEABO-Ant-v5"]:
         assert name in gym.registry
     assert gym.registry["SEABO-Hopper-v5"].kwargs["default_expert"] == "mujoco/hopper/expert-v0"
+
+
+def test_embedded_specs_are_the_repository_files():
+    """The extension embeds envs/*.toml at build time: what it registers is what the files say."""
+    import tomllib
+    from pathlib import Path
+
+    files = sorted(Path(__file__).resolve().parents[1].glob("envs/*.toml"))
+    on_disk = sorted((tomllib.loads(p.read_text()) for p in files), key=lambda s: s["id"])
+    embedded = seabo.envs.specs()
+    assert [s["id"] for s in embedded] == [s["id"] for s in on_disk]
+    for e, d in zip(embedded, on_disk):
+        assert (e["base_id"], e["expert_dataset"], e["expert_episodes"]) == (d["base_id"], d["expert_dataset"], d["expert_episodes"])
+        assert {k: e["seabo"][k] for k in d["seabo"]} == d["seabo"]
+        assert gym.registry[e["id"]].kwargs["beta"] == d["seabo"]["beta"]
 
 
 def test_make_checks_and_matches_kernel(hopper_expert):

@@ -15,7 +15,8 @@ Example:
 
 from seabo._core import Annotator, __version__
 from seabo.envs import register_all as _register_all
+from seabo.training import TrainResult, train
 
 _register_all()
 
-__all__ = ["Annotator", "__version__"]
+__all__ = ["Annotator", "TrainResult", "__version__", "train"]

@@ -1,35 +1,38 @@
-"""The registered ``SEABO-*`` environments, read from the declarative specs in ``envs/*.toml``."""
+"""The registered ``SEABO-*`` environments.
+
+Their specs are the repository's ``envs/*.toml`` files (id, base environment, default expert
+dataset, default SEABO config), embedded in the Rust extension when it is built, so the wheel
+and the ``seabo`` command carry the very same specs.
+
+Example:
+    >>> import seabo.envs
+    >>> [s["base_id"] for s in seabo.envs.specs()][:2]
+    ['Ant-v5', 'HalfCheetah-v5']
+"""
 
 from __future__ import annotations
 
-import tomllib
-from pathlib import Path
+import json
 
 import gymnasium as gym
 
 
-def spec_dir() -> Path:
-    """Where the specs live: next to the package when installed, else the repository's ``envs/``."""
-    here = Path(__file__).resolve().parent
-    for candidate in (here / "envs", here.parents[1] / "envs"):
-        if candidate.is_dir():
-            return candidate
-    raise FileNotFoundError(f"seabo's environment specs (envs/*.toml) not found near {here}")
-
-
 def specs() -> list[dict]:
     """Every environment spec, sorted by id."""
-    return sorted((tomllib.loads(p.read_text()) for p in spec_dir().glob("*.toml")), key=lambda s: s["id"])
+    from seabo import _core
+
+    return json.loads(_core._env_specs())
 
 
 def register_all() -> list[str]:
-    """Registers each spec's versioned id (``gymnasium.make("SEABO-Hopper")`` picks the latest)."""
+    """Registers each spec's versioned id (``gymnasium.make("SEABO-Hopper")`` picks the latest)
+    and returns the ids it registered."""
     ids = []
     for spec in specs():
         if spec["id"] in gym.registry:
             continue
-        kwargs = {"base_id": spec["base_id"], "default_expert": spec.get("expert_dataset"),
-                  "expert_episodes": spec.get("expert_episodes", 1), **spec.get("seabo", {})}
+        kwargs = {"base_id": spec["base_id"], "default_expert": spec["expert_dataset"],
+                  "expert_episodes": spec["expert_episodes"], **spec["seabo"]}
         gym.register(id=spec["id"], entry_point="seabo.wrappers:make_env",
                      vector_entry_point="seabo.wrappers:make_vec_env", kwargs=kwargs)
         ids.append(spec["id"])

@@ -7,33 +7,34 @@ use clap::Args;
 use seabo_core::{Backend, KeyMode, Metric, SeaboConfig};
 use seabo_data::{D4rlOptions, ExpertSelect, ExpertSpec, Progress};
 
-/// The SEABO reward config (defaults: the paper's).
-#[derive(Debug, Clone, Args)]
+/// The SEABO reward config. A flag left out takes the value of the dataset environment's spec
+/// (`envs/*.toml`, see `seabo envs`), else the paper's default (shown in brackets).
+#[derive(Debug, Clone, Default, Args)]
 pub struct RewardArgs {
-    /// Key layout: sas = (s, a, s'), sa = (s, a), ss = (s, s').
-    #[arg(long, default_value = "sas", value_parser = parse_mode)]
-    pub mode: KeyMode,
-    /// Use the distance to the k-th nearest expert transition.
-    #[arg(long, default_value_t = 1)]
-    pub k: usize,
-    /// Reward scale alpha (> 0).
-    #[arg(long, default_value_t = 1.0)]
-    pub alpha: f64,
-    /// Squashing strength beta (>= 0).
-    #[arg(long, default_value_t = 0.5)]
-    pub beta: f64,
-    /// Distance: euclidean, manhattan or cosine.
-    #[arg(long, default_value = "euclidean", value_parser = parse_metric)]
-    pub metric: Metric,
+    /// Key layout: sas = (s, a, s'), sa = (s, a), ss = (s, s') [default: sas].
+    #[arg(long, value_parser = parse_mode)]
+    pub mode: Option<KeyMode>,
+    /// Use the distance to the k-th nearest expert transition [default: 1].
+    #[arg(long)]
+    pub k: Option<usize>,
+    /// Reward scale alpha, > 0 [default: 1].
+    #[arg(long)]
+    pub alpha: Option<f64>,
+    /// Squashing strength beta, >= 0 [default: 0.5].
+    #[arg(long)]
+    pub beta: Option<f64>,
+    /// Distance: euclidean, manhattan or cosine [default: euclidean].
+    #[arg(long, value_parser = parse_metric)]
+    pub metric: Option<Metric>,
     /// Do not divide the distance by the action dimension (the authors' --no_action_dim).
     #[arg(long)]
     pub no_action_dim: bool,
-    /// Subtract bias * alpha from every reward.
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
-    pub bias: f64,
-    /// Search backend: auto, kdtree or brute (all exact).
-    #[arg(long, default_value = "auto", value_parser = parse_backend)]
-    pub backend: Backend,
+    /// Subtract bias * alpha from every reward [default: 0].
+    #[arg(long, allow_hyphen_values = true)]
+    pub bias: Option<f64>,
+    /// Search backend: auto, kdtree or brute, all exact [default: auto].
+    #[arg(long, value_parser = parse_backend)]
+    pub backend: Option<Backend>,
 }
 
 fn parse_mode(s: &str) -> Result<KeyMode, String> {
@@ -47,25 +48,48 @@ fn parse_backend(s: &str) -> Result<Backend, String> {
 }
 
 impl RewardArgs {
-    /// The kernel config.
-    pub fn config(&self) -> SeaboConfig {
+    /// The kernel config: these flags over `base` (an env spec's config or the paper's).
+    pub fn config(&self, base: &SeaboConfig) -> SeaboConfig {
         SeaboConfig {
-            alpha: self.alpha,
-            beta: self.beta,
-            k: self.k,
-            mode: self.mode,
-            metric: self.metric,
-            divide_by_action_dim: !self.no_action_dim,
-            bias: self.bias,
-            backend: self.backend,
+            alpha: self.alpha.unwrap_or(base.alpha),
+            beta: self.beta.unwrap_or(base.beta),
+            k: self.k.unwrap_or(base.k),
+            mode: self.mode.unwrap_or(base.mode),
+            metric: self.metric.unwrap_or(base.metric),
+            divide_by_action_dim: base.divide_by_action_dim && !self.no_action_dim,
+            bias: self.bias.unwrap_or(base.bias),
+            backend: self.backend.unwrap_or(base.backend),
         }
     }
+}
+
+/// The Gymnasium id named by a Minari `metadata.json` (its `env_spec`, a JSON string or object).
+pub fn env_id_of(meta: &serde_json::Map<String, serde_json::Value>) -> Option<String> {
+    let spec = match meta.get("env_spec")? {
+        serde_json::Value::String(s) => serde_json::from_str(s).ok()?,
+        other => other.clone(),
+    };
+    spec.get("id")?.as_str().map(str::to_string)
+}
+
+/// The `envs/*.toml` spec of the environment `dataset` was recorded in (its metadata's
+/// `env_spec`, or `--env-id` for D4RL files), if seabo registers one. Reads metadata only.
+pub fn env_spec_of(dataset: &str, d4rl: &D4rlArgs) -> Result<Option<seabo_envs::EnvSpec>> {
+    let env_id = match seabo_data::resolve(dataset)? {
+        seabo_data::Source::Minari { data_dir, .. } => env_id_of(&seabo_data::store::read_metadata(&data_dir)?),
+        seabo_data::Source::D4rl { .. } => d4rl.env_id.clone(),
+    };
+    Ok(match env_id {
+        Some(id) => seabo_envs::for_env(&id)?,
+        None => None,
+    })
 }
 
 /// Which expert episodes to search against.
 #[derive(Debug, Clone, Args)]
 pub struct ExpertArgs {
-    /// Expert dataset (Minari id, path, or D4RL file), or "self" for the dataset's own best episodes.
+    /// Expert dataset (Minari id, path, or D4RL file), or "self" for the dataset's own best episodes
+    /// [annotate's default: the dataset environment's expert dataset, see `seabo envs`].
     #[arg(long)]
     pub expert: Option<String>,
     /// Use the best N episodes (by return) of the expert [default: 1].
@@ -92,6 +116,22 @@ impl ExpertArgs {
         };
         let dataset = if e == "self" { None } else { Some(e.clone()) };
         Ok(Some(ExpertSpec { dataset, select }))
+    }
+}
+
+impl ExpertArgs {
+    /// These flags, or when `--expert` is missing the default expert dataset of the env spec
+    /// (`expert_episodes` from the spec unless given); `None` when neither names one.
+    pub fn or_env_default(&self, env: Option<&seabo_envs::EnvSpec>) -> Option<ExpertArgs> {
+        if self.expert.is_some() {
+            return Some(self.clone());
+        }
+        let env = env?;
+        Some(ExpertArgs {
+            expert: Some(env.expert_dataset.clone()?),
+            expert_episodes: self.expert_episodes.or((self.expert_ids.is_none()).then_some(env.expert_episodes)),
+            expert_ids: self.expert_ids.clone(),
+        })
     }
 }
 

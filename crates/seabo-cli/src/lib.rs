@@ -1,4 +1,4 @@
-//! The `seabo` command: `annotate`, `convert` and `info` for offline RL datasets.
+//! The `seabo` command: `annotate`, `convert`, `info`, `train`, `eval` and `envs`.
 //!
 //! A library so that the Python package can expose the same command (`seabo` console script)
 //! by calling [`run`]. One module per subcommand under [`cmd`]; add a subcommand by adding a
@@ -34,6 +34,8 @@ pub enum Command {
     Train(Box<cmd::train::TrainArgs>),
     /// Evaluate a `seabo train` run's checkpoint in Gymnasium.
     Eval(cmd::train::EvalArgs),
+    /// List the registered environments (envs/*.toml) and the defaults they give.
+    Envs(cmd::envs::Args),
 }
 
 /// Exit code for a run stopped by Ctrl-C.
@@ -69,6 +71,7 @@ where
         Command::Info(a) => cmd::info::run(a),
         Command::Train(a) => cmd::train::run_train(a),
         Command::Eval(a) => cmd::train::run_eval(a),
+        Command::Envs(a) => cmd::envs::run(a),
     };
     match result {
         Ok(()) => 0,

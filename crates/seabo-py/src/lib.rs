@@ -6,6 +6,8 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 mod datasets;
+mod envs;
+mod train;
 
 use seabo_core::{build_keys, key_width, ExpertIndex, KeyMode, SeaboConfig, SeaboError, Transitions};
 
@@ -343,6 +345,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Annotator>()?;
     m.add_function(wrap_pyfunction!(_annotator_from_state, m)?)?;
     datasets::register(m)?;
+    envs::register(m)?;
+    train::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

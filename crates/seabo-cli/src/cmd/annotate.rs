@@ -1,15 +1,16 @@
 //! `seabo annotate`: relabel rewards with SEABO into a new Minari dataset.
 
-use anyhow::{Context, Result};
-use seabo_data::{AnnotateOptions, ExpertSelect, ExpertSpec, Format};
+use anyhow::{bail, Context, Result};
+use seabo_data::{AnnotateOptions, Format};
 
-use crate::args::{D4rlArgs, ExpertArgs, OutputArgs, RewardArgs, RootArgs};
+use crate::args::{env_spec_of, D4rlArgs, ExpertArgs, OutputArgs, RewardArgs, RootArgs};
 
 /// Arguments of `seabo annotate`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The dataset to relabel: a Minari id (under $MINARI_DATASETS_PATH), a dataset folder, or a D4RL .hdf5 file.
     pub dataset: String,
+    /// The expert [default: the dataset environment's default expert dataset, see `seabo envs`].
     #[command(flatten)]
     pub expert: ExpertArgs,
     /// Id of the new dataset (e.g. mujoco/hopper/medium-seabo-v0).
@@ -37,15 +38,23 @@ pub(crate) fn parse_format(s: &str) -> Result<Format, String> {
 
 /// Runs `seabo annotate`.
 pub fn run(a: &Args) -> Result<()> {
-    let expert = a.expert.spec()?.unwrap_or(ExpertSpec { dataset: None, select: ExpertSelect::Best(1) });
-    if a.expert.expert.is_none() {
-        anyhow::bail!("annotate needs --expert: an expert dataset id or path, or \"self\" for the dataset's own best episode(s)");
+    let env = env_spec_of(&a.dataset, &a.d4rl).with_context(|| format!("cannot read {}", a.dataset))?;
+    let Some(expert) = a.expert.or_env_default(env.as_ref()) else {
+        bail!(
+            "annotate needs --expert: an expert dataset id or path, or \"self\" for the dataset's own best \
+             episode(s) ({} was not recorded in an environment with a default expert; see `seabo envs`)",
+            a.dataset
+        );
+    };
+    if a.expert.expert.is_none() && !(a.output.json || a.output.quiet) {
+        let env = env.as_ref().expect("a default expert comes from an env spec");
+        eprintln!("expert: {} (the default of {}; pass --expert to choose another)", expert.expert.as_deref().unwrap_or(""), env.id);
     }
     let opts = AnnotateOptions {
         dataset: a.dataset.clone(),
-        expert,
+        expert: expert.spec()?.expect("or_env_default names an expert"),
         out_id: a.out.clone(),
-        config: a.reward.config(),
+        config: a.reward.config(&env.map(|e| e.seabo).unwrap_or_default()),
         format: a.format,
         force: a.force,
         root: a.root.root.clone(),

@@ -5,7 +5,7 @@ use seabo_data::annotate::{build_index, choose_expert, episode_rewards};
 use seabo_data::stats::{pearson, spearman, Stats};
 use serde_json::{json, Value};
 
-use crate::args::{D4rlArgs, ExpertArgs, OutputArgs, RewardArgs};
+use crate::args::{env_spec_of, D4rlArgs, ExpertArgs, OutputArgs, RewardArgs};
 
 /// Arguments of `seabo info`.
 #[derive(Debug, clap::Args)]
@@ -62,7 +62,8 @@ pub fn run(a: &Args) -> Result<()> {
         anyhow::bail!("--plot needs --expert: it draws SEABO returns against the true returns");
     }
     if let Some(spec) = spec {
-        let config = a.reward.config();
+        let env = env_spec_of(&a.dataset, &a.d4rl)?;
+        let config = a.reward.config(&env.map(|e| e.seabo).unwrap_or_default());
         let (expert_ds, expert) = choose_expert(&ds, &spec, &d4rl, &progress)?;
         let index = build_index(&ds, expert_ds.as_ref().unwrap_or(&ds), &expert, &config)?;
         let rewards = episode_rewards(&ds, &index, &progress)?;

@@ -2,5 +2,6 @@
 
 pub mod annotate;
 pub mod convert;
+pub mod envs;
 pub mod info;
 pub mod train;

@@ -8,7 +8,7 @@ use seabo_iql::gym::{init_embedded_python, plot_learning_curve, GymEvaluator};
 use seabo_iql::{ActorKind, OfflineDataset, RewardScaling, RewardSource, TrainConfig, TrainOptions};
 use serde::{Deserialize, Serialize};
 
-use crate::args::{D4rlArgs, ExpertArgs, OutputArgs, RewardArgs};
+use crate::args::{env_id_of, env_spec_of, D4rlArgs, ExpertArgs, OutputArgs, RewardArgs};
 
 /// Arguments of `seabo train`.
 #[derive(Debug, clap::Args)]
@@ -178,15 +178,6 @@ pub fn to_offline(ds: &seabo_data::Dataset, env_override: Option<&str>) -> Resul
     })
 }
 
-fn env_id_of(meta: &serde_json::Map<String, serde_json::Value>) -> Option<String> {
-    let spec = meta.get("env_spec")?;
-    let spec: serde_json::Value = match spec {
-        serde_json::Value::String(s) => serde_json::from_str(s).ok()?,
-        other => other.clone(),
-    };
-    spec.get("id")?.as_str().map(str::to_string)
-}
-
 fn should_stop() -> bool {
     seabo_data::atomic::check_cancel().is_err()
 }
@@ -245,8 +236,23 @@ fn evaluator(env_id: &str, obs: usize, act: usize, lockstep: usize, python: Opti
     Ok(GymEvaluator::new(env_id, obs, act, lockstep)?)
 }
 
-/// Runs `seabo train`.
-pub fn run_train(a: &TrainArgs) -> Result<()> {
+/// What a `seabo train` call did (its `--json` output, and what `seabo.train` returns).
+#[derive(Debug, Clone, Serialize)]
+pub struct TrainReport {
+    /// The run directory.
+    pub run_dir: PathBuf,
+    /// Gradient steps taken in total.
+    pub steps: u64,
+    /// Steps per second in this call.
+    pub steps_per_second: f64,
+    /// The last evaluation, if any.
+    pub last_eval: Option<seabo_iql::EvalRecord>,
+    /// The learning-curve PNG, when the run was evaluated.
+    pub learning_curve: Option<PathBuf>,
+}
+
+/// Trains (or resumes) a run as `seabo train` does, with progress bars unless quiet/JSON.
+pub fn train(a: &TrainArgs) -> Result<TrainReport> {
     let (run_dir, inv, cfg, resume) = match &a.resume {
         Some(dir) => {
             let p = dir.join(INVOCATION_FILE);
@@ -285,7 +291,10 @@ pub fn run_train(a: &TrainArgs) -> Result<()> {
                 expert: a.expert.expert.clone(),
                 expert_episodes: a.expert.expert_episodes,
                 expert_ids: a.expert.expert_ids.clone(),
-                seabo: a.reward.config(),
+                seabo: {
+                    let env = env_spec_of(a.dataset.as_deref().expect("clap requires it"), &a.d4rl)?;
+                    a.reward.config(&env.map(|e| e.seabo).unwrap_or_default())
+                },
                 env_id: a.d4rl.env_id.clone(),
                 max_episode_steps: a.d4rl.max_episode_steps,
                 no_eval: a.no_eval,
@@ -330,7 +339,7 @@ pub fn run_train(a: &TrainArgs) -> Result<()> {
         }
         other => other?,
     };
-    let png = if ev.is_some() {
+    let learning_curve = if ev.is_some() {
         plot_learning_curve(&run_dir, &format!("IQL on {}", inv.dataset)).unwrap_or_else(|e| {
             eprintln!("warning: no learning curve: {e}");
             None
@@ -338,29 +347,34 @@ pub fn run_train(a: &TrainArgs) -> Result<()> {
     } else {
         None
     };
+    Ok(TrainReport {
+        run_dir,
+        steps: summary.steps,
+        steps_per_second: summary.steps_per_second,
+        last_eval: summary.last_eval,
+        learning_curve,
+    })
+}
+
+/// Runs `seabo train` and prints its summary.
+pub fn run_train(a: &TrainArgs) -> Result<()> {
+    let r = train(a)?;
     if a.output.json {
-        println!(
-            "{}",
-            serde_json::json!({
-                "run_dir": run_dir, "steps": summary.steps,
-                "steps_per_second": summary.steps_per_second, "last_eval": summary.last_eval,
-                "learning_curve": png,
-            })
-        );
-    } else {
-        println!("trained {} steps ({:.0} steps/s) into {}", summary.steps, summary.steps_per_second, run_dir.display());
-        if let Some(e) = &summary.last_eval {
-            match e.normalized_mean {
-                Some(n) => println!(
-                    "evaluation at step {}: normalized score {n:.1} ± {:.1} (return {:.1} ± {:.1}, {} episodes)",
-                    e.step, e.normalized_std.unwrap_or(0.0), e.return_mean, e.return_std, e.episodes
-                ),
-                None => println!("evaluation at step {}: return {:.1} ± {:.1} ({} episodes)", e.step, e.return_mean, e.return_std, e.episodes),
-            }
+        println!("{}", serde_json::to_string(&r)?);
+        return Ok(());
+    }
+    println!("trained {} steps ({:.0} steps/s) into {}", r.steps, r.steps_per_second, r.run_dir.display());
+    if let Some(e) = &r.last_eval {
+        match e.normalized_mean {
+            Some(n) => println!(
+                "evaluation at step {}: normalized score {n:.1} ± {:.1} (return {:.1} ± {:.1}, {} episodes)",
+                e.step, e.normalized_std.unwrap_or(0.0), e.return_mean, e.return_std, e.episodes
+            ),
+            None => println!("evaluation at step {}: return {:.1} ± {:.1} ({} episodes)", e.step, e.return_mean, e.return_std, e.episodes),
         }
-        if let Some(p) = png {
-            println!("learning curve: {}", p.display());
-        }
+    }
+    if let Some(p) = r.learning_curve {
+        println!("learning curve: {}", p.display());
     }
     Ok(())
 }

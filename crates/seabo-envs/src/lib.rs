@@ -1,0 +1,126 @@
+//! # seabo-envs
+//!
+//! The specs of seabo's registered Gymnasium environments: one TOML file per environment in
+//! the repository's `envs/` folder, embedded at build time. Python registers them
+//! (`gymnasium.make("SEABO-Hopper")`) and the `seabo` command takes its defaults from them
+//! (the expert dataset and SEABO config of a dataset's environment).
+//!
+//! ```
+//! let hopper = seabo_envs::for_env("Hopper-v5").unwrap().unwrap();
+//! assert_eq!(hopper.id, "SEABO-Hopper-v5");
+//! assert_eq!(hopper.expert_dataset.as_deref(), Some("mujoco/hopper/expert-v0"));
+//! ```
+
+use seabo_core::SeaboConfig;
+use serde::{Deserialize, Serialize};
+
+include!(concat!(env!("OUT_DIR"), "/embedded.rs"));
+
+/// One registered environment: a Gymnasium base environment whose reward is SEABO's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvSpec {
+    /// Versioned id, e.g. `SEABO-Hopper-v5` (`SEABO-Hopper` picks the latest version).
+    pub id: String,
+    /// The wrapped Gymnasium environment, e.g. `Hopper-v5`.
+    pub base_id: String,
+    /// Minari dataset whose best-return episodes are the default expert.
+    #[serde(default)]
+    pub expert_dataset: Option<String>,
+    /// How many of its best episodes form the expert. Default 1 (the paper's one trajectory).
+    #[serde(default = "one")]
+    pub expert_episodes: usize,
+    /// The default SEABO reward config.
+    #[serde(default)]
+    pub seabo: SeaboConfig,
+}
+
+fn one() -> usize {
+    1
+}
+
+/// A spec file that does not parse or check.
+#[derive(Debug, thiserror::Error)]
+#[error("environment spec {file}: {reason}")]
+pub struct SpecError {
+    /// The file name under `envs/`.
+    pub file: String,
+    /// What is wrong.
+    pub reason: String,
+}
+
+impl EnvSpec {
+    /// Parses and checks one spec file's text.
+    pub fn parse(file: &str, text: &str) -> Result<Self, SpecError> {
+        let err = |reason: String| SpecError { file: file.to_string(), reason };
+        let spec: EnvSpec = toml::from_str(text).map_err(|e| err(e.to_string()))?;
+        if !spec.id.starts_with("SEABO-") || !has_version(&spec.id) {
+            return Err(err(format!("id {:?} must look like SEABO-Name-vN", spec.id)));
+        }
+        if spec.expert_episodes == 0 {
+            return Err(err("expert_episodes must be at least 1".into()));
+        }
+        spec.seabo.validate().map_err(|e| err(e.to_string()))?;
+        Ok(spec)
+    }
+}
+
+/// `Name-vN` → `Name`.
+fn family(id: &str) -> &str {
+    id.rsplit_once("-v").filter(|(_, v)| v.parse::<u32>().is_ok()).map_or(id, |(name, _)| name)
+}
+
+fn has_version(id: &str) -> bool {
+    family(id) != id
+}
+
+/// Every embedded spec, sorted by id.
+pub fn all() -> Result<Vec<EnvSpec>, SpecError> {
+    let mut specs = EMBEDDED.iter().map(|(f, t)| EnvSpec::parse(f, t)).collect::<Result<Vec<_>, _>>()?;
+    specs.sort_by(|a, b| a.id.cmp(&b.id));
+    Ok(specs)
+}
+
+/// The spec wrapping the Gymnasium environment `env_id`: the same base id, else the newest
+/// spec of the same family (`Hopper-v4` data → the `Hopper-v5` spec). `None` when no spec fits.
+pub fn for_env(env_id: &str) -> Result<Option<EnvSpec>, SpecError> {
+    let specs = all()?;
+    if let Some(s) = specs.iter().find(|s| s.base_id == env_id) {
+        return Ok(Some(s.clone()));
+    }
+    Ok(specs.into_iter().filter(|s| family(&s.base_id) == family(env_id)).max_by(|a, b| a.base_id.cmp(&b.base_id)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_embedded_spec_parses_with_a_unique_id() {
+        let specs = all().unwrap();
+        assert!(specs.len() >= 4, "{specs:?}");
+        let mut ids: Vec<_> = specs.iter().map(|s| s.id.as_str()).collect();
+        ids.dedup();
+        assert_eq!(ids.len(), specs.len());
+        for base in ["Hopper-v5", "Walker2d-v5", "HalfCheetah-v5", "Ant-v5"] {
+            assert!(specs.iter().any(|s| s.base_id == base), "no spec wraps {base}");
+        }
+    }
+
+    #[test]
+    fn lookup_by_base_id_and_family() {
+        assert_eq!(for_env("Walker2d-v5").unwrap().unwrap().id, "SEABO-Walker2d-v5");
+        assert_eq!(for_env("Hopper-v4").unwrap().unwrap().base_id, "Hopper-v5");
+        assert!(for_env("CartPole-v1").unwrap().is_none());
+    }
+
+    #[test]
+    fn bad_specs_name_the_file_and_the_problem() {
+        let e = EnvSpec::parse("x.toml", "id = \"Hopper\"\nbase_id = \"Hopper-v5\"").unwrap_err();
+        assert!(e.to_string().contains("x.toml") && e.to_string().contains("SEABO-Name-vN"), "{e}");
+        let e = EnvSpec::parse("y.toml", "id = \"SEABO-A-v1\"\nbase_id = \"A-v1\"\n[seabo]\nbeta = -1.0").unwrap_err();
+        assert!(e.to_string().contains("y.toml") && e.to_string().contains("beta"), "{e}");
+        let e = EnvSpec::parse("z.toml", "id = \"SEABO-A-v1\"\nbase = \"A-v1\"").unwrap_err();
+        assert!(e.to_string().contains("z.toml"), "{e}");
+    }
+}
