@@ -40,7 +40,7 @@ def run(seabo, dataset, method, seed, a, runs):
     cmd = [seabo, "train", dataset, *METHODS[method], "--steps", str(a.steps), "--seed", str(seed),
            "--eval-every", str(a.eval_every or a.steps), "--eval-episodes", str(a.episodes),
            "--checkpoint-every", str(a.steps), "--log-every", str(min(1000, a.steps)),
-           "--out", str(out), "--json", "-q"]
+           "--out", str(out), "--json", "-q", *a.train_args.split()]
     p = subprocess.run(cmd, capture_output=True, text=True)
     if p.returncode != 0:
         sys.exit(f"failed: {' '.join(cmd)}\n{p.stderr}")
@@ -58,6 +58,7 @@ def main():
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--runs", default="runs/learning_check")
     ap.add_argument("--force", action="store_true", help="retrain runs that already finished")
+    ap.add_argument("--train-args", default="", help='more `seabo train` flags for every run, e.g. "--hidden-size 128"')
     ap.add_argument("--smoke", action="store_true", help="300 steps, 1 episode, 1 seed, medium-v0 only")
     a = ap.parse_args()
     if a.smoke:
@@ -74,7 +75,7 @@ def main():
                 print(f"{ds} {m} seed {s}: {rec['normalized_mean']:.1f}", file=sys.stderr, flush=True)
             results[(ds, m)] = scores
     print(f"\nHopper-v5, normalized score after {a.steps} gradient steps ({a.episodes} evaluation episodes, "
-          f"seeds {a.seeds}; mean ± std over seeds)\n")
+          f"seeds {a.seeds}; mean ± std over seeds{'; ' + a.train_args if a.train_args else ''})\n")
     print("| dataset | " + " | ".join(a.methods) + " |")
     print("|---|" + "---|" * len(a.methods))
     for ds in a.datasets:

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The main job on an embedded default: set-up (idempotent), then `python -m seabo.demo`
-# (make data with a scripted Hopper gait, relabel it with SEABO, print the agreement).
-# Usage: bash scripts/demo.sh [--plot demo.png] [--root DIR]
+# (scripted HalfCheetah data -> SEABO relabelling -> IQL + SEABO vs IQL + true rewards vs BC).
+# Usage: bash scripts/demo.sh [--out DIR] [--quick] [--steps N] [--seed S]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh

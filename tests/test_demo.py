@@ -1,5 +1,6 @@
-"""The README's main command, small: make data, relabel it with SEABO, read it back with Minari."""
+"""The README's main command, quick: make data, relabel it with SEABO, train three methods, report."""
 
+import json
 import os
 import subprocess
 import sys
@@ -7,20 +8,31 @@ import sys
 import numpy as np
 
 
-def test_demo_end_to_end(tmp_path):
-    env = dict(os.environ, MINARI_DATASETS_PATH=str(tmp_path))
-    out = subprocess.run([sys.executable, "-m", "seabo.demo", "--root", str(tmp_path), "--episodes", "6"],
-                         env=env, capture_output=True, text=True, timeout=600)
+def test_demo_quick_end_to_end(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "seabo.demo", "--quick", "--out", str(tmp_path)],
+                         capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stdout + out.stderr
+    assert "| IQL + SEABO |" in out.stdout and "| BC |" in out.stdout
+
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert [r["method"] for r in results["results"]] == ["IQL + SEABO", "IQL + true rewards", "BC"]
+    assert results["reference"]["ref_max_score"] > results["reference"]["ref_min_score"]
+    for name in ("seabo_vs_true.png", "learning_curves.png"):
+        assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
+    for run in ("iql-seabo", "iql-true-rewards", "bc"):
+        evals = [json.loads(l) for l in (tmp_path / "runs" / run / "metrics.jsonl").read_text().splitlines()
+                 if '"eval"' in l]
+        assert evals[-1]["step"] == results["steps"]
+
     import minari
 
-    os.environ["MINARI_DATASETS_PATH"] = str(tmp_path)
+    os.environ["MINARI_DATASETS_PATH"] = str(tmp_path / "datasets")
     try:
-        labeled = minari.load_dataset("seabo-demo/hopper/mixed-seabo-v0")
-        source = minari.load_dataset("seabo-demo/hopper/mixed-v0")
+        labeled = minari.load_dataset("seabo-demo/halfcheetah/mixed-seabo-v0")
+        source = minari.load_dataset("seabo-demo/halfcheetah/mixed-v0")
     finally:
         del os.environ["MINARI_DATASETS_PATH"]
-    assert labeled.total_episodes == source.total_episodes == 6
+    assert labeled.total_episodes == source.total_episodes == 3
     for a, b in zip(labeled.iterate_episodes(), source.iterate_episodes()):
         np.testing.assert_array_equal(a.observations, b.observations)
         assert np.all((a.rewards > 0) & (a.rewards <= 1.0))

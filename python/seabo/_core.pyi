@@ -1,15 +1,28 @@
 """Type stubs for the compiled kernel ``seabo._core``."""
 
-from typing import Any, Literal
+from typing import Any, Literal, TypedDict
 
 import numpy as np
 import numpy.typing as npt
+from typing_extensions import Unpack
 
 __version__: str
 
 Mode = Literal["sas", "sa", "ss"]
 MetricName = Literal["euclidean", "manhattan", "cosine"]
 BackendName = Literal["auto", "kdtree", "brute"]
+
+class Config(TypedDict, total=False):
+    """The reward config keywords (defaults: alpha 1, beta 0.5, k 1, sas, euclidean, True, 0, auto)."""
+
+    alpha: float
+    beta: float
+    k: int
+    mode: Mode
+    metric: MetricName
+    divide_by_action_dim: bool
+    bias: float
+    backend: BackendName
 
 class Annotator:
     """SEABO reward annotator: an exact nearest-neighbour index over one expert's transitions.
@@ -26,30 +39,11 @@ class Annotator:
         expert_actions: npt.ArrayLike | None,
         expert_next_observations: npt.ArrayLike,
         *,
-        alpha: float = 1.0,
-        beta: float = 0.5,
-        k: int = 1,
-        mode: Mode = "sas",
-        metric: MetricName = "euclidean",
-        divide_by_action_dim: bool = True,
-        bias: float = 0.0,
-        backend: BackendName = "auto",
         action_dim: int | None = None,
+        **config: Unpack[Config],
     ) -> None: ...
     @staticmethod
-    def from_keys(
-        keys: npt.ArrayLike,
-        action_dim: int,
-        *,
-        alpha: float = 1.0,
-        beta: float = 0.5,
-        k: int = 1,
-        mode: Mode = "sas",
-        metric: MetricName = "euclidean",
-        divide_by_action_dim: bool = True,
-        bias: float = 0.0,
-        backend: BackendName = "auto",
-    ) -> Annotator:
+    def from_keys(keys: npt.ArrayLike, action_dim: int, **config: Unpack[Config]) -> Annotator:
         """Builds an annotator from a ready ``(n, width)`` key matrix."""
     def rewards(
         self, observations: npt.ArrayLike, actions: npt.ArrayLike | None, next_observations: npt.ArrayLike
@@ -72,3 +66,10 @@ class Annotator:
     @property
     def backend(self) -> str: ...
     def __len__(self) -> int: ...
+
+# Private entry points of the Python package (seabo.datasets, seabo.cli, seabo.envs, seabo.training).
+def _annotator_from_state(keys: npt.ArrayLike, action_dim: int, config: dict[str, Any]) -> Annotator: ...
+def _annotate_dataset(dataset: str, expert: str, out_id: str, **options: Any) -> str: ...
+def _cli_main(argv: list[str]) -> int: ...
+def _env_specs() -> str: ...
+def _train(argv: list[str]) -> str: ...

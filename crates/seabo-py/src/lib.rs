@@ -75,6 +75,14 @@ fn make_config(alpha: f64, beta: f64, k: usize, mode: &str, metric: &str, divide
 
 /// Builds key rows from (observations, actions, next_observations) per `mode`.
 fn keys_of(mode: KeyMode, obs: &Matrix, act: Option<&Matrix>, next: &Matrix, action_dim: Option<usize>, who: &str) -> PyResult<(Vec<f64>, usize, usize)> {
+    if obs.rows() != next.rows() || act.is_some_and(|a| a.rows() != obs.rows()) {
+        return Err(PyValueError::new_err(format!(
+            "{who}: arrays disagree on the number of transitions: {} observations, {} actions, {} next_observations",
+            obs.rows(),
+            act.map_or(0, |a| a.rows()),
+            next.rows()
+        )));
+    }
     if next.cols() != obs.cols() {
         return Err(PyValueError::new_err(format!(
             "{who}: observations have {} columns but next_observations have {}",
@@ -143,14 +151,6 @@ impl Annotator {
         let obs = Matrix::new(expert_observations, "expert_observations")?;
         let act = optional_matrix(expert_actions, "expert_actions")?;
         let next = Matrix::new(expert_next_observations, "expert_next_observations")?;
-        if obs.rows() != next.rows() || act.as_ref().is_some_and(|a| a.rows() != obs.rows()) {
-            return Err(PyValueError::new_err(format!(
-                "expert arrays disagree on the number of transitions: {} observations, {} actions, {} next_observations",
-                obs.rows(),
-                act.as_ref().map_or(0, |a| a.rows()),
-                next.rows()
-            )));
-        }
         let (keys, width, action_dim) = keys_of(config.mode, &obs, act.as_ref(), &next, action_dim, "expert")?;
         Self::build(py, keys, width, action_dim, config)
     }
@@ -186,9 +186,7 @@ impl Annotator {
         actions: Option<&Bound<'py, PyAny>>,
         next_observations: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let keys = self.query_keys(observations, actions, next_observations)?;
-        let out = py.detach(|| self.index.rewards(&keys)).map_err(value_error)?;
-        Ok(PyArray1::from_vec(py, out))
+        self.query(py, observations, actions, next_observations, ExpertIndex::rewards)
     }
 
     /// Distance of each transition's key to its k-th nearest expert key (float64).
@@ -200,9 +198,7 @@ impl Annotator {
         actions: Option<&Bound<'py, PyAny>>,
         next_observations: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let keys = self.query_keys(observations, actions, next_observations)?;
-        let out = py.detach(|| self.index.distances(&keys)).map_err(value_error)?;
-        Ok(PyArray1::from_vec(py, out))
+        self.query(py, observations, actions, next_observations, ExpertIndex::distances)
     }
 
     /// SEABO reward of each row of a ready ``(n, key_width)`` key matrix.
@@ -292,18 +288,24 @@ impl Annotator {
         Ok(Self { index, keys })
     }
 
+    /// Builds the queries' keys and runs `kernel` on them with the GIL released.
+    fn query<'py>(
+        &self,
+        py: Python<'py>,
+        obs: &Bound<'py, PyAny>,
+        act: Option<&Bound<'py, PyAny>>,
+        next: &Bound<'py, PyAny>,
+        kernel: fn(&ExpertIndex, &[f64]) -> seabo_core::Result<Vec<f64>>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let keys = self.query_keys(obs, act, next)?;
+        let out = py.detach(|| kernel(&self.index, &keys)).map_err(value_error)?;
+        Ok(PyArray1::from_vec(py, out))
+    }
+
     fn query_keys(&self, obs: &Bound<'_, PyAny>, act: Option<&Bound<'_, PyAny>>, next: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
         let obs = Matrix::new(obs, "observations")?;
         let act = optional_matrix(act, "actions")?;
         let next = Matrix::new(next, "next_observations")?;
-        if obs.rows() != next.rows() || act.as_ref().is_some_and(|a| a.rows() != obs.rows()) {
-            return Err(PyValueError::new_err(format!(
-                "arrays disagree on the number of transitions: {} observations, {} actions, {} next_observations",
-                obs.rows(),
-                act.as_ref().map_or(0, |a| a.rows()),
-                next.rows()
-            )));
-        }
         let mode = self.index.config().mode;
         let (keys, width, action_dim) = keys_of(mode, &obs, act.as_ref(), &next, Some(self.index.action_dim()), "queries")?;
         if width != self.index.width() {

@@ -51,6 +51,9 @@ pub struct TrainArgs {
     /// Minibatch size [default: 256].
     #[arg(long)]
     pub batch_size: Option<usize>,
+    /// Width of the two hidden layers of every network [default: 256].
+    #[arg(long)]
+    pub hidden_size: Option<usize>,
     /// Expectile of the value regression [default: 0.7].
     #[arg(long)]
     pub expectile: Option<f64>,
@@ -272,6 +275,7 @@ pub fn train(a: &TrainArgs) -> Result<TrainReport> {
             if let Some(v) = a.checkpoint_every { cfg.checkpoint_every = v }
             if let Some(v) = a.log_every { cfg.log_every = v }
             if let Some(v) = a.batch_size { cfg.iql.batch_size = v }
+            if let Some(v) = a.hidden_size { cfg.iql.hidden_size = v }
             if let Some(v) = a.expectile { cfg.iql.expectile = v }
             if let Some(v) = a.temperature { cfg.iql.temperature = v }
             if let Some(v) = a.discount { cfg.iql.discount = v }
