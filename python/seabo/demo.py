@@ -75,15 +75,24 @@ def make_datasets(mixture: dict[str, int], episode_steps: int, seed: int) -> dic
     """Writes the expert and mixed datasets; returns the reference scores (random, expert)."""
     import gymnasium as gym
     import minari
+    from tqdm import tqdm
 
     env = gym.make(ENV_ID)
     rng = np.random.default_rng(seed)
-    expert = [rollout(env, "forward", seed + i, rng, episode_steps, i) for i in range(2)]
-    random_returns = [float(np.sum(rollout(env, "random", seed + 100 + i, rng, episode_steps).rewards)) for i in range(5)]
+    plan = [behaviour for behaviour, n in mixture.items() for _ in range(n)]
+    bar = tqdm(total=2 + 5 + len(plan), desc="episodes", unit="ep")
+
+    def roll(behaviour, episode_seed, episode_id=0):
+        b = rollout(env, behaviour, episode_seed, rng, episode_steps, episode_id)
+        bar.update()
+        return b
+
+    expert = [roll("forward", seed + i, i) for i in range(2)]
+    random_returns = [float(np.sum(roll("random", seed + 100 + i).rewards)) for i in range(5)]
+    mixed = [roll(behaviour, seed + 1000 + i, i) for i, behaviour in enumerate(plan)]
+    bar.close()
     ref = {"ref_min_score": float(np.mean(random_returns)),
            "ref_max_score": float(np.mean([np.sum(b.rewards) for b in expert]))}
-    plan = [behaviour for behaviour, n in mixture.items() for _ in range(n)]
-    mixed = [rollout(env, behaviour, seed + 1000 + i, rng, episode_steps, i) for i, behaviour in enumerate(plan)]
     common = dict(env=ENV_ID, author="seabo demo", author_email="none@example.org",
                   code_permalink="python -m seabo.demo", algorithm_name="scripted sine gaits", **ref)
     for dataset_id, buffers, what in [(EXPERT_ID, expert, "the forward gait"),

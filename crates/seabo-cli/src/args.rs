@@ -9,7 +9,7 @@ use seabo_data::{D4rlOptions, ExpertSelect, ExpertSpec, Progress};
 
 /// The SEABO reward config. A flag left out takes the value of the dataset environment's spec
 /// (`envs/*.toml`, see `seabo envs`), else the paper's default (shown in brackets).
-#[derive(Debug, Clone, Default, Args)]
+#[derive(Debug, Clone, Args)]
 pub struct RewardArgs {
     /// Key layout: sas = (s, a, s'), sa = (s, a), ss = (s, s') [default: sas].
     #[arg(long, value_parser = parse_mode)]
@@ -117,9 +117,7 @@ impl ExpertArgs {
         let dataset = if e == "self" { None } else { Some(e.clone()) };
         Ok(Some(ExpertSpec { dataset, select }))
     }
-}
 
-impl ExpertArgs {
     /// These flags, or when `--expert` is missing the default expert dataset of the env spec
     /// (`expert_episodes` from the spec unless given); `None` when neither names one.
     pub fn or_env_default(&self, env: Option<&seabo_envs::EnvSpec>) -> Option<ExpertArgs> {
@@ -129,7 +127,7 @@ impl ExpertArgs {
         let env = env?;
         Some(ExpertArgs {
             expert: Some(env.expert_dataset.clone()?),
-            expert_episodes: self.expert_episodes.or((self.expert_ids.is_none()).then_some(env.expert_episodes)),
+            expert_episodes: self.expert_episodes.or(self.expert_ids.is_none().then_some(env.expert_episodes)),
             expert_ids: self.expert_ids.clone(),
         })
     }
