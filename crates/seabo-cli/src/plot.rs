@@ -21,6 +21,12 @@ fn span(v: &[f64]) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// A tick label with as many decimals as the axis span needs (the bundled font draws "." wide).
+fn tick(v: f64, span: f64) -> String {
+    let decimals = if span >= 20.0 { 0 } else if span >= 2.0 { 1 } else { 3 };
+    format!("{v:.decimals$}")
+}
+
 /// Draws `seabo_returns` (y) against `true_returns` (x) into a 900x700 PNG at `path`.
 pub fn returns_scatter(path: &Path, title: &str, true_returns: &[f64], seabo_returns: &[f64], spearman: f64) -> Result<()> {
     register_font();
@@ -42,6 +48,8 @@ pub fn returns_scatter(path: &Path, title: &str, true_returns: &[f64], seabo_ret
             .configure_mesh()
             .x_desc("true return (dataset rewards)")
             .y_desc("SEABO return")
+            .x_label_formatter(&|v| tick(*v, x1 - x0))
+            .y_label_formatter(&|v| tick(*v, y1 - y0))
             .label_style(("sans-serif", 15))
             .axis_desc_style(("sans-serif", 17))
             .draw()?;
