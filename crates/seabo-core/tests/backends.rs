@@ -122,3 +122,23 @@ fn wide_keys_use_brute_force() {
     let err = ExpertIndex::new(&expert, width, 4, forced).unwrap_err();
     assert!(err.to_string().contains("at most 64"), "{err}");
 }
+
+/// Batch size does not change the answers: `auto` sends single queries to its KD-tree and a
+/// batch of several rayon chunks to the brute force; both agree with the naive loop.
+#[test]
+fn single_queries_and_large_batches_agree() {
+    let (width, n_expert, n_query) = (25, 300, 4500);
+    let value = |i: usize| ((i as f64) * 0.7311).sin() * 3.0 + ((i as f64) * 0.0137).cos();
+    let expert: Vec<f64> = (0..n_expert * width).map(value).collect();
+    let queries: Vec<f64> = (0..n_query * width).map(|i| value(i + 7_777_777)).collect();
+    let index = ExpertIndex::new(&expert, width, 3, SeaboConfig::default()).unwrap();
+    assert_eq!(index.backend(), Backend::Brute);
+    let batch = index.distances(&queries).unwrap();
+    for i in (0..n_query).step_by(97) {
+        let q = &queries[i * width..(i + 1) * width];
+        let one = index.distances(q).unwrap()[0];
+        let want = naive_kth(&expert, q, width, Metric::Euclidean, 1)[0];
+        assert!((one - want).abs() <= 1e-9 * (1.0 + want), "row {i}: single {one}, naive {want}");
+        assert!((batch[i] - want).abs() <= 1e-9 * (1.0 + want), "row {i}: batch {}, naive {want}", batch[i]);
+    }
+}
