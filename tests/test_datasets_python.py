@@ -83,3 +83,76 @@ def test_console_entry_point_runs_the_rust_cli(tmp_path):
     p = subprocess.run([sys.executable, "-c", code, "info", "nope/nope-v0"], capture_output=True, text=True,
                        env={**__import__("os").environ, "MINARI_DATASETS_PATH": str(root)})
     assert p.returncode == 1 and "not found" in p.stderr
+
+
+_INTERRUPTED_CHILD = r"""
+import json, signal, sys
+signal.signal(signal.SIGINT, signal.default_int_handler)  # Python's own, as in an interactive session
+import seabo.datasets as sd
+from seabo import cli
+entry, phase, src, expert = sys.argv[1:5]
+# computing: 60 expert episodes of the source make the search take seconds; writing: one expert
+# episode (fast search), then 455 arrow episodes to write
+exp, n = (src, 60) if phase == "computing" else (expert, 1)
+print("started", flush=True)
+try:
+    if entry == "annotate":
+        sd.annotate(src, expert=exp, out_id="seabo-bench/hopper/interrupted-v0", expert_episodes=n, format="arrow",
+                    progress=False)
+    else:
+        cli.main(["annotate", src, "--expert", exp, "--expert-episodes", str(n), "--format", "arrow",
+                  "--out", "seabo-bench/hopper/interrupted-v0", "--quiet"])
+    print("finished", flush=True)
+except KeyboardInterrupt:
+    print("KeyboardInterrupt", flush=True)
+# the same session afterwards: SIGINT is still Python's, and nothing is left "cancelled"
+assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+if entry == "annotate":
+    rep = sd.annotate(expert, expert=expert, out_id="seabo-bench/hopper/after-v0", progress=False)
+    print(json.dumps({"steps": rep["steps"]}), flush=True)
+else:
+    code = cli.main(["annotate", expert, "--expert", expert, "--out", "seabo-bench/hopper/after-v0", "--quiet"])
+    print(json.dumps({"code": code}), flush=True)
+"""
+
+
+@needs_core
+@pytest.mark.parametrize("entry", ["annotate", "cli"])
+@pytest.mark.parametrize("phase", ["computing", "writing"])
+def test_ctrl_c_in_python_raises_keyboard_interrupt_and_later_calls_work(tmp_path, entry, phase):
+    import os
+    import signal
+    import time
+
+    from _seabo_cli import tree_digest
+
+    root = copy_shared(tmp_path)
+    medium = "seabo-bench/hopper/medium-v0"
+    before = tree_digest(root)
+    p = subprocess.Popen([sys.executable, "-c", _INTERRUPTED_CHILD, entry, phase, medium, EXPERT], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, env={**os.environ, "MINARI_DATASETS_PATH": str(root)})
+    assert p.stdout.readline().strip() == "started"
+    if phase == "computing":
+        time.sleep(1.5)
+    else:  # the temporary output folder exists: the write has begun
+        deadline = time.time() + 120
+        while time.time() < deadline and p.poll() is None and not list((root / "seabo-bench/hopper").glob(".seabo-tmp-interrupted*")):
+            time.sleep(0.002)
+    if p.poll() is None:
+        p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=120)
+    lines = out.splitlines()
+    assert p.returncode == 0, err
+    if lines[0] == "finished":
+        pytest.skip("the annotate finished before SIGINT arrived")
+    assert lines[0] == "KeyboardInterrupt", (out, err)
+    assert "interrupted" in err or entry == "annotate", err
+    # no debris, the source untouched
+    assert not (root / "seabo-bench/hopper/interrupted-v0").exists()
+    assert not list(root.rglob(".seabo-tmp-*"))
+    after = tree_digest(root)
+    assert {k: v for k, v in after.items() if "after-v0" not in k} == before
+    # and the next call in the same process succeeded
+    result = json.loads(lines[1])
+    assert result == ({"steps": 100756} if entry == "annotate" else {"code": 0}), (out, err)
+    assert (root / "seabo-bench/hopper/after-v0/data/main_data.hdf5").exists()

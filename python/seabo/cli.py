@@ -6,12 +6,21 @@ import sys
 
 
 def main(argv=None) -> int:
-    """Runs ``seabo`` with ``argv`` (default ``sys.argv``) and exits with its code."""
+    """Runs ``seabo`` with ``argv`` (default ``sys.argv``) and exits with its code.
+
+    Called with ``argv`` (in-process), it returns the exit code, and Ctrl-C raises
+    ``KeyboardInterrupt`` (the command has removed its partial output by then). As the console
+    script (``argv=None``) it exits with 130 on Ctrl-C, as the Rust binary does."""
     from seabo import _core
 
     args = list(sys.argv if argv is None else ["seabo", *argv])
     args[0] = "seabo"
-    code = _core._cli_main(args)
+    try:
+        code = _core._cli_main(args)
+    except KeyboardInterrupt:
+        if argv is not None:
+            raise
+        code = 130  # the command has printed why
     if argv is None:
         sys.exit(code)
     return code

@@ -43,7 +43,12 @@ pub const EXIT_INTERRUPTED: i32 = 130;
 
 /// Parses `args` (the first item is the program name), runs the subcommand and returns the
 /// process exit code: 0 success, 1 error (printed on stderr), 2 usage error, 130 interrupted.
-/// Installs a Ctrl-C handler that stops long loops cleanly (no half-written dataset).
+///
+/// Installs no signal handler: long loops stop when [`seabo_data::atomic::check_cancel`] says
+/// so, i.e. when the embedder asked for it: the `seabo` binary by calling
+/// [`seabo_data::atomic::request_cancel`] from its Ctrl-C handler ([`install_ctrlc_handler`]),
+/// the Python bindings through a probe of Python's own signal handling. An earlier request is
+/// cleared first, so every call starts uninterrupted.
 pub fn run<I, T>(args: I) -> i32
 where
     I: IntoIterator<Item = T>,
@@ -57,14 +62,7 @@ where
             return code;
         }
     };
-    let _ = ctrlc::set_handler(|| {
-        static HITS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-        if HITS.fetch_add(1, std::sync::atomic::Ordering::SeqCst) > 0 {
-            std::process::exit(EXIT_INTERRUPTED);
-        }
-        eprintln!("\ninterrupted: stopping and removing partial output (Ctrl-C again to force)");
-        seabo_data::atomic::request_cancel();
-    });
+    seabo_data::atomic::reset_cancel();
     let result = match &cli.command {
         Command::Annotate(a) => cmd::annotate::run(a),
         Command::Convert(a) => cmd::convert::run(a),
@@ -84,4 +82,18 @@ where
             1
         }
     }
+}
+
+/// For a standalone process only (the `seabo` binary): makes the first Ctrl-C stop the running
+/// command cleanly (partial output removed, exit code 130) and a second one exit at once.
+/// It takes SIGINT for the rest of the process, so embedders (Python) must not call it.
+pub fn install_ctrlc_handler() {
+    let _ = ctrlc::set_handler(|| {
+        static HITS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        if HITS.fetch_add(1, std::sync::atomic::Ordering::SeqCst) > 0 {
+            std::process::exit(EXIT_INTERRUPTED);
+        }
+        eprintln!("\ninterrupted: stopping and removing partial output (Ctrl-C again to force)");
+        seabo_data::atomic::request_cancel();
+    });
 }

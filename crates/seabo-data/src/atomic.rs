@@ -1,7 +1,17 @@
 //! Writing a dataset without ever leaving a half-written one: everything goes into a hidden
 //! temporary folder next to the target (Minari skips hidden folders), which is renamed into
 //! place only when complete. Dropping an uncommitted [`Staging`] removes the temporary folder.
+//!
+//! Cancellation of long loops (reading, computing, writing, training). Two sources, both polled
+//! by [`check_cancel`] on the thread doing the work:
+//! - a process-wide flag, set by [`request_cancel`]: the `seabo` binary calls it from its
+//!   Ctrl-C handler (a signal handler may only flip a flag);
+//! - a probe installed for one call on the current thread with [`with_cancel_probe`]: the Python
+//!   bindings use one that runs Python's own signal handlers, so that inside an interactive
+//!   session SIGINT stays Python's and Ctrl-C arrives as KeyboardInterrupt.
+//! Every run starts with [`reset_cancel`], so an earlier interruption never leaks into later runs.
 
+use std::cell::RefCell;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -9,18 +19,60 @@ use crate::error::{DataError, IoContext, Result};
 
 static CANCELLED: AtomicBool = AtomicBool::new(false);
 
-/// Asks every running loop to stop at its next check (call it from a Ctrl-C handler).
+type Probe = Box<dyn FnMut() -> bool>;
+
+thread_local! {
+    static PROBE: RefCell<Option<Probe>> = const { RefCell::new(None) };
+}
+
+/// Asks every running loop to stop at its next check (async-signal-safe: call it from a Ctrl-C handler).
 pub fn request_cancel() {
     CANCELLED.store(true, Ordering::SeqCst);
 }
 
-/// Errors with [`DataError::Interrupted`] once [`request_cancel`] was called.
+/// Clears an earlier [`request_cancel`]; called at the start of each run.
+pub fn reset_cancel() {
+    CANCELLED.store(false, Ordering::SeqCst);
+}
+
+/// Errors with [`DataError::Interrupted`] once [`request_cancel`] was called, or when the probe
+/// installed on this thread by [`with_cancel_probe`] says to stop (it then latches: later checks
+/// on this thread fail too, without asking the probe again, until the call returns).
 pub fn check_cancel() -> Result<()> {
     if CANCELLED.load(Ordering::Relaxed) {
+        return Err(DataError::Interrupted);
+    }
+    let stop = PROBE.with(|p| {
+        // a probe that itself reaches check_cancel is not re-entered
+        let Ok(mut slot) = p.try_borrow_mut() else { return false };
+        let Some(probe) = slot.as_mut() else { return false };
+        if probe() {
+            *slot = Some(Box::new(|| true));
+            true
+        } else {
+            false
+        }
+    });
+    if stop {
         Err(DataError::Interrupted)
     } else {
         Ok(())
     }
+}
+
+/// Runs `f` with `probe` consulted by every [`check_cancel`] on this thread (true = stop), then
+/// restores the previous probe, also when `f` panics. Probes nest: the inner one wins meanwhile.
+pub fn with_cancel_probe<R>(probe: impl FnMut() -> bool + 'static, f: impl FnOnce() -> R) -> R {
+    struct Restore(Option<Probe>);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            let prev = self.0.take();
+            PROBE.with(|p| *p.borrow_mut() = prev);
+        }
+    }
+    let prev = PROBE.with(|p| p.borrow_mut().replace(Box::new(probe)));
+    let _restore = Restore(prev);
+    f()
 }
 
 const TMP_PREFIX: &str = ".seabo-tmp-";
@@ -77,7 +129,7 @@ impl Staging {
                 let _ = std::fs::rename(&old, &self.target);
                 return Err(e).io("cannot move the new dataset into place", &self.target);
             }
-            let _ = std::fs::remove_dir_all(&old);
+            remove_tree(&old);
         } else {
             std::fs::rename(&self.tmp, &self.target).io("cannot move the new dataset into place", &self.target)?;
         }
@@ -92,6 +144,22 @@ impl Drop for Staging {
             let _ = std::fs::remove_dir_all(&self.tmp);
         }
     }
+}
+
+/// Removes a folder tree, its subfolders in parallel (an arrow dataset holds two files per
+/// episode: removing a replaced one file by file was a good part of `annotate --force`).
+fn remove_tree(dir: &Path) {
+    use rayon::prelude::*;
+    if let Ok(rd) = std::fs::read_dir(dir) {
+        let entries: Vec<_> = rd.flatten().collect();
+        entries.par_iter().for_each(|e| match e.file_type() {
+            Ok(t) if t.is_dir() => remove_tree(&e.path()),
+            _ => {
+                let _ = std::fs::remove_file(e.path());
+            }
+        });
+    }
+    let _ = std::fs::remove_dir_all(dir);
 }
 
 /// Removes `.seabo-tmp-*-<pid>-*` folders whose process is gone (left by a killed run).
@@ -112,6 +180,30 @@ fn remove_stale(parent: &Path) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_cancel_probe_is_scoped_to_one_call_on_one_thread() {
+        assert!(check_cancel().is_ok());
+        let calls = std::rc::Rc::new(std::cell::Cell::new(0));
+        let c = calls.clone();
+        let r = with_cancel_probe(
+            move || {
+                c.set(c.get() + 1);
+                c.get() >= 3
+            },
+            || (check_cancel().is_ok(), check_cancel().is_ok(), check_cancel().is_err(), check_cancel().is_err()),
+        );
+        assert_eq!(r, (true, true, true, true));
+        assert_eq!(calls.get(), 3, "once the probe said stop it is not asked again");
+        assert!(check_cancel().is_ok(), "the probe is gone after the call");
+        // a probe is per thread
+        let other = with_cancel_probe(|| true, || std::thread::spawn(|| check_cancel().is_ok()).join().unwrap());
+        assert!(other);
+        // a panicking call restores the previous probe
+        let _ = std::panic::catch_unwind(|| with_cancel_probe(|| true, || panic!("boom")));
+        assert!(check_cancel().is_ok());
+        // (the process-wide flag is tested alone in tests/cancel.rs: other tests here check it too)
+    }
 
     #[test]
     fn dropped_staging_leaves_nothing() {

@@ -1,10 +1,11 @@
 //! Dataset functions of `seabo._core`: the annotate pipeline of seabo-data and the `seabo`
 //! command line, so that `seabo.datasets` and the `seabo` console script run the same Rust code.
-//!
-//! Wire it with `datasets::register(m)?;` in the `#[pymodule]` and these dependencies in
-//! seabo-py's Cargo.toml: `seabo-data = { path = "../seabo-data" }`, `seabo-cli = { path = "../seabo-cli" }`.
+//! Both are interruptible with Ctrl-C as Python code is (KeyboardInterrupt), see [`interruptible`].
 
+use std::cell::RefCell;
 use std::path::PathBuf;
+use std::rc::Rc;
+use std::time::{Duration, Instant};
 
 use pyo3::exceptions::{PyFileExistsError, PyFileNotFoundError, PyKeyboardInterrupt, PyNotImplementedError, PyValueError};
 use pyo3::prelude::*;
@@ -19,6 +20,42 @@ fn data_error(e: DataError) -> PyErr {
         DataError::Unsupported { .. } => PyNotImplementedError::new_err(msg),
         DataError::Interrupted => PyKeyboardInterrupt::new_err(msg),
         _ => PyValueError::new_err(msg),
+    }
+}
+
+/// Runs `f` (with the GIL released) so that Ctrl-C stops it the Python way: SIGINT stays with
+/// Python's own handler, and the long loops' cancel checks (`seabo_data::atomic::check_cancel`)
+/// run the pending Python signal handlers (`PyErr_CheckSignals`, at most every 50 ms). The
+/// first error a handler raises (KeyboardInterrupt for the default SIGINT handler) stops the
+/// work (the partial output is removed) and is returned as `Err`, to be raised in place of `f`'s
+/// result. Nothing process-wide is changed, so later calls in the same session run normally.
+/// Handlers only run on the main thread; called from another thread, `f` is not interruptible.
+fn interruptible<R: Send>(py: Python<'_>, f: impl FnOnce() -> R + Send) -> Result<R, PyErr> {
+    const EVERY: Duration = Duration::from_millis(50);
+    let (result, raised) = py.detach(|| {
+        let raised: Rc<RefCell<Option<PyErr>>> = Rc::default();
+        let slot = raised.clone();
+        let mut last = Instant::now();
+        let probe = move || {
+            if last.elapsed() < EVERY {
+                return false;
+            }
+            last = Instant::now();
+            match Python::attach(|py| py.check_signals()) {
+                Ok(()) => false,
+                Err(e) => {
+                    *slot.borrow_mut() = Some(e);
+                    true
+                }
+            }
+        };
+        let result = seabo_data::atomic::with_cancel_probe(probe, f);
+        let raised = raised.borrow_mut().take();
+        (result, raised)
+    });
+    match raised {
+        Some(e) => Err(e),
+        None => Ok(result),
     }
 }
 
@@ -62,14 +99,20 @@ fn _annotate_dataset(
         d4rl: D4rlOptions { env_id, max_episode_steps: None },
     };
     let progress = if progress { Progress::stderr() } else { Progress::hidden() };
-    let report = py.detach(|| seabo_data::annotate(&opts, &progress)).map_err(data_error)?;
+    let report = interruptible(py, || {
+        seabo_data::atomic::reset_cancel();
+        seabo_data::annotate(&opts, &progress)
+    })?
+    .map_err(data_error)?;
     serde_json::to_string(&report).map_err(|e| PyValueError::new_err(e.to_string()))
 }
 
 /// Runs the `seabo` command line with `argv` (program name first); returns its exit code.
+/// Ctrl-C (SIGINT) stops it cleanly; the command then prints its "interrupted" message and
+/// this raises KeyboardInterrupt (or whatever the Python SIGINT handler raised).
 #[pyfunction]
-fn _cli_main(py: Python<'_>, argv: Vec<String>) -> i32 {
-    py.detach(|| seabo_cli::run(argv))
+fn _cli_main(py: Python<'_>, argv: Vec<String>) -> PyResult<i32> {
+    interruptible(py, || seabo_cli::run(argv))
 }
 
 /// Adds the dataset functions to `seabo._core`.

@@ -1,0 +1,97 @@
+//! Cancellation: the process-wide flag (the binary's Ctrl-C) and the per-call probe (Python's
+//! signal check) stop annotate cleanly, and neither leaks into the next run. One test alone in
+//! this binary, since the flag is process-wide and other tests would see it.
+
+use std::path::Path;
+
+use seabo_core::SeaboConfig;
+use seabo_data::atomic::{check_cancel, request_cancel, reset_cancel, with_cancel_probe};
+use seabo_data::{annotate, AnnotateOptions, BoxSpace, D4rlOptions, DType, DataError, Dataset, Episode, ExpertSelect, ExpertSpec, Format, Progress};
+use serde_json::{Map, Value};
+
+fn dataset(id: &str, episodes: usize) -> Dataset {
+    let (n, od, ad) = (30, 3, 2);
+    let episodes = (0..episodes)
+        .map(|i| Episode {
+            id: i,
+            observations: (0..(n + 1) * od).map(|k| ((k * 7 + i * 13) % 17) as f64 / 17.0).collect(),
+            actions: (0..n * ad).map(|k| ((k * 5 + i) % 11) as f64 / 11.0).collect(),
+            rewards: (0..n).map(|k| (k + i) as f64).collect(),
+            terminations: (0..n).map(|k| k + 1 == n).collect(),
+            truncations: vec![false; n],
+            infos: Vec::new(),
+            metadata: Map::new(),
+        })
+        .collect();
+    let space = |d| BoxSpace::unbounded(d, DType::F64);
+    let mut metadata = Map::new();
+    metadata.insert("dataset_id".into(), Value::from(id));
+    metadata.insert("observation_space".into(), Value::from(space(od).serialized));
+    metadata.insert("action_space".into(), Value::from(space(ad).serialized));
+    Dataset { id: id.into(), metadata, observation_space: space(od), action_space: space(ad), episodes }
+}
+
+fn entries(p: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(p).unwrap().flatten().map(|e| e.file_name().to_string_lossy().into()).collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn interruptions_stop_annotate_cleanly_and_do_not_stick() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    for fmt in [Format::Hdf5, Format::Arrow] {
+        let id = format!("t/src-{fmt}-v0");
+        seabo_data::write_dataset(&dataset(&id, 40), root, &id, fmt, false, Map::new(), &Progress::hidden()).unwrap();
+    }
+    let before = entries(&root.join("t"));
+    let opts = |src: &str, out: &str| AnnotateOptions {
+        dataset: root.join(src).to_string_lossy().into(),
+        expert: ExpertSpec { dataset: None, select: ExpertSelect::Best(2) },
+        out_id: out.into(),
+        config: SeaboConfig::default(),
+        format: None,
+        force: false,
+        root: Some(root.to_path_buf()),
+        d4rl: D4rlOptions::default(),
+    };
+    for fmt in ["hdf5", "arrow"] {
+        let src = format!("t/src-{fmt}-v0");
+        // a probe that says stop after k checks: every phase (read, rewards, write, commit) in turn
+        let mut k = 0;
+        loop {
+            let mut n = 0;
+            let r = with_cancel_probe(
+                move || {
+                    n += 1;
+                    n > k
+                },
+                || annotate(&opts(&src, "t/out-v0"), &Progress::hidden()),
+            );
+            match r {
+                Err(DataError::Interrupted) => {
+                    assert_eq!(entries(&root.join("t")), before, "{fmt}: nothing left after an interruption at check {k}");
+                    k += 7;
+                }
+                Ok(_) => break,
+                Err(e) => panic!("{fmt}: {e}"),
+            }
+        }
+        assert!(k > 40, "{fmt}: the probe was consulted in every loop ({k} checks)");
+        // and the run that got through is complete
+        let out = seabo_data::load(root.join("t/out-v0").to_str().unwrap(), &D4rlOptions::default(), &Progress::hidden()).unwrap();
+        assert_eq!(out.episodes.len(), 40);
+        std::fs::remove_dir_all(root.join("t/out-v0")).unwrap();
+    }
+    // the process-wide flag (the binary's Ctrl-C handler) stops a run ...
+    request_cancel();
+    let e = annotate(&opts("t/src-hdf5-v0", "t/out-v0"), &Progress::hidden()).unwrap_err();
+    assert!(matches!(e, DataError::Interrupted), "{e}");
+    assert_eq!(entries(&root.join("t")), before);
+    // ... until the next run resets it
+    reset_cancel();
+    assert!(check_cancel().is_ok());
+    annotate(&opts("t/src-hdf5-v0", "t/out-v0"), &Progress::hidden()).unwrap();
+    assert!(root.join("t/out-v0/data/main_data.hdf5").exists());
+}
