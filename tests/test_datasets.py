@@ -150,3 +150,138 @@ def test_d4rl_without_next_observations_never_crosses_episodes(tmp_path):
         else:
             assert len(f.rewards) == n and f.terminations[-1]
             np.testing.assert_array_equal(f.observations[:n], e.observations[:n].astype(np.float32))
+
+
+def _make_infos_dataset(root, dataset_id, fmt, foreign=False):
+    """A small Minari dataset, written by Minari itself, whose infos hold a nested dict, strings,
+    and integer/float/bool arrays of several dtypes and shapes. Arrow: 1-d infos as Python lists
+    (Minari cannot read back 1-d numpy infos from arrow); `foreign` adds columns HDF5 has no type
+    for (an int column with nulls, bytes)."""
+    import os
+
+    os.environ["MINARI_DATASETS_PATH"] = str(root)
+    import minari
+    from minari.data_collector.episode_buffer import EpisodeBuffer
+
+    rng = np.random.default_rng(0)
+    bufs = []
+    for ep in range(4):
+        n = 6 + 3 * ep
+        rows = n + 1
+        one_d = (lambda a: a) if fmt == "hdf5" else (lambda a: a.tolist())
+        infos = {
+            "step": one_d(np.arange(rows, dtype=np.int64)),
+            "success": one_d(np.arange(rows) % 3 == 0),
+            "pixels": rng.integers(0, 255, size=(rows, 2, 2), dtype=np.uint8),
+            "force": rng.normal(size=(rows, 3)).astype(np.float32),
+            "phase": [f"phase-{i % 3}-é" for i in range(rows)],
+            "robot": {"joint": rng.integers(-5, 5, size=(rows, 2)).astype(np.int16),
+                      "sensors": {"temperature": rng.normal(size=(rows, 1)), "ok": rng.integers(0, 2, size=(rows, 1)).astype(bool)}},
+        }
+        infos["robot"]["mode"] = ["walk" if i % 2 else "stand" for i in range(rows)]
+        if fmt == "hdf5":
+            infos["counter"] = np.arange(rows, dtype=np.uint32)
+        if foreign:
+            infos["maybe"] = [None if i % 4 == 1 else i for i in range(rows)]
+            infos["blob"] = [bytes([i, 0, 255]) for i in range(rows)]
+        bufs.append(EpisodeBuffer(id=ep, seed=ep, observations=rng.normal(size=(rows, 11)),
+                                  actions=rng.uniform(-1, 1, size=(n, 3)).astype(np.float32), rewards=rng.normal(size=n),
+                                  terminations=np.r_[np.zeros(n - 1, bool), ep % 2 == 0],
+                                  truncations=np.r_[np.zeros(n - 1, bool), ep % 2 == 1], infos=infos))
+    minari.create_dataset_from_buffers(dataset_id=dataset_id, buffer=bufs, env="Hopper-v5", algorithm_name="test",
+                                       author="seabo tests", author_email="none@example.org", code_permalink="tests",
+                                       description="infos of many types", data_format=fmt)
+
+
+def _h5_infos(path):
+    """{episode: {"a/b": (dtype, shape, values)}} read with h5py, strings decoded."""
+    out = {}
+    with h5py.File(path, "r") as f:
+        for ep in f:
+            leaves = {}
+            f[ep]["infos"].visititems(lambda k, v: leaves.__setitem__(k, v[()]) if isinstance(v, h5py.Dataset) else None)
+            out[ep] = {k: (np.asarray(v).dtype.kind if np.asarray(v).dtype.kind in "OSU" else np.asarray(v).dtype.str, np.asarray(v).shape,
+                           [x.decode() if isinstance(x, bytes) else x for x in np.asarray(v).ravel().tolist()]) for k, v in leaves.items()}
+    return out
+
+
+def _arrow_infos(data_dir):
+    """{episode: {"a/b": (dtype, shape, values)}} read with pyarrow, Minari's shape metadata applied."""
+    import pyarrow as pa
+
+    def walk(field, arr, prefix, leaves):
+        key = f"{prefix}{field.name}"
+        if pa.types.is_struct(field.type):
+            for i, sub in enumerate(field.type):
+                walk(sub, arr.field(i), key + "/", leaves)
+        elif pa.types.is_fixed_size_list(field.type):
+            dims = tuple(int(d) for d in field.metadata[b"shape"].split(b","))
+            v = np.asarray(arr.flatten().to_numpy(zero_copy_only=False)).reshape(len(arr), *dims)
+            leaves[key] = (v.dtype.str, v.shape, v.ravel().tolist())
+        else:
+            v = arr.to_numpy(zero_copy_only=False)
+            leaves[key] = ("O" if v.dtype.kind in "OU" else v.dtype.str, v.shape, arr.to_pylist())
+    out = {}
+    for ep in sorted((p for p in data_dir.iterdir() if p.is_dir()), key=lambda p: int(p.name)):
+        t = pa.ipc.open_file(ep / "part-0.arrow").read_all()
+        leaves = {}
+        col = t.column("infos").combine_chunks()
+        for i, field in enumerate(col.type):
+            walk(field, col.field(i), "", leaves)
+        out[f"episode_{ep.name}"] = leaves
+    return out
+
+
+def test_infos_of_every_type_survive_conversion_and_annotation(tmp_path):
+    pytest.importorskip("pyarrow")
+    root = copy_shared(tmp_path, ids=("expert-v0",))
+    _make_infos_dataset(root, "test/infos-h-v0", "hdf5")
+    src = _h5_infos(root / "test/infos-h-v0/data/main_data.hdf5")
+    assert src["episode_0"]["robot/sensors/temperature"][0] == "<f8" and src["episode_0"]["pixels"][0] == "|u1"
+    assert src["episode_0"]["phase"][2][:2] == ["phase-0-é", "phase-1-é"]
+    before = tree_digest(root / "test/infos-h-v0")
+    # hdf5 -> arrow -> hdf5: every leaf, dtype, shape and value the same
+    run(["convert", "test/infos-h-v0", "--format", "arrow", "--out", "test/infos-ha-v0"], root)
+    arrow = _arrow_infos(root / "test/infos-ha-v0/data")
+    strings = lambda d: {ep: {k: ("O" if v[0] == "O" else v[0], v[1], v[2]) for k, v in leaves.items()} for ep, leaves in d.items()}
+    assert strings(arrow) == strings(src)
+    run(["convert", "test/infos-ha-v0", "--format", "hdf5", "--out", "test/infos-hah-v0"], root)
+    assert _h5_infos(root / "test/infos-hah-v0/data/main_data.hdf5") == src
+    # annotate into the other format, and into the same one
+    run(["annotate", "test/infos-h-v0", "--expert", EXPERT, "--mode", "ss", "--format", "arrow", "--out", "test/infos-seabo-a-v0"], root)
+    assert strings(_arrow_infos(root / "test/infos-seabo-a-v0/data")) == strings(src)
+    run(["annotate", "test/infos-h-v0", "--expert", EXPERT, "--mode", "ss", "--out", "test/infos-seabo-h-v0"], root)
+    assert _h5_infos(root / "test/infos-seabo-h-v0/data/main_data.hdf5") == src
+    assert tree_digest(root / "test/infos-h-v0") == before
+    # Minari opens them all with the same infos
+    a, b = load(root, "test/infos-h-v0"), load(root, "test/infos-hah-v0")
+    for x, y in zip(a.iterate_episodes(), b.iterate_episodes()):
+        assert x.infos.keys() == y.infos.keys() and x.infos["robot"].keys() == y.infos["robot"].keys()
+        np.testing.assert_array_equal(x.infos["robot"]["sensors"]["temperature"], y.infos["robot"]["sensors"]["temperature"])
+        np.testing.assert_array_equal(x.infos["phase"], y.infos["phase"])
+        assert x.infos["pixels"].dtype == y.infos["pixels"].dtype == np.uint8
+    arr = load(root, "test/infos-seabo-a-v0")
+    assert arr.total_steps == a.total_steps and list(arr[2].infos["phase"][:2]) == ["phase-0-é", "phase-1-é"]
+
+
+def test_arrow_infos_hdf5_cannot_hold_are_kept_in_arrow_and_named_when_converting(tmp_path):
+    pa = pytest.importorskip("pyarrow")
+    root = copy_shared(tmp_path, ids=("expert-v0",))
+    _make_infos_dataset(root, "test/infos-a-v0", "arrow", foreign=True)
+    before = tree_digest(root)
+    src_infos = {ep.name: pa.ipc.open_file(ep / "part-0.arrow").read_all().column("infos")
+                 for ep in (root / "test/infos-a-v0/data").iterdir() if ep.is_dir()}
+    # arrow -> arrow (annotate): the infos column is carried over exactly, nulls and bytes included
+    run(["annotate", "test/infos-a-v0", "--expert", EXPERT, "--mode", "ss", "--out", "test/infos-a-seabo-v0"], root)
+    for ep, col in src_infos.items():
+        got = pa.ipc.open_file(root / "test/infos-a-seabo-v0/data" / ep / "part-0.arrow").read_all().column("infos")
+        assert got.type == col.type and got.equals(col), ep
+    out = load(root, "test/infos-a-seabo-v0")
+    np.testing.assert_array_equal(out[1].infos["maybe"], load(root, "test/infos-a-v0")[1].infos["maybe"])
+    assert list(out[1].infos["blob"]) == list(load(root, "test/infos-a-v0")[1].infos["blob"])
+    # to hdf5: a clear error naming the key, nothing written
+    p = run(["convert", "test/infos-a-v0", "--format", "hdf5", "--out", "test/infos-ah-v0"], root, check=False)
+    assert p.returncode == 1 and '"maybe"' in p.stderr and "cannot be stored in HDF5" in p.stderr, p.stderr
+    assert not (root / "test/infos-ah-v0").exists() and not list(root.rglob(".seabo-tmp-*"))
+    after = tree_digest(root)
+    assert {k: v for k, v in after.items() if "infos-a-seabo-v0" not in k} == before

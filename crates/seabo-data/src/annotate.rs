@@ -13,7 +13,7 @@ use crate::d4rl::D4rlOptions;
 use crate::error::{DataError, Result};
 use crate::expert::{self, ExpertSpec};
 use crate::load::{ensure_namespaces, finish_metadata, load_source, target_dir};
-use crate::model::{transitions_of, Dataset, Format};
+use crate::model::{check_infos_storable, transitions_of, Dataset, Format};
 use crate::progress::Progress;
 use crate::stats::Stats;
 use crate::store::{self, Source};
@@ -184,30 +184,34 @@ pub fn annotate(opts: &AnnotateOptions, progress: &Progress) -> Result<AnnotateR
             )));
         }
     }
-    let ds = load_source(&source, &opts.d4rl, progress)?;
+    let mut ds = load_source(&source, &opts.d4rl, progress)?;
     let (expert_ds, expert) = choose_expert(&ds, &opts.expert, &opts.d4rl, progress)?;
     let index = build_index(&ds, expert_ds.as_ref().unwrap_or(&ds), &expert, &opts.config)?;
+    drop(expert_ds);
     let rewards = episode_rewards(&ds, &index, progress)?;
+    drop(index);
 
     let (src_format, src_dir) = match &source {
         Source::Minari { data_dir, format, .. } => (Some(*format), Some(data_dir.clone())),
         Source::D4rl { .. } => (None, None),
     };
     let format = opts.format.or(src_format).unwrap_or(Format::Hdf5);
+    check_infos_storable(&ds.episodes, format)?;
     let staging = Staging::new(&target, &opts.out_id, opts.force)?;
     let data_dir = staging.path().join("data");
     std::fs::create_dir(&data_dir).map_err(|source| DataError::Io { action: "cannot create", path: data_dir.clone(), source })?;
     match (src_format, &src_dir) {
+        // one HDF5 file: copied, then only the rewards rewritten (every other byte stays)
         (Some(Format::Hdf5), Some(src)) if format == Format::Hdf5 => minari_hdf5::copy_with_rewards(src, &data_dir, &rewards, progress)?,
-        (Some(Format::Arrow), Some(src)) if format == Format::Arrow => minari_arrow::copy_with_rewards(src, &data_dir, &rewards, progress)?,
+        // everything else is written from memory: what was read is all there is (arrow infos
+        // of types seabo has none for are held verbatim), so nothing is read twice
         _ => {
-            let mut relabelled = ds.clone();
-            for (e, r) in relabelled.episodes.iter_mut().zip(&rewards) {
+            for (e, r) in ds.episodes.iter_mut().zip(&rewards) {
                 e.rewards.clone_from(r);
             }
             match format {
-                Format::Hdf5 => minari_hdf5::write_episodes(&data_dir, &relabelled.episodes, &ds.observation_space, &ds.action_space, progress)?,
-                Format::Arrow => minari_arrow::write_episodes(&data_dir, &relabelled.episodes, &ds.observation_space, &ds.action_space, progress)?,
+                Format::Hdf5 => minari_hdf5::write_episodes(&data_dir, &ds.episodes, &ds.observation_space, &ds.action_space, progress)?,
+                Format::Arrow => minari_arrow::write_episodes(&data_dir, &ds.episodes, &ds.observation_space, &ds.action_space, progress)?,
             }
         }
     }

@@ -26,6 +26,6 @@ pub use d4rl::D4rlOptions;
 pub use error::{DataError, Result};
 pub use expert::{ExpertSelect, ExpertSpec};
 pub use load::{load, load_source, write_dataset};
-pub use model::{BoxSpace, DType, Dataset, Episode, Format, InfoData, InfoNode};
+pub use model::{BoxSpace, DType, Dataset, Episode, ForeignInfo, Format, InfoData, InfoNode};
 pub use progress::Progress;
 pub use store::{datasets_root, resolve, Source};

@@ -7,14 +7,17 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use arrow_array::cast::AsArray;
-use arrow_array::types::{Float32Type, Float64Type, Int32Type, Int64Type};
-use arrow_array::{Array, ArrayRef, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, Int32Array, Int64Array, RecordBatch, StructArray};
-use arrow_schema::{DataType, Field, Fields, Schema};
+use arrow_array::types::{Float32Type, Float64Type, Int16Type, Int32Type, Int64Type, Int8Type, UInt16Type, UInt32Type, UInt64Type, UInt8Type};
+use arrow_array::{
+    Array, ArrayRef, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, Int16Array, Int32Array, Int64Array, Int8Array, RecordBatch, StringArray, StructArray, UInt16Array,
+    UInt32Array, UInt64Array, UInt8Array,
+};
+use arrow_schema::{DataType, Field, FieldRef, Fields, Schema};
 use serde_json::{Map, Value};
 
 use crate::atomic::check_cancel;
 use crate::error::{ArrowContext, DataError, IoContext, Result};
-use crate::model::{BoxSpace, DType, Episode, InfoData, InfoNode};
+use crate::model::{check_infos_storable, BoxSpace, DType, Episode, Format, ForeignInfo, InfoData, InfoNode};
 use crate::progress::Progress;
 use crate::store::{read_metadata, write_json_file};
 
@@ -149,45 +152,59 @@ pub fn read_episode(data_dir: &Path, i: usize, obs_dim: usize, act_dim: usize) -
     Ok(e)
 }
 
+/// Decodes the `infos` struct column. Leaves of a type (or with nulls) that [`InfoData`] cannot
+/// hold are kept verbatim as [`ForeignInfo::Arrow`]: reading never fails on them.
 fn decode_infos(a: &ArrayRef, path: &Path) -> Result<Vec<(String, InfoNode)>> {
     let s = a.as_struct_opt().ok_or_else(|| corrupt(path, "the infos column is not a struct"))?;
-    let mut out = Vec::new();
-    for (field, col) in s.fields().iter().zip(s.columns()) {
-        let name = field.name().clone();
-        let rows = col.len();
-        let node = match col.data_type() {
-            DataType::Struct(_) => InfoNode::Group(decode_infos(col, path)?),
-            DataType::FixedSizeList(_, w) => {
-                let list = col.as_fixed_size_list();
-                let w = *w as usize;
-                let mut shape = vec![rows];
-                match field.metadata().get("shape") {
-                    Some(s) if !s.is_empty() => shape.extend(s.split(',').filter_map(|d| d.trim().parse::<usize>().ok())),
-                    _ => shape.push(w),
-                }
-                let values = list.values().slice(list.offset() * w, rows * w);
-                InfoNode::Array { shape, data: leaf(values.as_ref(), path, &name)? }
-            }
-            _ => InfoNode::Array { shape: vec![rows], data: leaf(col.as_ref(), path, &name)? },
-        };
-        out.push((name, node));
-    }
-    Ok(out)
+    Ok(decode_struct(s))
 }
 
-fn leaf(a: &dyn Array, path: &Path, name: &str) -> Result<InfoData> {
-    Ok(match a.data_type() {
+fn decode_struct(s: &StructArray) -> Vec<(String, InfoNode)> {
+    s.fields().iter().zip(s.columns()).map(|(field, col)| (field.name().clone(), decode_node(field, col))).collect()
+}
+
+fn decode_node(field: &FieldRef, col: &ArrayRef) -> InfoNode {
+    let rows = col.len();
+    let decoded = match col.data_type() {
+        _ if col.null_count() > 0 => None,
+        DataType::Struct(_) => return InfoNode::Group(decode_struct(col.as_struct())),
+        DataType::FixedSizeList(_, w) => {
+            let list = col.as_fixed_size_list();
+            let w = *w as usize;
+            let values = list.values().slice(list.offset() * w, rows * w);
+            // Minari writes the per-step shape in the field metadata ("" for a 1-d numpy array)
+            let shape = match field.metadata().get("shape") {
+                Some(s) if s.trim().is_empty() => Some(vec![rows]).filter(|_| w == 1),
+                Some(s) => s.split(',').map(|d| d.trim().parse::<usize>().ok()).collect::<Option<Vec<_>>>().map(|dims| [vec![rows], dims].concat()),
+                None => Some(vec![rows, w]),
+            };
+            match shape {
+                Some(shape) if shape[1..].iter().product::<usize>() == w && values.null_count() == 0 => leaf(values.as_ref()).map(|data| InfoNode::Array { shape, data }),
+                _ => None,
+            }
+        }
+        _ => leaf(col.as_ref()).map(|data| InfoNode::Array { shape: vec![rows], data }),
+    };
+    decoded.unwrap_or_else(|| InfoNode::Foreign(ForeignInfo::Arrow { field: field.clone(), array: col.clone() }))
+}
+
+fn leaf(a: &dyn Array) -> Option<InfoData> {
+    Some(match a.data_type() {
         DataType::Float64 => InfoData::F64(a.as_primitive::<Float64Type>().values().to_vec()),
         DataType::Float32 => InfoData::F32(a.as_primitive::<Float32Type>().values().to_vec()),
         DataType::Int64 => InfoData::I64(a.as_primitive::<Int64Type>().values().to_vec()),
         DataType::Int32 => InfoData::I32(a.as_primitive::<Int32Type>().values().to_vec()),
+        DataType::Int16 => InfoData::I16(a.as_primitive::<Int16Type>().values().to_vec()),
+        DataType::Int8 => InfoData::I8(a.as_primitive::<Int8Type>().values().to_vec()),
+        DataType::UInt64 => InfoData::U64(a.as_primitive::<UInt64Type>().values().to_vec()),
+        DataType::UInt32 => InfoData::U32(a.as_primitive::<UInt32Type>().values().to_vec()),
+        DataType::UInt16 => InfoData::U16(a.as_primitive::<UInt16Type>().values().to_vec()),
+        DataType::UInt8 => InfoData::U8(a.as_primitive::<UInt8Type>().values().to_vec()),
         DataType::Boolean => InfoData::Bool(a.as_boolean().iter().map(|x| x.unwrap_or(false)).collect()),
-        other => {
-            return Err(DataError::Unsupported {
-                what: format!("info {name:?} in {}", path.display()),
-                detail: format!("of type {other}: only numeric and boolean infos can be converted"),
-            })
-        }
+        DataType::Utf8 => InfoData::Str(a.as_string::<i32>().iter().map(|x| x.unwrap_or_default().to_string()).collect()),
+        DataType::LargeUtf8 => InfoData::Str(a.as_string::<i64>().iter().map(|x| x.unwrap_or_default().to_string()).collect()),
+        DataType::Utf8View => InfoData::Str(a.as_string_view().iter().map(|x| x.unwrap_or_default().to_string()).collect()),
+        _ => return None,
     })
 }
 
@@ -197,17 +214,28 @@ fn primitive(data: &InfoData) -> ArrayRef {
         InfoData::F32(v) => Arc::new(Float32Array::from(v.clone())),
         InfoData::I64(v) => Arc::new(Int64Array::from(v.clone())),
         InfoData::I32(v) => Arc::new(Int32Array::from(v.clone())),
+        InfoData::I16(v) => Arc::new(Int16Array::from(v.clone())),
+        InfoData::I8(v) => Arc::new(Int8Array::from(v.clone())),
+        InfoData::U64(v) => Arc::new(UInt64Array::from(v.clone())),
+        InfoData::U32(v) => Arc::new(UInt32Array::from(v.clone())),
+        InfoData::U16(v) => Arc::new(UInt16Array::from(v.clone())),
+        InfoData::U8(v) => Arc::new(UInt8Array::from(v.clone())),
         InfoData::Bool(v) => Arc::new(BooleanArray::from(v.clone())),
+        InfoData::Str(v) => Arc::new(StringArray::from_iter_values(v)),
     }
 }
 
-fn encode_infos(infos: &[(String, InfoNode)]) -> Result<StructArray> {
+/// Encodes an infos tree as Minari does (`_encode_info`): a struct per dict, a plain column per
+/// 1-d array, a fixed-size list with a "shape" field metadata per n-d array; foreign (Arrow)
+/// leaves as they were read. [`check_infos_storable`] has vetted the tree.
+fn encode_infos(infos: &[(String, InfoNode)], rows: usize, prefix: &str) -> Result<StructArray> {
     let mut fields = Vec::new();
     let mut arrays: Vec<ArrayRef> = Vec::new();
     for (name, node) in infos {
+        let key = if prefix.is_empty() { name.clone() } else { format!("{prefix}/{name}") };
         match node {
             InfoNode::Group(children) => {
-                let s = encode_infos(children)?;
+                let s = encode_infos(children, rows, &key)?;
                 fields.push(Field::new(name, s.data_type().clone(), true));
                 arrays.push(Arc::new(s));
             }
@@ -220,15 +248,25 @@ fn encode_infos(infos: &[(String, InfoNode)]) -> Result<StructArray> {
                 let w: usize = shape[1..].iter().product();
                 let values = primitive(data);
                 let item = Arc::new(Field::new("item", values.data_type().clone(), true));
-                let list = FixedSizeListArray::try_new(item, w as i32, values, None).map_err(|e| DataError::Shape(format!("info {name:?}: {e}")))?;
+                let list = FixedSizeListArray::try_new(item, w as i32, values, None).map_err(|e| DataError::Shape(format!("info {key:?}: {e}")))?;
                 let dims: Vec<String> = shape[1..].iter().map(|d| d.to_string()).collect();
                 let meta = HashMap::from([("shape".to_string(), dims.join(","))]);
                 fields.push(Field::new(name, list.data_type().clone(), true).with_metadata(meta));
                 arrays.push(Arc::new(list));
             }
+            InfoNode::Foreign(ForeignInfo::Arrow { field, array }) => {
+                fields.push(field.as_ref().clone().with_name(name));
+                arrays.push(array.clone());
+            }
+            InfoNode::Foreign(f @ ForeignInfo::Hdf5 { .. }) => {
+                return Err(DataError::Unsupported { what: format!("info {key:?}"), detail: format!("of {}: it cannot be stored in Arrow", f.describe()) })
+            }
         }
     }
-    StructArray::try_new(Fields::from(fields), arrays, None).map_err(|e| DataError::Shape(format!("infos: {e}")))
+    if fields.is_empty() {
+        return Ok(StructArray::new_empty_fields(rows, None));
+    }
+    StructArray::try_new(Fields::from(fields), arrays, None).map_err(|e| DataError::Shape(format!("infos {prefix:?}: {e}")))
 }
 
 fn box_array(data: &[f64], pad_rows: usize, space: &BoxSpace) -> Result<ArrayRef> {
@@ -242,17 +280,22 @@ fn box_array(data: &[f64], pad_rows: usize, space: &BoxSpace) -> Result<ArrayRef
     Ok(Arc::new(FixedSizeListArray::try_new(item, dim as i32, values, None).map_err(|e| DataError::Shape(e.to_string()))?))
 }
 
+/// Writes one IPC file. Not fsynced, like the HDF5 writer and Minari itself: the atomic
+/// rename guards against a killed process, not a lost machine (a sync of every episode file
+/// would multiply the write time).
 fn write_ipc(path: &Path, batch: &RecordBatch) -> Result<()> {
     let f = std::fs::File::create(path).io("cannot create", path)?;
     let mut w = arrow_ipc::writer::FileWriter::try_new_buffered(f, &batch.schema()).arrow(path)?;
     w.write(batch).arrow(path)?;
     w.finish().arrow(path)?;
     let inner = w.into_inner().arrow(path)?;
-    inner.into_inner().map_err(|e| DataError::Io { action: "cannot write", path: path.to_path_buf(), source: e.into_error() })?.sync_all().io("cannot write", path)
+    inner.into_inner().map_err(|e| DataError::Io { action: "cannot write", path: path.to_path_buf(), source: e.into_error() })?;
+    Ok(())
 }
 
 /// Writes `episodes` as a Minari arrow `data/` folder (without the dataset's `metadata.json`).
 pub fn write_episodes(data_dir: &Path, episodes: &[Episode], obs: &BoxSpace, act: &BoxSpace, progress: &Progress) -> Result<()> {
+    check_infos_storable(episodes, Format::Arrow)?;
     let bar = progress.bar(episodes.len() as u64, "writing episodes");
     for (i, e) in episodes.iter().enumerate() {
         check_cancel()?;
@@ -266,7 +309,7 @@ pub fn write_episodes(data_dir: &Path, episodes: &[Episode], obs: &BoxSpace, act
             ("truncations", Arc::new(BooleanArray::from_iter(e.truncations.iter().map(|&b| Some(b)).chain([Some(false)])))),
         ];
         if !e.infos.is_empty() {
-            cols.push(("infos", Arc::new(encode_infos(&e.infos)?)));
+            cols.push(("infos", Arc::new(encode_infos(&e.infos, e.steps() + 1, "")?)));
         }
         let fields: Vec<Field> = cols.iter().map(|(n, a)| Field::new(*n, a.data_type().clone(), true)).collect();
         let schema = Arc::new(Schema::new(fields));
@@ -276,51 +319,6 @@ pub fn write_episodes(data_dir: &Path, episodes: &[Episode], obs: &BoxSpace, act
         meta.insert("id".into(), Value::from(i));
         meta.insert("total_steps".into(), Value::from(e.steps()));
         write_json_file(&dir.join("metadata.json"), &Value::Object(meta))?;
-        bar.inc(1);
-    }
-    bar.finish_and_clear();
-    Ok(())
-}
-
-/// Writes a copy of the source's arrow episodes with only the `rewards` column replaced
-/// (as float64, padded with one zero row); every other column, the schema's metadata and the
-/// episodes' `metadata.json` are carried over unchanged.
-pub fn copy_with_rewards(src_data_dir: &Path, data_dir: &Path, rewards: &[Vec<f64>], progress: &Progress) -> Result<()> {
-    let bar = progress.bar(rewards.len() as u64, "writing rewards");
-    for (i, r) in rewards.iter().enumerate() {
-        check_cancel()?;
-        let src_dir = src_data_dir.join(i.to_string());
-        let dir = data_dir.join(i.to_string());
-        std::fs::create_dir(&dir).io("cannot create", &dir)?;
-        let mut offset = 0;
-        for file in part_files(&src_dir)? {
-            let (schema, batches) = read_batches(&file)?;
-            let idx = schema.index_of("rewards").map_err(|_| corrupt(&file, "no \"rewards\" column"))?;
-            let mut fields: Vec<Field> = schema.fields().iter().map(|f| f.as_ref().clone()).collect();
-            fields[idx] = fields[idx].clone().with_data_type(DataType::Float64);
-            let new_schema = Arc::new(Schema::new_with_metadata(fields, schema.metadata().clone()));
-            let dst = dir.join(file.file_name().unwrap_or_default());
-            let f = std::fs::File::create(&dst).io("cannot create", &dst)?;
-            let mut w = arrow_ipc::writer::FileWriter::try_new_buffered(f, &new_schema).arrow(&dst)?;
-            for b in batches {
-                let rows = b.num_rows();
-                // rows = this batch's share of steps, plus the padding row in the last batch
-                let vals: Vec<f64> = (0..rows).map(|k| r.get(offset + k).copied().unwrap_or(0.0)).collect();
-                offset += rows;
-                let mut cols = b.columns().to_vec();
-                cols[idx] = Arc::new(Float64Array::from(vals));
-                let nb = RecordBatch::try_new(new_schema.clone(), cols).arrow(&dst)?;
-                w.write(&nb).arrow(&dst)?;
-            }
-            w.finish().arrow(&dst)?;
-        }
-        if offset != r.len() + 1 {
-            return Err(corrupt(&src_dir, format!("{} rows for {} steps (expected steps + 1)", offset, r.len())));
-        }
-        let meta = src_dir.join("metadata.json");
-        if meta.exists() {
-            std::fs::copy(&meta, dir.join("metadata.json")).io("cannot copy", &meta)?;
-        }
         bar.inc(1);
     }
     bar.finish_and_clear();

@@ -2,13 +2,13 @@
 
 use std::path::Path;
 
-use hdf5::types::{FloatSize, IntSize, TypeDescriptor, VarLenUnicode};
+use hdf5::types::{FloatSize, IntSize, TypeDescriptor, VarLenAscii, VarLenUnicode};
 use hdf5::{Dataset as H5Dataset, File, Group, Location};
 use serde_json::{Map, Value};
 
 use crate::atomic::check_cancel;
 use crate::error::{DataError, H5Context, Result};
-use crate::model::{BoxSpace, DType, Episode, InfoData, InfoNode};
+use crate::model::{check_infos_storable, BoxSpace, DType, Episode, Format, ForeignInfo, InfoData, InfoNode};
 use crate::progress::Progress;
 
 /// File name of the single HDF5 file in a Minari `data/` folder.
@@ -110,6 +110,8 @@ pub fn read_episode(file: &File, path: &Path, i: usize, obs_dim: usize, act_dim:
     Ok(Episode { id: i, observations, actions, rewards, terminations, truncations, infos, metadata })
 }
 
+/// Reads an `infos` group. Leaves of a type seabo has no [`InfoData`] for become
+/// [`ForeignInfo::Hdf5`]: reading never fails on them, converting them does (naming the key).
 fn read_info_group(g: &Group, path: &Path) -> Result<Vec<(String, InfoNode)>> {
     let mut out = Vec::new();
     for name in g.member_names().h5(path)? {
@@ -119,23 +121,41 @@ fn read_info_group(g: &Group, path: &Path) -> Result<Vec<(String, InfoNode)>> {
         }
         let ds = g.dataset(&name).h5(path)?;
         let shape = ds.shape();
-        let desc = ds.dtype().and_then(|t| t.to_descriptor()).h5(path)?;
-        let data = match desc {
-            TypeDescriptor::Float(FloatSize::U8) => InfoData::F64(ds.read_raw().h5(path)?),
-            TypeDescriptor::Float(_) => InfoData::F32(ds.read_raw().h5(path)?),
-            TypeDescriptor::Integer(IntSize::U8) | TypeDescriptor::Unsigned(IntSize::U8) | TypeDescriptor::Unsigned(IntSize::U4) => {
-                InfoData::I64(ds.read_raw().h5(path)?)
+        let desc = ds.dtype().and_then(|t| t.to_descriptor());
+        let read = |e: hdf5::Error| corrupt(path, format!("cannot read info {} ({e})", ds.name()));
+        let data = match &desc {
+            Ok(TypeDescriptor::Float(FloatSize::U8)) => Some(InfoData::F64(ds.read_raw().map_err(read)?)),
+            Ok(TypeDescriptor::Float(FloatSize::U4)) => Some(InfoData::F32(ds.read_raw().map_err(read)?)),
+            Ok(TypeDescriptor::Integer(IntSize::U8)) => Some(InfoData::I64(ds.read_raw().map_err(read)?)),
+            Ok(TypeDescriptor::Integer(IntSize::U4)) => Some(InfoData::I32(ds.read_raw().map_err(read)?)),
+            Ok(TypeDescriptor::Integer(IntSize::U2)) => Some(InfoData::I16(ds.read_raw().map_err(read)?)),
+            Ok(TypeDescriptor::Integer(IntSize::U1)) => Some(InfoData::I8(ds.read_raw().map_err(read)?)),
+            Ok(TypeDescriptor::Unsigned(IntSize::U8)) => Some(InfoData::U64(ds.read_raw().map_err(read)?)),
+            Ok(TypeDescriptor::Unsigned(IntSize::U4)) => Some(InfoData::U32(ds.read_raw().map_err(read)?)),
+            Ok(TypeDescriptor::Unsigned(IntSize::U2)) => Some(InfoData::U16(ds.read_raw().map_err(read)?)),
+            Ok(TypeDescriptor::Unsigned(IntSize::U1)) => Some(InfoData::U8(ds.read_raw().map_err(read)?)),
+            Ok(TypeDescriptor::Boolean) => Some(InfoData::Bool(ds.read_raw().map_err(read)?)),
+            Ok(TypeDescriptor::VarLenUnicode) => {
+                let v: Vec<VarLenUnicode> = ds.read_raw().map_err(read)?;
+                Some(InfoData::Str(v.iter().map(|x| x.as_str().to_string()).collect()))
             }
-            TypeDescriptor::Integer(_) | TypeDescriptor::Unsigned(_) => InfoData::I32(ds.read_raw().h5(path)?),
-            TypeDescriptor::Boolean => InfoData::Bool(ds.read_raw().h5(path)?),
-            other => {
-                return Err(DataError::Unsupported {
-                    what: format!("info {:?}", ds.name()),
-                    detail: format!("of HDF5 type {other:?}: only numeric and boolean infos can be converted"),
-                })
+            Ok(TypeDescriptor::VarLenAscii) => {
+                let v: Vec<VarLenAscii> = ds.read_raw().map_err(read)?;
+                Some(InfoData::Str(v.iter().map(|x| x.as_str().to_string()).collect()))
+            }
+            _ => None,
+        };
+        let node = match data {
+            Some(data) => InfoNode::Array { shape, data },
+            None => {
+                let dtype = match desc {
+                    Ok(d) => d.to_string(),
+                    Err(_) => "(a type this HDF5 binding cannot describe)".into(),
+                };
+                InfoNode::Foreign(ForeignInfo::Hdf5 { shape, dtype })
             }
         };
-        out.push((name, InfoNode::Array { shape, data }));
+        out.push((name, node));
     }
     Ok(out)
 }
@@ -154,7 +174,7 @@ fn read_attrs(loc: &Location, path: &Path) -> Result<Map<String, Value>> {
             (TypeDescriptor::Float(_), true) => num(a.read_scalar::<f64>().h5(path)?),
             (TypeDescriptor::Boolean, true) => Value::from(a.read_scalar::<bool>().h5(path)?),
             (TypeDescriptor::VarLenUnicode, true) => Value::from(a.read_scalar::<VarLenUnicode>().h5(path)?.as_str()),
-            (TypeDescriptor::VarLenAscii, true) => Value::from(a.read_scalar::<hdf5::types::VarLenAscii>().h5(path)?.as_str()),
+            (TypeDescriptor::VarLenAscii, true) => Value::from(a.read_scalar::<VarLenAscii>().h5(path)?.as_str()),
             (TypeDescriptor::Integer(_) | TypeDescriptor::Unsigned(_), false) => {
                 Value::from(a.read_raw::<i64>().h5(path)?)
             }
@@ -182,6 +202,7 @@ fn read_attrs(loc: &Location, path: &Path) -> Result<Map<String, Value>> {
 
 /// Writes a Minari hdf5 `main_data.hdf5` holding `episodes` into `data_dir`.
 pub fn write_episodes(data_dir: &Path, episodes: &[Episode], obs: &BoxSpace, act: &BoxSpace, progress: &Progress) -> Result<()> {
+    check_infos_storable(episodes, Format::Hdf5)?;
     let path = data_dir.join(MAIN_FILE);
     let file = File::with_options()
         .with_fcpl(|p| p.link_creation_order(hdf5::file::LinkCreationOrder::Indexed))
@@ -202,7 +223,7 @@ pub fn write_episodes(data_dir: &Path, episodes: &[Episode], obs: &BoxSpace, act
         write_1d(&g, &path, "terminations", &e.terminations)?;
         write_1d(&g, &path, "truncations", &e.truncations)?;
         let ig = g.create_group("infos").h5(&path)?;
-        write_info_group(&ig, &path, &e.infos)?;
+        write_info_group(&ig, &path, &e.infos, "")?;
         bar.inc(1);
     }
     file.close().h5(&path)?;
@@ -231,10 +252,11 @@ fn write_1d<T: hdf5::H5Type>(g: &Group, path: &Path, name: &str, data: &[T]) -> 
     ds.write_raw(data).h5(path)
 }
 
-fn write_info_group(g: &Group, path: &Path, infos: &[(String, InfoNode)]) -> Result<()> {
+fn write_info_group(g: &Group, path: &Path, infos: &[(String, InfoNode)], prefix: &str) -> Result<()> {
     for (name, node) in infos {
+        let key = if prefix.is_empty() { name.clone() } else { format!("{prefix}/{name}") };
         match node {
-            InfoNode::Group(children) => write_info_group(&g.create_group(name).h5(path)?, path, children)?,
+            InfoNode::Group(children) => write_info_group(&g.create_group(name).h5(path)?, path, children, &key)?,
             InfoNode::Array { shape, data } => {
                 macro_rules! w {
                     ($t:ty, $v:expr) => {{
@@ -247,8 +269,29 @@ fn write_info_group(g: &Group, path: &Path, infos: &[(String, InfoNode)]) -> Res
                     InfoData::F32(v) => w!(f32, v),
                     InfoData::I64(v) => w!(i64, v),
                     InfoData::I32(v) => w!(i32, v),
+                    InfoData::I16(v) => w!(i16, v),
+                    InfoData::I8(v) => w!(i8, v),
+                    InfoData::U64(v) => w!(u64, v),
+                    InfoData::U32(v) => w!(u32, v),
+                    InfoData::U16(v) => w!(u16, v),
+                    InfoData::U8(v) => w!(u8, v),
                     InfoData::Bool(v) => w!(bool, v),
+                    InfoData::Str(v) => {
+                        // as Minari writes a list of str: variable-length UTF-8
+                        let v = v
+                            .iter()
+                            .map(|x| x.parse::<VarLenUnicode>())
+                            .collect::<std::result::Result<Vec<_>, _>>()
+                            .map_err(|e| DataError::Unsupported { what: format!("info {key:?}"), detail: format!("a string HDF5 cannot store ({e})") })?;
+                        w!(VarLenUnicode, v)
+                    }
                 }
+            }
+            InfoNode::Foreign(f) => {
+                return Err(DataError::Unsupported {
+                    what: format!("info {key:?}"),
+                    detail: format!("of {}: it cannot be stored in HDF5 (nothing was written)", f.describe()),
+                })
             }
         }
     }

@@ -93,7 +93,8 @@ impl BoxSpace {
     }
 }
 
-/// Numeric data of one info array (any shape, first axis = steps + 1).
+/// Data of one info array (any shape, first axis = steps + 1 as Minari writes them), in the
+/// element type it has on disk; converting between formats keeps the type.
 #[derive(Debug, Clone, PartialEq)]
 pub enum InfoData {
     /// `float64`.
@@ -104,8 +105,22 @@ pub enum InfoData {
     I64(Vec<i64>),
     /// `int32`.
     I32(Vec<i32>),
+    /// `int16`.
+    I16(Vec<i16>),
+    /// `int8`.
+    I8(Vec<i8>),
+    /// `uint64`.
+    U64(Vec<u64>),
+    /// `uint32`.
+    U32(Vec<u32>),
+    /// `uint16`.
+    U16(Vec<u16>),
+    /// `uint8`.
+    U8(Vec<u8>),
     /// `bool`.
     Bool(Vec<bool>),
+    /// Text: what Minari writes for a list of `str` (HDF5 variable-length UTF-8, Arrow `string`).
+    Str(Vec<String>),
 }
 
 impl InfoData {
@@ -116,12 +131,44 @@ impl InfoData {
             InfoData::F32(v) => v.len(),
             InfoData::I64(v) => v.len(),
             InfoData::I32(v) => v.len(),
+            InfoData::I16(v) => v.len(),
+            InfoData::I8(v) => v.len(),
+            InfoData::U64(v) => v.len(),
+            InfoData::U32(v) => v.len(),
+            InfoData::U16(v) => v.len(),
+            InfoData::U8(v) => v.len(),
             InfoData::Bool(v) => v.len(),
+            InfoData::Str(v) => v.len(),
         }
     }
     /// True when there are no values.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
+    }
+}
+
+/// An info leaf of a type that only the storage format it came from can hold, kept as read.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ForeignInfo {
+    /// An Arrow column with no HDF5 counterpart (lists of varying length, null values, binary,
+    /// ...): written back to Arrow verbatim (field and array); converting it to HDF5 is an error.
+    Arrow { field: arrow_schema::FieldRef, array: arrow_array::ArrayRef },
+    /// An HDF5 dataset of a type seabo does not read (compound, enum, reference, half float,
+    /// fixed-length string, ...), described; converting it is an error (an HDF5 source written
+    /// again as HDF5 by `annotate` is copied byte for byte, this leaf included).
+    Hdf5 { shape: Vec<usize>, dtype: String },
+}
+
+impl ForeignInfo {
+    /// The type, for messages.
+    pub fn describe(&self) -> String {
+        match self {
+            ForeignInfo::Arrow { array, .. } => {
+                let nulls = if array.null_count() > 0 { format!(" with {} null value(s)", array.null_count()) } else { String::new() };
+                format!("Arrow type {}{nulls}", array.data_type())
+            }
+            ForeignInfo::Hdf5 { shape, dtype } => format!("HDF5 type {dtype} of shape {shape:?}"),
+        }
     }
 }
 
@@ -132,6 +179,42 @@ pub enum InfoNode {
     Group(Vec<(String, InfoNode)>),
     /// A leaf array of the given shape.
     Array { shape: Vec<usize>, data: InfoData },
+    /// A leaf only its own storage format can hold (see [`ForeignInfo`]).
+    Foreign(ForeignInfo),
+}
+
+/// Checks, before anything is written, that every episode's infos can be stored in `format`:
+/// a [`ForeignInfo`] only in the format it came from; in Arrow, one row per observation
+/// (`steps + 1`), since infos are columns of the episode's table. The error names the key.
+pub fn check_infos_storable(episodes: &[Episode], format: Format) -> Result<()> {
+    fn walk(nodes: &[(String, InfoNode)], prefix: &str, format: Format, rows: usize, episode: usize) -> Result<()> {
+        for (name, node) in nodes {
+            let key = if prefix.is_empty() { name.clone() } else { format!("{prefix}/{name}") };
+            let fail = |detail: String| {
+                Err(DataError::Unsupported { what: format!("info {key:?} (episode {episode})"), detail: format!("{detail} (nothing was written)") })
+            };
+            match (node, format) {
+                (InfoNode::Group(children), _) => walk(children, &key, format, rows, episode)?,
+                (InfoNode::Foreign(f @ ForeignInfo::Arrow { .. }), Format::Hdf5) => return fail(format!("of {}: it cannot be stored in HDF5", f.describe())),
+                (InfoNode::Foreign(f @ ForeignInfo::Hdf5 { .. }), _) => return fail(format!("of {}: seabo cannot convert it", f.describe())),
+                (InfoNode::Array { shape, .. }, Format::Arrow) if shape.is_empty() => {
+                    return fail("a scalar, not one value per step: Arrow stores infos as columns of the episode's table".into())
+                }
+                (InfoNode::Array { shape, .. }, Format::Arrow) if shape[0] != rows => {
+                    return fail(format!("{} rows where the episode has {rows} (steps + 1): Arrow stores infos as columns of the episode's table", shape[0]))
+                }
+                (InfoNode::Foreign(ForeignInfo::Arrow { array, .. }), Format::Arrow) if array.len() != rows => {
+                    return fail(format!("{} rows where the episode has {rows} (steps + 1)", array.len()))
+                }
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+    for e in episodes {
+        walk(&e.infos, "", format, e.steps() + 1, e.id)?;
+    }
+    Ok(())
 }
 
 /// One episode: `steps + 1` observations, `steps` of everything else.

@@ -36,6 +36,16 @@ fn synthetic(id: &str, lens: &[usize], od: usize, ad: usize, seed: u64) -> Datas
                 infos: vec![
                     ("x".into(), InfoNode::Array { shape: vec![n + 1, 2], data: InfoData::F64((0..(n + 1) * 2).map(|v| v as f64).collect()) }),
                     ("step".into(), InfoNode::Array { shape: vec![n + 1], data: InfoData::I64((0..n as i64 + 1).collect()) }),
+                    (
+                        "robot".into(),
+                        InfoNode::Group(vec![
+                            ("mode".into(), InfoNode::Array { shape: vec![n + 1], data: InfoData::Str((0..=n).map(|k| format!("mode {k} ü")).collect()) }),
+                            ("pixels".into(), InfoNode::Array { shape: vec![n + 1, 2, 2], data: InfoData::U8((0..(n + 1) * 4).map(|v| (v * 37 % 256) as u8).collect()) }),
+                            ("joint".into(), InfoNode::Array { shape: vec![n + 1], data: InfoData::I16((0..=n).map(|k| k as i16 - 3).collect()) }),
+                            ("sensors".into(), InfoNode::Group(vec![("ok".into(), InfoNode::Array { shape: vec![n + 1, 1], data: InfoData::Bool((0..=n).map(|k| k % 2 == 0).collect()) })])),
+                            ("count".into(), InfoNode::Array { shape: vec![n + 1], data: InfoData::U32((0..=n as u32).collect()) }),
+                        ]),
+                    ),
                 ],
                 metadata: meta,
             }
@@ -80,6 +90,16 @@ fn opts(root: &Path, dataset: &str, expert: Option<&str>, out: &str) -> Annotate
     }
 }
 
+/// Infos are dicts: compared with keys sorted (HDF5 lists group members in its own order).
+fn sorted(infos: &[(String, InfoNode)]) -> Vec<(String, InfoNode)> {
+    let mut v: Vec<(String, InfoNode)> = infos
+        .iter()
+        .map(|(k, n)| (k.clone(), if let InfoNode::Group(g) = n { InfoNode::Group(sorted(g)) } else { n.clone() }))
+        .collect();
+    v.sort_by(|a, b| a.0.cmp(&b.0));
+    v
+}
+
 fn same_except_rewards(a: &Dataset, b: &Dataset) {
     assert_eq!(a.episodes.len(), b.episodes.len());
     assert_eq!(a.observation_space, b.observation_space);
@@ -89,7 +109,7 @@ fn same_except_rewards(a: &Dataset, b: &Dataset) {
         assert_eq!(x.actions, y.actions);
         assert_eq!(x.terminations, y.terminations);
         assert_eq!(x.truncations, y.truncations);
-        assert_eq!(x.infos, y.infos);
+        assert_eq!(sorted(&x.infos), sorted(&y.infos));
         assert_eq!(x.metadata.get("seed"), y.metadata.get("seed"));
         assert_eq!(x.metadata.get("total_steps"), y.metadata.get("total_steps"));
     }
@@ -110,6 +130,36 @@ fn hdf5_and_arrow_round_trip_everything() {
         assert_eq!(back.metadata["total_steps"], 15);
         assert!(dir.path().join("t/namespace_metadata.json").exists());
     }
+}
+
+#[test]
+fn infos_only_one_format_can_hold_are_kept_there_and_named_otherwise() {
+    use std::sync::Arc;
+    let dir = tempfile::tempdir().unwrap();
+    let mut ds = synthetic("t/f-v0", &[4, 6], 3, 2, 11);
+    for e in ds.episodes.iter_mut() {
+        let rows = e.steps() + 1;
+        let array: arrow_array::ArrayRef = Arc::new(arrow_array::Int64Array::from_iter((0..rows as i64).map(|k| (k % 3 != 1).then_some(k))));
+        let field = Arc::new(arrow_schema::Field::new("maybe", array.data_type().clone(), true));
+        let InfoNode::Group(robot) = &mut e.infos[2].1 else { panic!("robot is a group") };
+        robot.push(("maybe".into(), InfoNode::Foreign(seabo_data::model::ForeignInfo::Arrow { field, array })));
+    }
+    // arrow keeps it exactly
+    write(&ds, dir.path(), "t/fa-v0", Format::Arrow);
+    let back = load(dir.path(), "t/fa-v0");
+    same_except_rewards(&ds, &back);
+    // hdf5 cannot: a clear error naming the key, nothing left behind
+    let e = seabo_data::write_dataset(&ds, dir.path(), "t/fh-v0", Format::Hdf5, false, Map::new(), &Progress::hidden()).unwrap_err().to_string();
+    assert!(e.contains("\"robot/maybe\"") && e.contains("Int64") && e.contains("cannot be stored in HDF5"), "{e}");
+    assert_eq!(entries(&dir.path().join("t")), vec!["fa-v0", "namespace_metadata.json"]);
+    // a scalar info (HDF5 allows it) has no place in an Arrow table
+    let mut ds = synthetic("t/s-v0", &[3], 3, 2, 12);
+    ds.episodes[0].infos.push(("scale".into(), InfoNode::Array { shape: vec![], data: InfoData::F64(vec![2.5]) }));
+    write(&ds, dir.path(), "t/sh-v0", Format::Hdf5);
+    assert_eq!(sorted(&load(dir.path(), "t/sh-v0").episodes[0].infos), sorted(&ds.episodes[0].infos));
+    let e = seabo_data::write_dataset(&ds, dir.path(), "t/sa-v0", Format::Arrow, false, Map::new(), &Progress::hidden()).unwrap_err().to_string();
+    assert!(e.contains("\"scale\"") && e.contains("scalar"), "{e}");
+    assert!(!dir.path().join("t/sa-v0").exists());
 }
 
 #[test]
