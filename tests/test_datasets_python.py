@@ -153,6 +153,6 @@ def test_ctrl_c_in_python_raises_keyboard_interrupt_and_later_calls_work(tmp_pat
     after = tree_digest(root)
     assert {k: v for k, v in after.items() if "after-v0" not in k} == before
     # and the next call in the same process succeeded
-    result = json.loads(lines[1])
+    result = json.loads(lines[-1])
     assert result == ({"steps": 100756} if entry == "annotate" else {"code": 0}), (out, err)
     assert (root / "seabo-bench/hopper/after-v0/data/main_data.hdf5").exists()
