@@ -10,20 +10,15 @@ def main(argv=None) -> int:
 
     Called with ``argv`` (in-process), it returns the exit code, and Ctrl-C raises
     ``KeyboardInterrupt`` (the command has removed its partial output by then). As the console
-    script (``argv=None``) it exits with 130 on Ctrl-C, as the Rust binary does."""
+    script (``argv=None``), a process of its own, it handles Ctrl-C as the Rust binary does
+    (exit code 130)."""
     from seabo import _core
 
     args = list(sys.argv if argv is None else ["seabo", *argv])
     args[0] = "seabo"
-    try:
-        code = _core._cli_main(args)
-    except KeyboardInterrupt:
-        if argv is not None:
-            raise
-        code = 130  # the command has printed why
     if argv is None:
-        sys.exit(code)
-    return code
+        sys.exit(_core._cli_main(args, standalone=True))
+    return _core._cli_main(args)
 
 
 if __name__ == "__main__":

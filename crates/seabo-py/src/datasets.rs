@@ -30,7 +30,7 @@ fn data_error(e: DataError) -> PyErr {
 /// work (the partial output is removed) and is returned as `Err`, to be raised in place of `f`'s
 /// result. Nothing process-wide is changed, so later calls in the same session run normally.
 /// Handlers only run on the main thread; called from another thread, `f` is not interruptible.
-fn interruptible<R: Send>(py: Python<'_>, f: impl FnOnce() -> R + Send) -> Result<R, PyErr> {
+pub(crate) fn interruptible<R: Send>(py: Python<'_>, f: impl FnOnce() -> R + Send) -> Result<R, PyErr> {
     const EVERY: Duration = Duration::from_millis(50);
     let (result, raised) = py.detach(|| {
         let raised: Rc<RefCell<Option<PyErr>>> = Rc::default();
@@ -108,10 +108,18 @@ fn _annotate_dataset(
 }
 
 /// Runs the `seabo` command line with `argv` (program name first); returns its exit code.
-/// Ctrl-C (SIGINT) stops it cleanly; the command then prints its "interrupted" message and
-/// this raises KeyboardInterrupt (or whatever the Python SIGINT handler raised).
+/// In-process (the default), Ctrl-C stops it cleanly; the command then prints its
+/// "interrupted" message and this raises KeyboardInterrupt (or whatever the Python SIGINT
+/// handler raised). `standalone=True` is for the `seabo` console script, a process of its own:
+/// it takes Ctrl-C as the Rust binary does (exit code 130, a second Ctrl-C exits at once), so
+/// that a Ctrl-C landing after the command finished cannot turn its exit code into an error.
 #[pyfunction]
-fn _cli_main(py: Python<'_>, argv: Vec<String>) -> PyResult<i32> {
+#[pyo3(signature = (argv, standalone=false))]
+fn _cli_main(py: Python<'_>, argv: Vec<String>, standalone: bool) -> PyResult<i32> {
+    if standalone {
+        seabo_cli::install_ctrlc_handler();
+        return Ok(py.detach(|| seabo_cli::run(argv)));
+    }
     interruptible(py, || seabo_cli::run(argv))
 }
 

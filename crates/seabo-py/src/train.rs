@@ -15,7 +15,12 @@ fn _train(py: Python<'_>, argv: Vec<String>) -> PyResult<String> {
     let Command::Train(args) = cli.command else {
         return Err(PyValueError::new_err("_train runs only `seabo train`"));
     };
-    let report = py.detach(|| seabo_cli::cmd::train::train(&args)).map_err(|e| {
+    // Ctrl-C stops the run the Python way (see `datasets::interruptible`)
+    let report = crate::datasets::interruptible(py, || {
+        seabo_data::atomic::reset_cancel();
+        seabo_cli::cmd::train::train(&args)
+    })?
+    .map_err(|e| {
         let msg = format!("{e:#}");
         if matches!(e.downcast_ref::<seabo_data::DataError>(), Some(seabo_data::DataError::Interrupted)) {
             PyKeyboardInterrupt::new_err(msg)
