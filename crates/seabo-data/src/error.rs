@@ -6,7 +6,7 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum DataError {
     /// No dataset with this id under the datasets folder, and no such path.
-    #[error("dataset {id:?} not found: looked for {looked_in} (set MINARI_DATASETS_PATH or pass a path)")]
+    #[error("dataset {id:?} not found: looked for {looked_in} (set MINARI_DATASETS_PATH, pass a path, or download a remote dataset with `minari download {id}`)")]
     NotFound { id: String, looked_in: String },
     /// A dataset id that Minari would reject.
     #[error("malformed dataset id {0:?}: ids look like \"namespace/name-v0\" (letters, digits, '-', '_'; the namespace is optional)")]
