@@ -149,3 +149,31 @@ def test_width_mismatch():
         ann.rewards(np.zeros((3, 4)), np.zeros((2, 2)), np.zeros((3, 4)))
     with pytest.raises(ValueError, match="numeric array"):
         ann.rewards([["a"] * 4], [[0, 0]], [[0] * 4])
+
+
+@pytest.mark.parametrize("mode", ["sas", "sa", "ss"])
+def test_single_transition_reward_equals_the_batch(hopper_expert, hopper_medium, mode):
+    ann = seabo.Annotator(*hopper_expert, mode=mode)
+    s, a, s2 = hopper_medium
+    batch = ann.rewards(s[:50], a[:50], s2[:50])
+    for i in range(0, 50, 7):
+        assert ann.reward(s[i], a[i], s2[i]) == batch[i]
+        assert ann.reward(s[i].astype(np.float32), a[i].astype(np.float32), list(s2[i])) == pytest.approx(
+            ann.rewards(s[i:i + 1].astype(np.float32), a[i:i + 1].astype(np.float32), s2[i:i + 1])[0], rel=1e-12)
+    if mode == "ss":
+        assert ann.reward(s[0], None, s2[0]) == batch[0]
+
+
+def test_single_transition_errors(hopper_expert):
+    ann = seabo.Annotator(*hopper_expert)
+    s, a, s2 = (x[0] for x in hopper_expert)
+    with pytest.raises(ValueError, match="1-D"):
+        ann.reward(s[None].tolist(), a, s2)
+    with pytest.raises(ValueError, match="width|columns"):
+        ann.reward(s[:5], a, s2[:5])
+    with pytest.raises(ValueError, match="next_observation"):
+        ann.reward(s, a, s2[:5])
+    with pytest.raises(ValueError, match="needs the action"):
+        ann.reward(s, None, s2)
+    with pytest.raises(ValueError, match="NaN|nan|finite"):
+        ann.reward(np.full_like(s, np.nan), a, s2)

@@ -53,6 +53,10 @@ class Annotator:
         self, observations: npt.ArrayLike, actions: npt.ArrayLike | None, next_observations: npt.ArrayLike
     ) -> npt.NDArray[np.float64]:
         """Distance of each transition's key to its k-th nearest expert key."""
+    def reward(
+        self, observation: npt.ArrayLike, action: npt.ArrayLike | None, next_observation: npt.ArrayLike
+    ) -> float:
+        """SEABO reward of one transition (1-D arrays): the wrappers' per-step call."""
     def rewards_from_keys(self, keys: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """SEABO reward of each row of a ready ``(n, key_width)`` key matrix."""
     @property

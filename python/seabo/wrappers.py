@@ -143,8 +143,7 @@ class SEABOReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def step(self, action):
         obs, env_reward, terminated, truncated, info = self.env.step(action)
-        a = np.asarray(action, dtype=np.float64).reshape(1, -1)
-        reward = float(self.annotator.rewards(np.asarray(self._last_obs)[None], a, np.asarray(obs)[None])[0])
+        reward = self.annotator.reward(self._last_obs, action, obs)
         self._last_obs = obs
         info = dict(info, env_reward=env_reward)
         return obs, reward, terminated, truncated, info

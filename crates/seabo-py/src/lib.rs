@@ -53,6 +53,26 @@ fn optional_matrix<'py>(obj: Option<&Bound<'py, PyAny>>, name: &str) -> PyResult
     }
 }
 
+/// A 1-D float vector from a numpy array (float64 or float32, read without a numpy call) or
+/// any 1-D array-like.
+fn vector(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<f64>> {
+    if let Ok(a) = obj.extract::<numpy::PyReadonlyArray1<'_, f64>>() {
+        return Ok(a.as_array().to_vec());
+    }
+    if let Ok(a) = obj.extract::<numpy::PyReadonlyArray1<'_, f32>>() {
+        return Ok(a.as_array().iter().map(|&x| x as f64).collect());
+    }
+    let converted = obj
+        .py()
+        .import("numpy")?
+        .call_method1("asarray", (obj, "float64"))
+        .map_err(|e| PyValueError::new_err(format!("{name} must be a numeric array: {e}")))?;
+    let a = converted.extract::<numpy::PyReadonlyArray1<'_, f64>>().map_err(|_| {
+        PyValueError::new_err(format!("{name} must be a 1-D array (one transition); use rewards() for a batch of rows"))
+    })?;
+    Ok(a.as_array().to_vec())
+}
+
 fn parse<T: std::str::FromStr<Err = SeaboError>>(s: &str) -> PyResult<T> {
     s.parse().map_err(value_error)
 }
@@ -201,6 +221,41 @@ impl Annotator {
         self.query(py, observations, actions, next_observations, ExpertIndex::distances)
     }
 
+    /// SEABO reward of one transition given as 1-D arrays: the per-step call of the Gymnasium
+    /// wrappers (no batch to build, float64/float32 numpy arrays read in place).
+    #[pyo3(signature = (observation, action, next_observation))]
+    fn reward(&self, observation: &Bound<'_, PyAny>, action: Option<&Bound<'_, PyAny>>, next_observation: &Bound<'_, PyAny>) -> PyResult<f64> {
+        let s = vector(observation, "observation")?;
+        let a = match action {
+            Some(a) if !a.is_none() => Some(vector(a, "action")?),
+            _ => None,
+        };
+        let s2 = vector(next_observation, "next_observation")?;
+        let mode = self.index.config().mode;
+        let action_dim = match (&a, mode) {
+            (Some(a), _) => a.len(),
+            (None, KeyMode::Ss) => self.index.action_dim(),
+            (None, _) => return Err(PyValueError::new_err(format!("mode {mode} needs the action"))),
+        };
+        if s.len() != s2.len() {
+            return Err(PyValueError::new_err(format!(
+                "observation has {} entries but next_observation has {}",
+                s.len(),
+                s2.len()
+            )));
+        }
+        let t = Transitions {
+            observations: &s,
+            actions: a.as_deref().unwrap_or(&[]),
+            next_observations: &s2,
+            obs_dim: s.len(),
+            action_dim,
+        };
+        self.check_query_widths(key_width(mode, s.len(), action_dim), action_dim)?;
+        let key = build_keys(mode, &t).map_err(value_error)?;
+        Ok(self.index.rewards(&key).map_err(value_error)?[0])
+    }
+
     /// SEABO reward of each row of a ready ``(n, key_width)`` key matrix.
     fn rewards_from_keys<'py>(&self, py: Python<'py>, keys: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let m = Matrix::new(keys, "keys")?;
@@ -308,16 +363,22 @@ impl Annotator {
         let next = Matrix::new(next, "next_observations")?;
         let mode = self.index.config().mode;
         let (keys, width, action_dim) = keys_of(mode, &obs, act.as_ref(), &next, Some(self.index.action_dim()), "queries")?;
+        self.check_query_widths(width, action_dim)?;
+        Ok(keys)
+    }
+
+    /// Errors when queries' keys or actions are not as wide as the expert's.
+    fn check_query_widths(&self, width: usize, action_dim: usize) -> PyResult<()> {
         if width != self.index.width() {
             return Err(value_error(SeaboError::WidthMismatch { what: "queries' keys", expected: self.index.width(), found: width }));
         }
-        if mode != KeyMode::Ss && action_dim != self.index.action_dim() {
+        if self.index.config().mode != KeyMode::Ss && action_dim != self.index.action_dim() {
             return Err(PyValueError::new_err(format!(
                 "the expert's actions have {} columns but the queries' have {action_dim}",
                 self.index.action_dim()
             )));
         }
-        Ok(keys)
+        Ok(())
     }
 }
 
