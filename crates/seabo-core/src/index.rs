@@ -24,9 +24,6 @@ pub struct ExpertIndex {
     len: usize,
     search: Box<dyn Search>,
     backend: Backend,
-    /// With [`Backend::Auto`] and the brute force chosen: a KD-tree for batches of at most
-    /// [`SMALL_BATCH`] queries, where the brute force's per-call set-up costs more than a tree search.
-    small: Option<Box<dyn Search>>,
 }
 
 impl std::fmt::Debug for ExpertIndex {
@@ -44,9 +41,6 @@ impl std::fmt::Debug for ExpertIndex {
 /// Queries per rayon task: large enough to amortise scheduling, small enough to balance 2..64 cores.
 /// A batch of at most this many queries runs on the calling thread (no hand-off to the pool).
 const QUERY_CHUNK: usize = 2048;
-
-/// Largest batch the `Auto` index sends to its KD-tree (one environment step queries one key).
-const SMALL_BATCH: usize = 16;
 
 impl ExpertIndex {
     /// Builds an index over `keys` (row-major, `width` columns). `action_dim` is `|A|` in the reward.
@@ -74,12 +68,7 @@ impl ExpertIndex {
         let prepared = Prepared::new(keys, width, config.metric, "expert keys")?;
         let backend = backend::choose(config.backend, config.metric, width, len);
         let search = backend::build(backend, prepared)?;
-        let small = if config.backend == Backend::Auto && backend == Backend::Brute && width <= backend::MAX_KDTREE_WIDTH {
-            Some(backend::build(Backend::Kdtree, Prepared::new(keys, width, config.metric, "expert keys")?)?)
-        } else {
-            None
-        };
-        Ok(Self { config, width, action_dim, len, search, backend, small })
+        Ok(Self { config, width, action_dim, len, search, backend })
     }
 
     /// Builds the index from expert transitions, with keys laid out per `config.mode`.
@@ -94,10 +83,7 @@ impl ExpertIndex {
         let n = self.check_queries(queries)?;
         let mut out = vec![0.0; n];
         let w = self.width;
-        let search = match &self.small {
-            Some(tree) if n <= SMALL_BATCH => tree.as_ref(),
-            _ => self.search.as_ref(),
-        };
+        let search = self.search.as_ref();
         let chunk = |(c, out): (usize, &mut [f64])| -> Result<()> {
             let start = c * QUERY_CHUNK;
             let rows = &queries[start * w..(start + out.len()) * w];
@@ -156,7 +142,7 @@ impl ExpertIndex {
     pub fn is_empty(&self) -> bool {
         false
     }
-    /// The backend actually in use for large batches (never [`Backend::Auto`]).
+    /// The backend actually in use (never [`Backend::Auto`]).
     pub fn backend(&self) -> Backend {
         self.backend
     }

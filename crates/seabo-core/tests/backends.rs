@@ -123,8 +123,8 @@ fn wide_keys_use_brute_force() {
     assert!(err.to_string().contains("at most 64"), "{err}");
 }
 
-/// Batch size does not change the answers: `auto` sends single queries to its KD-tree and a
-/// batch of several rayon chunks to the brute force; both agree with the naive loop.
+/// Batch size does not change the answers: the brute force scans single queries exactly and
+/// screens a batch of several rayon chunks with GEMM; both agree with the naive loop.
 #[test]
 fn single_queries_and_large_batches_agree() {
     let (width, n_expert, n_query) = (25, 300, 4500);

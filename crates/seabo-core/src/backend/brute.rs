@@ -6,7 +6,8 @@
 //! *screens*: every expert key whose approximate distance is within a rigorous f32 error bound
 //! of the k-th smallest approximation is re-checked exactly in f64 on the original keys, and the
 //! answer is the exact k-th smallest of those. L1 has no such expansion and is computed exactly
-//! in f64 over a column-major copy of the expert (vectorised over expert rows).
+//! in f64 over a column-major copy of the expert (vectorised over expert rows), and so are
+//! squared-L2 batches of a few queries, where the GEMM's set-up would cost more than the search.
 
 use super::kth::KSmallest;
 use super::{exact, finish, Prepared, Search, Space};
@@ -18,6 +19,11 @@ const ROW_BLOCK: usize = 256;
 const EXPERT_TILE: usize = 2048;
 /// SIMD-friendly lane count for reductions.
 const LANES: usize = 16;
+/// Squared L2 batches of at most this many queries skip the GEMM (whose set-up costs more than
+/// the whole search for a handful of queries, e.g. one env step) and are scanned exactly in f64.
+const SCAN_BATCH: usize = 16;
+/// Squared L2 keeps the column-major copy for that scan only up to this many expert values.
+const SCAN_MAX_VALUES: usize = 1 << 22;
 
 pub(crate) struct Brute {
     expert: Prepared<'static>,
@@ -25,7 +31,8 @@ pub(crate) struct Brute {
     width: usize,
     len: usize,
     /// Squared L2: mean of the expert keys (f64), the centred expert in f32 (row-major) and its
-    /// squared row norms; L1: the expert column-major in f64.
+    /// squared row norms. `columns`: the expert column-major in f64 (L1; squared L2 for the
+    /// small-batch scan, when the expert is not too large).
     center: Vec<f64>,
     e32: Vec<f32>,
     e2: Vec<f32>,
@@ -56,15 +63,16 @@ impl Brute {
                 }
                 (b.center, b.e32, b.e2, b.max_norm) = (center, e32, e2, max_norm);
             }
-            Space::L1 => {
-                let mut columns = vec![0.0; len * width];
-                for i in 0..len {
-                    for (l, x) in b.expert.row(i).iter().enumerate() {
-                        columns[l * len + i] = *x;
-                    }
+            Space::L1 => {}
+        }
+        if b.expert.space() == Space::L1 || len * width <= SCAN_MAX_VALUES {
+            let mut columns = vec![0.0; len * width];
+            for i in 0..len {
+                for (l, x) in b.expert.row(i).iter().enumerate() {
+                    columns[l * len + i] = *x;
                 }
-                b.columns = columns;
             }
+            b.columns = columns;
         }
         b
     }
@@ -79,6 +87,9 @@ impl Brute {
     }
 
     fn kth_l2(&self, queries: &Prepared<'_>, k: usize, out: &mut [f64]) {
+        if queries.len() <= SCAN_BATCH && !self.columns.is_empty() {
+            return self.kth_scan(queries, k, out, l2_row);
+        }
         let w = self.width;
         let tile_cap = EXPERT_TILE.min(self.len);
         let mut q32 = vec![0f32; ROW_BLOCK * w];
@@ -145,12 +156,13 @@ impl Brute {
         }
     }
 
-    fn kth_l1(&self, queries: &Prepared<'_>, k: usize, out: &mut [f64]) {
-        let n = self.len;
-        let mut acc = vec![0f64; n];
+    /// Exact f64 scan over the column-major expert: `row(q, columns, acc)` fills the raw
+    /// distance of `q` to every expert row.
+    fn kth_scan(&self, queries: &Prepared<'_>, k: usize, out: &mut [f64], row: fn(&[f64], &[f64], &mut [f64])) {
+        let mut acc = vec![0f64; self.len];
         let mut ks = KSmallest::new(k);
         for (i, o) in out.iter_mut().enumerate() {
-            l1_row(queries.row(i), &self.columns, &mut acc);
+            row(queries.row(i), &self.columns, &mut acc);
             ks.clear();
             acc.iter().for_each(|&d| ks.push(d));
             *o = finish(self.metric, ks.bound());
@@ -162,7 +174,7 @@ impl Search for Brute {
     fn kth(&self, queries: &Prepared<'_>, k: usize, out: &mut [f64]) {
         match queries.space() {
             Space::SquaredL2 => self.kth_l2(queries, k, out),
-            Space::L1 => self.kth_l1(queries, k, out),
+            Space::L1 => self.kth_scan(queries, k, out, l1_row),
         }
     }
 }
@@ -219,5 +231,16 @@ fn l1_row(q: &[f64], columns: &[f64], acc: &mut [f64]) {
     for (l, &ql) in q.iter().enumerate() {
         let col = &columns[l * n..(l + 1) * n];
         acc.iter_mut().zip(col).for_each(|(a, c)| *a += (ql - c).abs());
+    }
+}
+
+/// `acc[j] = sum_l (q_l - columns[l][j])^2`, exact in f64, vectorised over expert rows.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx512bw+avx2+fma", "x86_64+avx2+fma"))]
+fn l2_row(q: &[f64], columns: &[f64], acc: &mut [f64]) {
+    let n = acc.len();
+    acc.iter_mut().for_each(|a| *a = 0.0);
+    for (l, &ql) in q.iter().enumerate() {
+        let col = &columns[l * n..(l + 1) * n];
+        acc.iter_mut().zip(col).for_each(|(a, c)| *a += (ql - c) * (ql - c));
     }
 }
