@@ -83,13 +83,12 @@ impl ExpertIndex {
         let n = self.check_queries(queries)?;
         let mut out = vec![0.0; n];
         let w = self.width;
-        let search = self.search.as_ref();
         let chunk = |(c, out): (usize, &mut [f64])| -> Result<()> {
             let start = c * QUERY_CHUNK;
             let rows = &queries[start * w..(start + out.len()) * w];
             let prepared = Prepared::new(rows, w, self.config.metric, "query keys")
                 .map_err(|e| e.offset_row(start))?;
-            search.kth(&prepared, self.config.k, out);
+            self.search.kth(&prepared, self.config.k, out);
             Ok(())
         };
         if n <= QUERY_CHUNK {
