@@ -2,40 +2,13 @@
 //! signal check) stop annotate cleanly, and neither leaks into the next run. One test alone in
 //! this binary, since the flag is process-wide and other tests would see it.
 
-use std::path::Path;
-
 use seabo_core::SeaboConfig;
 use seabo_data::atomic::{check_cancel, request_cancel, reset_cancel, with_cancel_probe};
-use seabo_data::{annotate, AnnotateOptions, BoxSpace, D4rlOptions, DType, DataError, Dataset, Episode, ExpertSelect, ExpertSpec, Format, Progress};
-use serde_json::{Map, Value};
+use seabo_data::{annotate, AnnotateOptions, D4rlOptions, DataError, ExpertSelect, ExpertSpec, Format, Progress};
+use serde_json::Map;
 
-fn dataset(id: &str, episodes: usize) -> Dataset {
-    let (n, od, ad) = (30, 3, 2);
-    let episodes = (0..episodes)
-        .map(|i| Episode {
-            id: i,
-            observations: (0..(n + 1) * od).map(|k| ((k * 7 + i * 13) % 17) as f64 / 17.0).collect(),
-            actions: (0..n * ad).map(|k| ((k * 5 + i) % 11) as f64 / 11.0).collect(),
-            rewards: (0..n).map(|k| (k + i) as f64).collect(),
-            terminations: (0..n).map(|k| k + 1 == n).collect(),
-            truncations: vec![false; n],
-            infos: Vec::new(),
-            metadata: Map::new(),
-        })
-        .collect();
-    let space = |d| BoxSpace::unbounded(d, DType::F64);
-    let mut metadata = Map::new();
-    metadata.insert("dataset_id".into(), Value::from(id));
-    metadata.insert("observation_space".into(), Value::from(space(od).serialized));
-    metadata.insert("action_space".into(), Value::from(space(ad).serialized));
-    Dataset { id: id.into(), metadata, observation_space: space(od), action_space: space(ad), episodes }
-}
-
-fn entries(p: &Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(p).unwrap().flatten().map(|e| e.file_name().to_string_lossy().into()).collect();
-    v.sort();
-    v
-}
+mod common;
+use common::{entries, synthetic};
 
 #[test]
 fn interruptions_stop_annotate_cleanly_and_do_not_stick() {
@@ -43,7 +16,7 @@ fn interruptions_stop_annotate_cleanly_and_do_not_stick() {
     let root = dir.path();
     for fmt in [Format::Hdf5, Format::Arrow] {
         let id = format!("t/src-{fmt}-v0");
-        seabo_data::write_dataset(&dataset(&id, 40), root, &id, fmt, false, Map::new(), &Progress::hidden()).unwrap();
+        seabo_data::write_dataset(&synthetic(&id, &[30; 40], 3, 2, 1), root, &id, fmt, false, Map::new(), &Progress::hidden()).unwrap();
     }
     let before = entries(&root.join("t"));
     let opts = |src: &str, out: &str| AnnotateOptions {

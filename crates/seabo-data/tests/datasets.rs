@@ -5,69 +5,11 @@ use std::path::{Path, PathBuf};
 
 use seabo_core::{ExpertIndex, KeyMode, SeaboConfig, Transitions};
 use seabo_data::model::transitions_of;
-use seabo_data::{annotate, AnnotateOptions, BoxSpace, D4rlOptions, DType, DataError, Dataset, Episode, ExpertSelect, ExpertSpec, Format, InfoData, InfoNode, Progress};
-use serde_json::{Map, Value};
+use seabo_data::{annotate, AnnotateOptions, BoxSpace, D4rlOptions, DType, DataError, Dataset, ExpertSelect, ExpertSpec, Format, InfoData, InfoNode, Progress};
+use serde_json::Map;
 
-fn rng(seed: &mut u64) -> f64 {
-    *seed ^= *seed << 13;
-    *seed ^= *seed >> 7;
-    *seed ^= *seed << 17;
-    (*seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-}
-
-/// A dataset of `lens.len()` episodes with obs width `od` (float64) and action width `ad` (float32).
-fn synthetic(id: &str, lens: &[usize], od: usize, ad: usize, seed: u64) -> Dataset {
-    let mut s = seed.max(1);
-    let episodes = lens
-        .iter()
-        .enumerate()
-        .map(|(i, &n)| {
-            let mut meta = Map::new();
-            meta.insert("id".into(), Value::from(i));
-            meta.insert("seed".into(), Value::from(100 + i));
-            meta.insert("total_steps".into(), Value::from(n));
-            Episode {
-                id: i,
-                observations: (0..(n + 1) * od).map(|_| rng(&mut s)).collect(),
-                actions: (0..n * ad).map(|_| rng(&mut s) as f32 as f64).collect(),
-                rewards: (0..n).map(|_| rng(&mut s) + i as f64).collect(),
-                terminations: (0..n).map(|k| k + 1 == n && i % 2 == 0).collect(),
-                truncations: (0..n).map(|k| k + 1 == n && i % 2 == 1).collect(),
-                infos: vec![
-                    ("x".into(), InfoNode::Array { shape: vec![n + 1, 2], data: InfoData::F64((0..(n + 1) * 2).map(|v| v as f64).collect()) }),
-                    ("step".into(), InfoNode::Array { shape: vec![n + 1], data: InfoData::I64((0..n as i64 + 1).collect()) }),
-                    (
-                        "robot".into(),
-                        InfoNode::Group(vec![
-                            ("mode".into(), InfoNode::Array { shape: vec![n + 1], data: InfoData::Str((0..=n).map(|k| format!("mode {k} ü")).collect()) }),
-                            ("pixels".into(), InfoNode::Array { shape: vec![n + 1, 2, 2], data: InfoData::U8((0..(n + 1) * 4).map(|v| (v * 37 % 256) as u8).collect()) }),
-                            ("joint".into(), InfoNode::Array { shape: vec![n + 1], data: InfoData::I16((0..=n).map(|k| k as i16 - 3).collect()) }),
-                            ("sensors".into(), InfoNode::Group(vec![("ok".into(), InfoNode::Array { shape: vec![n + 1, 1], data: InfoData::Bool((0..=n).map(|k| k % 2 == 0).collect()) })])),
-                            ("count".into(), InfoNode::Array { shape: vec![n + 1], data: InfoData::U32((0..=n as u32).collect()) }),
-                        ]),
-                    ),
-                ],
-                metadata: meta,
-            }
-        })
-        .collect();
-    let observation_space = BoxSpace::unbounded(od, DType::F64);
-    let action_space = BoxSpace::parse(
-        &format!("{{\"type\": \"Box\", \"dtype\": \"float32\", \"shape\": [{ad}], \"low\": [{}], \"high\": [{}]}}", vec!["-1.0"; ad].join(", "), vec!["1.0"; ad].join(", ")),
-        "action space",
-    )
-    .unwrap();
-    let mut metadata = Map::new();
-    metadata.insert("total_episodes".into(), Value::from(lens.len()));
-    metadata.insert("data_format".into(), Value::from("hdf5"));
-    metadata.insert("observation_space".into(), Value::from(observation_space.serialized.clone()));
-    metadata.insert("action_space".into(), Value::from(action_space.serialized.clone()));
-    metadata.insert("dataset_id".into(), Value::from(id));
-    metadata.insert("minari_version".into(), Value::from("0.5.4"));
-    metadata.insert("ref_min_score".into(), Value::from(-1.0));
-    metadata.insert("ref_max_score".into(), Value::from(10.0));
-    Dataset { id: id.into(), metadata, observation_space, action_space, episodes }
-}
+mod common;
+use common::{entries, synthetic};
 
 fn write(ds: &Dataset, root: &Path, id: &str, format: Format) -> PathBuf {
     seabo_data::write_dataset(ds, root, id, format, false, Map::new(), &Progress::hidden()).unwrap()
@@ -227,12 +169,6 @@ fn tree_bytes(p: &Path) -> Vec<(PathBuf, Vec<u8>)> {
     }
     out.sort();
     out
-}
-
-fn entries(p: &Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(p).unwrap().flatten().map(|e| e.file_name().to_string_lossy().into()).collect();
-    v.sort();
-    v
 }
 
 #[test]
