@@ -109,16 +109,16 @@ def quiet_mujoco_deprecations() -> None:
     mujoco.set_mju_user_warning(lambda msg: None if "deprecated" in msg else print("MuJoCo:", msg, file=sys.stderr))
 
 
-def plot_curves(runs: dict[str, Path], png: Path, title: str) -> None:
-    """Normalized evaluation score against gradient steps, one line per method."""
+def plot_curves(runs: dict, png: Path, title: str) -> None:
+    """Normalized evaluation score against gradient steps, one line per method (name -> TrainResult)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4.2))
-    for name, run_dir in runs.items():
-        evals = [json.loads(line) for line in open(run_dir / "metrics.jsonl") if '"eval"' in line]
+    for name, run in runs.items():
+        evals = run.metrics("eval")
         steps = [e["step"] for e in evals]
         mean = np.array([e["normalized_mean"] for e in evals])
         std = np.array([e["normalized_std"] for e in evals])
@@ -179,7 +179,7 @@ def main(argv=None) -> int:
         t = time.time()
         print(f"--- {name}", flush=True)
         result = seabo.train(MIXED_ID, out=run_dir, **common, **extra)
-        runs[name] = run_dir
+        runs[name] = result
         e = result.last_eval
         rows.append((name, e["normalized_mean"], e["normalized_std"], e["return_mean"], time.time() - t))
 
