@@ -7,6 +7,10 @@ use std::time::Instant;
 use rand::{Rng, SeedableRng};
 use seabo_iql::{ActorKind, Batch, IqlAgent, IqlConfig};
 
+/// The allocator the `seabo` binary and the Python extension use.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let steps: usize = args.get(1).map(|s| s.parse().expect("steps")).unwrap_or(300);

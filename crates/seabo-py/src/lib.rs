@@ -5,6 +5,11 @@ use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+/// mimalloc keeps the trainer's MiB-sized tensors instead of returning them to the kernel
+/// (Rust allocations only; Python and numpy keep their own allocators).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 mod datasets;
 mod envs;
 mod train;
