@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """IQL gradient steps per second at Hopper shapes (obs 11, action 3, batch 256): seabo-iql
-(Rust, burn flex backend) next to a PyTorch implementation of the same update, same number
-of threads, in one run.
+(Rust; its fused backend and its burn-autodiff backend) next to a PyTorch implementation of
+the same update, same number of threads, in one run.
 
     CARGO_TARGET_DIR=... python benchmarks/bench_iql.py [--threads 2] [--steps 300]
 
@@ -18,7 +18,7 @@ import time
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 
 
-def rust(steps, threads, batch, reps):
+def rust(steps, threads, batch, reps, backend):
     target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
     subprocess.run(["cargo", "build", "--release", "-q", "-p", "seabo-iql", "--example", "bench_update"],
                    cwd=ROOT, check=True)
@@ -26,11 +26,11 @@ def rust(steps, threads, batch, reps):
     env = dict(os.environ, RAYON_NUM_THREADS=str(threads))
     best = None
     for _ in range(reps):
-        out = subprocess.run([str(exe), str(steps), str(batch)], env=env, check=True,
+        out = subprocess.run([str(exe), str(steps), str(batch), "deterministic", backend], env=env, check=True,
                              capture_output=True, text=True).stdout
         r = json.loads(out.strip().splitlines()[-1])
         best = r if best is None or r["steps_per_s"] > best["steps_per_s"] else best
-    return best["steps_per_s"]
+    return best["steps_per_s"], best["impl"]
 
 
 def torch_rate(steps, threads, batch, reps):
@@ -62,11 +62,12 @@ def main():
     ap.add_argument("--batch", type=int, default=256)
     ap.add_argument("--reps", type=int, default=3, help="timed repetitions; the best is reported")
     a = ap.parse_args()
-    r = rust(a.steps, a.threads, a.batch, a.reps)
+    rows = [rust(a.steps, a.threads, a.batch, a.reps, b) for b in ("fused", "burn")]
     t, tv = torch_rate(a.steps, a.threads, a.batch, a.reps)
     print(f"IQL update, Hopper shapes, batch {a.batch}, {a.threads} thread(s), best of {a.reps} x {a.steps} steps")
     print(f"{'implementation':<28}{'steps/s':>10}{'ms/step':>10}{'vs torch':>10}")
-    print(f"{'seabo-iql (burn flex)':<28}{r:>10.1f}{1000 / r:>10.2f}{r / t:>9.2f}x")
+    for r, name in rows:
+        print(f"{name:<28}{r:>10.1f}{1000 / r:>10.2f}{r / t:>9.2f}x")
     print(f"{'PyTorch ' + tv + ' (CPU)':<28}{t:>10.1f}{1000 / t:>10.2f}{1.0:>9.2f}x")
 
 

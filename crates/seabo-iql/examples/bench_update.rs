@@ -1,11 +1,12 @@
 //! Times IQL gradient steps at Hopper shapes; prints one JSON line.
-//! `cargo run --release -p seabo-iql --example bench_update -- [steps] [batch] [actor]`
+//! `cargo run --release -p seabo-iql --example bench_update -- [steps] [batch] [actor] [backend]`
+//! (`actor`: deterministic or gaussian; `backend`: fused or burn).
 //! Threads: `RAYON_NUM_THREADS`.
 
 use std::time::Instant;
 
 use rand::{Rng, SeedableRng};
-use seabo_iql::{ActorKind, Batch, IqlAgent, IqlConfig};
+use seabo_iql::{ActorKind, Backend, Batch, IqlAgent, IqlConfig};
 
 /// The allocator the `seabo` binary and the Python extension use.
 #[global_allocator]
@@ -19,8 +20,12 @@ fn main() {
         Some("gaussian") => ActorKind::Gaussian,
         _ => ActorKind::Deterministic,
     };
+    let (backend, name) = match args.get(4).map(String::as_str) {
+        Some("burn") => (Backend::Burn, "seabo-iql (burn autodiff)"),
+        _ => (Backend::Fused, "seabo-iql (fused)"),
+    };
     let (o, a) = (11, 3);
-    let cfg = IqlConfig { batch_size, actor, ..IqlConfig::default() };
+    let cfg = IqlConfig { batch_size, actor, backend, ..IqlConfig::default() };
     let mut agent = IqlAgent::new(cfg, o, a, 1_000_000, 0).unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let mut batches = Vec::new();
@@ -45,7 +50,7 @@ fn main() {
     }
     let s = t.elapsed().as_secs_f64();
     println!(
-        "{{\"impl\": \"seabo-iql (burn flex)\", \"steps\": {steps}, \"batch\": {batch_size}, \"threads\": {}, \"steps_per_s\": {:.2}, \"ms_per_step\": {:.3}}}",
+        "{{\"impl\": \"{name}\", \"steps\": {steps}, \"batch\": {batch_size}, \"threads\": {}, \"steps_per_s\": {:.2}, \"ms_per_step\": {:.3}}}",
         rayon_threads(),
         steps as f64 / s,
         1000.0 * s / steps as f64

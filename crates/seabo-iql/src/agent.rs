@@ -5,9 +5,11 @@
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::{Rng, SeedableRng};
+use rayon::prelude::*;
 use rand_chacha::ChaCha8Rng;
 
-use crate::config::{ActorKind, IqlConfig};
+use crate::config::{ActorKind, Backend, IqlConfig};
+use crate::fused;
 use crate::error::{IqlError, Result};
 use crate::losses::{
     adam_fused, awr_deterministic_loss, awr_gaussian_loss, awr_weights, cosine_lr, critic_loss,
@@ -15,12 +17,12 @@ use crate::losses::{
 };
 
 /// Index of each network in the stack.
-const Q1: usize = 0;
-const Q2: usize = 1;
-const VALUE: usize = 2;
-const ACTOR: usize = 3;
+pub(crate) const Q1: usize = 0;
+pub(crate) const Q2: usize = 1;
+pub(crate) const VALUE: usize = 2;
+pub(crate) const ACTOR: usize = 3;
 /// Networks in the stack.
-const STACK: usize = 4;
+pub(crate) const STACK: usize = 4;
 
 /// One minibatch, row-major `f32`, observations already normalised.
 #[derive(Clone, Debug, Default)]
@@ -107,6 +109,8 @@ pub struct IqlAgent {
     adam_v: Vec<Vec<f32>>,
     obs_mean: Option<Vec<f64>>,
     obs_std: Option<Vec<f64>>,
+    /// Buffers of the fused backend.
+    workspace: fused::Workspace,
 }
 
 impl IqlAgent {
@@ -184,6 +188,7 @@ impl IqlAgent {
             adam_v,
             obs_mean: None,
             obs_std: None,
+            workspace: fused::Workspace::default(),
         })
     }
 
@@ -279,6 +284,7 @@ impl IqlAgent {
     /// One IQL gradient step on `batch`: value expectile regression toward the target
     /// critics, twin-critic regression toward `r + γ (1 - d) V(s')`, advantage-weighted
     /// regression of the actor, Adam on all, then the Polyak update of the target critics.
+    /// The gradients come from [`Backend`]'s implementation; the rest is shared.
     pub fn update(&mut self, batch: &Batch) -> Result<UpdateStats> {
         let b = batch.size;
         let (o, a) = (self.obs_dim, self.action_dim);
@@ -293,6 +299,47 @@ impl IqlAgent {
                 "batch of {b} rows has arrays of the wrong length for obs {o}, action {a}"
             )));
         }
+        let (grads, s) = self.gradients(batch)?;
+        self.step += 1;
+        self.apply(&grads);
+        if self.cfg.backend == Backend::Fused {
+            self.workspace.grads = grads;
+        }
+        let stats = UpdateStats {
+            critic_loss: s[0],
+            value_loss: s[1],
+            actor_loss: s[2],
+            q_mean: s[3],
+            v_mean: s[4],
+            weight_mean: s[5],
+        };
+        if !stats.critic_loss.is_finite() || !stats.value_loss.is_finite() || !stats.actor_loss.is_finite() {
+            return Err(IqlError::Dataset(format!(
+                "training diverged at step {}: losses {stats:?} (check reward scale and learning rates)",
+                self.step
+            )));
+        }
+        Ok(stats)
+    }
+
+    /// The gradients of the summed losses (laid out as the parameters) and the statistics
+    /// `[critic loss, value loss, actor loss, mean Q1, mean V, mean weight]`.
+    fn gradients(&mut self, batch: &Batch) -> Result<(Vec<Vec<f32>>, [f64; 6])> {
+        match self.cfg.backend {
+            Backend::Fused => {
+                let dims = fused::Dims { obs: self.obs_dim, act: self.action_dim, hidden: self.cfg.hidden_size };
+                let stats = fused::gradients(dims, &self.cfg, &self.params, &self.target, batch, &mut self.workspace);
+                Ok((std::mem::take(&mut self.workspace.grads), stats))
+            }
+            Backend::Burn => self.burn_gradients(batch),
+        }
+    }
+
+    /// [`IqlAgent::gradients`] by burn's autodiff: one forward of the four stacked networks,
+    /// one backward over the sum of their (independent) losses.
+    fn burn_gradients(&self, batch: &Batch) -> Result<(Vec<Vec<f32>>, [f64; 6])> {
+        let b = batch.size;
+        let a = self.action_dim;
         let dev = &self.device;
         let x = self.input(b, &batch.observations, Some(&batch.actions), STACK, 2);
         let xn = self.input(b, &batch.next_observations, None, 1, 0);
@@ -317,7 +364,6 @@ impl IqlAgent {
         let v_next = mlp(&vparams, xn).narrow(2, 0, 1).reshape([b, 1]);
         let y = rewards + not_done * v_next.mul_scalar(self.cfg.discount);
 
-        // One forward of the four networks with autodiff.
         let tracked: Vec<Tensor<3>> =
             current.into_iter().map(|p| p.autodiff().require_grad()).collect();
         let out = mlp(&tracked[..6], x);
@@ -352,65 +398,56 @@ impl IqlAgent {
         );
         let total = value_loss + critic + actor_loss;
         let mut grads = total.backward();
+        let internal = |what: String| IqlError::Config(format!("internal: {what}"));
+        let grads = tracked
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let g = p.grad_remove(&mut grads).ok_or_else(|| internal(format!("no gradient for parameter {i}")))?;
+                g.into_data().try_to_vec::<f32>().map_err(|e| internal(format!("gradient {i}: {e:?}")))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let s = stats.into_data().try_to_vec::<f32>().map_err(|e| internal(format!("reading statistics: {e:?}")))?;
+        Ok((grads, std::array::from_fn(|i| s[i] as f64)))
+    }
 
-        // Adam, with one learning rate per stacked network.
-        self.step += 1;
+    /// Adam on every parameter (one learning rate per stacked network, the actor's on its
+    /// cosine schedule) and the Polyak update of the target critics, in one parallel pass.
+    fn apply(&mut self, grads: &[Vec<f32>]) {
+        /// Elements per parallel task.
+        const PIECE: usize = 1 << 14;
         let actor_lr = if self.cfg.cosine_actor_lr {
             cosine_lr(self.cfg.actor_lr, self.step - 1, self.total_steps)
         } else {
             self.cfg.actor_lr
         };
         let lrs = [self.cfg.critic_lr, self.cfg.critic_lr, self.cfg.value_lr, actor_lr];
-        for i in 0..self.params.len() {
-            let g = tracked[i].grad_remove(&mut grads).ok_or_else(|| {
-                IqlError::Config(format!("internal: no gradient for parameter {i}"))
-            })?;
-            let g = g.into_data();
-            let g: &[f32] = g.as_slice().map_err(|e| IqlError::Config(format!("internal: gradient {i}: {e:?}")))?;
-            let (block, stack_lrs, single) = if i < 6 {
-                (self.params[i].len() / STACK, &lrs[..], [0.0])
-            } else {
-                (self.params[i].len(), &[][..], [actor_lr])
-            };
-            adam_fused(
-                &mut self.params[i],
-                g,
-                &mut self.adam_m[i],
-                &mut self.adam_v[i],
-                if i < 6 { stack_lrs } else { &single },
-                block,
-                self.step,
-                self.cfg.adam_beta1,
-                self.cfg.adam_beta2,
-                self.cfg.adam_eps,
-            );
-        }
-        drop(tracked);
-        let tau = self.cfg.tau as f32;
-        for i in 0..6 {
-            let n = self.target[i].len();
-            for (t, p) in self.target[i].iter_mut().zip(&self.params[i][..n]) {
-                *t = *t * (1.0 - tau) + *p * tau;
+        let mut pieces = Vec::new();
+        let mut all_targets = self.target.iter_mut();
+        let arrays = self.params.iter_mut().zip(grads).zip(&mut self.adam_m).zip(&mut self.adam_v);
+        for (i, (((p, g), m), v)) in arrays.enumerate() {
+            // The six stacked tensors hold one block per network; `log_std` is the actor's.
+            let block = if i < 6 { p.len() / STACK } else { p.len() };
+            let mut targets = all_targets.next().map(|t| t.chunks_mut(block));
+            let blocks = p.chunks_mut(block).zip(g.chunks(block)).zip(m.chunks_mut(block)).zip(v.chunks_mut(block));
+            for (k, (((p, g), m), v)) in blocks.enumerate() {
+                let lr = if i < 6 { lrs[k] } else { actor_lr };
+                let target = if i < 6 && k < 2 { targets.as_mut().and_then(|t| t.next()) } else { None };
+                let mut target = target.map(|t| t.chunks_mut(PIECE));
+                let split = p.chunks_mut(PIECE).zip(g.chunks(PIECE)).zip(m.chunks_mut(PIECE)).zip(v.chunks_mut(PIECE));
+                for (((p, g), m), v) in split {
+                    pieces.push((p, g, m, v, lr, target.as_mut().and_then(|t| t.next())));
+                }
             }
         }
-        let s = stats.into_data().try_to_vec::<f32>().map_err(|e| {
-            IqlError::Config(format!("internal: reading statistics: {e:?}"))
-        })?;
-        let stats = UpdateStats {
-            critic_loss: s[0] as f64,
-            value_loss: s[1] as f64,
-            actor_loss: s[2] as f64,
-            q_mean: s[3] as f64,
-            v_mean: s[4] as f64,
-            weight_mean: s[5] as f64,
-        };
-        if !stats.critic_loss.is_finite() || !stats.value_loss.is_finite() || !stats.actor_loss.is_finite() {
-            return Err(IqlError::Dataset(format!(
-                "training diverged at step {}: losses {stats:?} (check reward scale and learning rates)",
-                self.step
-            )));
-        }
-        Ok(stats)
+        let cfg = &self.cfg;
+        let (step, tau) = (self.step, cfg.tau as f32);
+        pieces.into_par_iter().for_each(|(p, g, m, v, lr, target)| {
+            adam_fused(p, g, m, v, &[lr], p.len(), step, cfg.adam_beta1, cfg.adam_beta2, cfg.adam_eps);
+            if let Some(t) = target {
+                t.iter_mut().zip(p.iter()).for_each(|(t, p)| *t = *t * (1.0 - tau) + *p * tau);
+            }
+        });
     }
 
     /// Deterministic actions `tanh(μ(s))` for `n` raw observations (row-major, `n x obs_dim`).
@@ -501,4 +538,86 @@ fn mlp(p: &[Tensor<3>], x: Tensor<3>) -> Tensor<3> {
     let h = relu(x.matmul(p[0].clone()) + p[1].clone());
     let h = relu(h.matmul(p[2].clone()) + p[3].clone());
     h.matmul(p[4].clone()) + p[5].clone()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn random_batch(rng: &mut ChaCha8Rng, size: usize, o: usize, a: usize) -> Batch {
+        let mut g = |n: usize, lo: f32, hi: f32| -> Vec<f32> { (0..n).map(|_| rng.random_range(lo..hi)).collect() };
+        Batch {
+            size,
+            observations: g(size * o, -2.0, 2.0),
+            actions: g(size * a, -1.0, 1.0),
+            rewards: g(size, -1.0, 3.0),
+            next_observations: g(size * o, -2.0, 2.0),
+            not_done: (0..size).map(|i| if i % 5 == 0 { 0.0 } else { 1.0 }).collect(),
+        }
+    }
+
+    fn agent(actor: ActorKind, backend: Backend) -> IqlAgent {
+        // A high temperature spreads the AWR weights, so clipped and unclipped rows both occur.
+        let cfg = IqlConfig { hidden_size: 24, actor, backend, temperature: 8.0, max_weight: 20.0, ..IqlConfig::default() };
+        IqlAgent::new(cfg, 5, 2, 1000, 3).unwrap()
+    }
+
+    fn assert_close(what: &str, a: &[f32], b: &[f32]) {
+        assert_eq!(a.len(), b.len(), "{what}: lengths");
+        let scale = b.iter().fold(1e-3f32, |m, x| m.max(x.abs()));
+        for (i, (x, y)) in a.iter().zip(b).enumerate() {
+            assert!((x - y).abs() <= 1e-4 * scale, "{what}[{i}]: fused {x} vs burn {y} (scale {scale})");
+        }
+    }
+
+    /// The hand-written gradients equal burn's autodiff of the same losses.
+    #[test]
+    fn fused_gradients_match_burn_autodiff() {
+        for actor in [ActorKind::Deterministic, ActorKind::Gaussian] {
+            let mut fused = agent(actor, Backend::Fused);
+            let burn = agent(actor, Backend::Burn);
+            let mut rng = ChaCha8Rng::seed_from_u64(9);
+            for size in [1, 17, 64] {
+                let batch = random_batch(&mut rng, size, 5, 2);
+                let (want, want_stats) = burn.burn_gradients(&batch).unwrap();
+                let (got, got_stats) = fused.gradients(&batch).unwrap();
+                assert_eq!(got.len(), want.len());
+                for (i, (g, w)) in got.iter().zip(&want).enumerate() {
+                    assert!(w.iter().any(|&x| x != 0.0), "{actor:?}: burn gradient {i} is all zero");
+                    assert_close(&format!("{actor:?} batch {size} gradient {i}"), g, w);
+                }
+                for (g, w) in got_stats.iter().zip(&want_stats) {
+                    assert!((g - w).abs() <= 1e-4 * (1.0 + w.abs()), "{actor:?}: stats {got_stats:?} vs {want_stats:?}");
+                }
+                fused.workspace.grads = got;
+            }
+        }
+    }
+
+    /// A short run gives the same parameters with either backend.
+    #[test]
+    fn backends_train_alike() {
+        let mut runs = [Backend::Fused, Backend::Burn].map(|b| agent(ActorKind::Deterministic, b));
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let batches: Vec<Batch> = (0..20).map(|_| random_batch(&mut rng, 32, 5, 2)).collect();
+        for r in runs.iter_mut() {
+            for b in &batches {
+                r.update(b).unwrap();
+            }
+        }
+        let [fused, burn] = &runs;
+        for (i, (f, b)) in fused.params.iter().zip(&burn.params).enumerate() {
+            assert!((0..f.len()).any(|j| f[j] != fused_initial(i)[j]), "parameter {i} never moved");
+            for (j, (x, y)) in f.iter().zip(b).enumerate() {
+                assert!((x - y).abs() < 1e-4, "parameter {i}[{j}]: fused {x} vs burn {y}");
+            }
+        }
+        for (f, b) in fused.target.iter().zip(&burn.target) {
+            assert!(f.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-4));
+        }
+    }
+
+    fn fused_initial(i: usize) -> Vec<f32> {
+        agent(ActorKind::Deterministic, Backend::Fused).params[i].clone()
+    }
 }

@@ -16,6 +16,18 @@ pub enum ActorKind {
     Gaussian,
 }
 
+/// Which implementation computes the gradients. Both run the same math; their results
+/// differ only by float rounding.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Backend {
+    /// Hand-written gradients on `gemm`, in parallel over the networks (CPU; the fastest).
+    #[default]
+    Fused,
+    /// burn's autodiff on its `flex` CPU backend (the reference implementation).
+    Burn,
+}
+
 /// How rewards are rescaled before training.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -64,6 +76,8 @@ pub struct IqlConfig {
     pub log_std_min: f64,
     /// Upper clip of the Gaussian actor's log-std.
     pub log_std_max: f64,
+    /// Implementation of the gradients.
+    pub backend: Backend,
 }
 
 impl Default for IqlConfig {
@@ -86,6 +100,7 @@ impl Default for IqlConfig {
             actor: ActorKind::Deterministic,
             log_std_min: -5.0,
             log_std_max: 2.0,
+            backend: Backend::Fused,
         }
     }
 }

@@ -8,10 +8,11 @@ pub mod agent;
 pub mod config;
 pub mod dataset;
 pub mod error;
+mod fused;
 pub mod losses;
 
 pub use agent::{Batch, IqlAgent, NamedArray, UpdateStats};
-pub use config::{ActorKind, IqlConfig, RewardConfig, RewardScaling, TrainConfig};
+pub use config::{ActorKind, Backend, IqlConfig, RewardConfig, RewardScaling, TrainConfig};
 pub use dataset::{scale_rewards, OfflineDataset};
 pub use error::{IqlError, Result};
 pub mod checkpoint;

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use seabo_iql::gym::{init_embedded_python, plot_learning_curve, GymEvaluator};
-use seabo_iql::{ActorKind, OfflineDataset, RewardScaling, RewardSource, TrainConfig, TrainOptions};
+use seabo_iql::{ActorKind, Backend, OfflineDataset, RewardScaling, RewardSource, TrainConfig, TrainOptions};
 use serde::{Deserialize, Serialize};
 
 use crate::args::{env_id_of, env_spec_of, D4rlArgs, ExpertArgs, OutputArgs, RewardArgs};
@@ -69,6 +69,11 @@ pub struct TrainArgs {
     /// Actor: deterministic or gaussian [default: deterministic].
     #[arg(long, value_parser = parse_actor)]
     pub actor: Option<ActorKind>,
+    /// Gradient implementation: fused (hand-written gradients on gemm, parallel over the
+    /// networks; fastest) or burn (burn's autodiff on its flex CPU backend, the reference)
+    /// [default: fused]. Same math; results differ by float rounding.
+    #[arg(long, value_parser = parse_backend)]
+    pub backend: Option<Backend>,
     /// Normalise observations with the dataset's mean and std.
     #[arg(long)]
     pub normalize_states: bool,
@@ -119,6 +124,13 @@ fn parse_actor(s: &str) -> Result<ActorKind, String> {
         "deterministic" => Ok(ActorKind::Deterministic),
         "gaussian" => Ok(ActorKind::Gaussian),
         o => Err(format!("{o:?}: expected deterministic or gaussian")),
+    }
+}
+fn parse_backend(s: &str) -> Result<Backend, String> {
+    match s {
+        "fused" => Ok(Backend::Fused),
+        "burn" => Ok(Backend::Burn),
+        o => Err(format!("{o:?}: expected fused or burn")),
     }
 }
 fn parse_scaling(s: &str) -> Result<RewardScaling, String> {
@@ -285,6 +297,7 @@ pub fn train(a: &TrainArgs) -> Result<TrainReport> {
                 cfg.iql.value_lr = v;
             }
             if let Some(v) = a.actor { cfg.iql.actor = v }
+            if let Some(v) = a.backend { cfg.iql.backend = v }
             if a.normalize_states { cfg.normalize_states = true }
             if let Some(s) = a.reward_scaling {
                 if a.expert.expert.is_some() { cfg.reward.seabo_scaling = s } else { cfg.reward.dataset_scaling = s }
