@@ -73,7 +73,7 @@ pub struct TrainArgs {
     /// networks; fastest) or burn (burn's autodiff on its flex CPU backend, the reference)
     /// [default: fused]. Same math; results differ by float rounding.
     #[arg(long, value_parser = parse_backend)]
-    pub backend: Option<Backend>,
+    pub iql_backend: Option<Backend>,
     /// Normalise observations with the dataset's mean and std.
     #[arg(long)]
     pub normalize_states: bool,
@@ -297,7 +297,7 @@ pub fn train(a: &TrainArgs) -> Result<TrainReport> {
                 cfg.iql.value_lr = v;
             }
             if let Some(v) = a.actor { cfg.iql.actor = v }
-            if let Some(v) = a.backend { cfg.iql.backend = v }
+            if let Some(v) = a.iql_backend { cfg.iql.backend = v }
             if a.normalize_states { cfg.normalize_states = true }
             if let Some(s) = a.reward_scaling {
                 if a.expert.expert.is_some() { cfg.reward.seabo_scaling = s } else { cfg.reward.dataset_scaling = s }
