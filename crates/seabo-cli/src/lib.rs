@@ -97,3 +97,20 @@ pub fn install_ctrlc_handler() {
         seabo_data::atomic::request_cancel();
     });
 }
+
+#[cfg(test)]
+mod tests {
+    /// No two flags of a subcommand share a long name (clap checks this only in debug
+    /// builds, and the test suite runs in release).
+    #[test]
+    fn flag_names_are_unique() {
+        use clap::CommandFactory;
+        for sub in super::Cli::command().get_subcommands() {
+            let mut longs: Vec<&str> = sub.get_arguments().filter_map(|a| a.get_long()).collect();
+            let n = longs.len();
+            longs.sort_unstable();
+            longs.dedup();
+            assert_eq!(longs.len(), n, "`seabo {}` has a flag twice: {longs:?}", sub.get_name());
+        }
+    }
+}
