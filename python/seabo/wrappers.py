@@ -14,6 +14,7 @@ Example:
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from typing import Any
 
@@ -185,7 +186,10 @@ def _expert_or_default(expert, default_expert):
 def make_env(base_id: str, expert: Any = None, expert_episodes: int = 1, default_expert: str | None = None, **kwargs):
     """Entry point of the registered ``SEABO-*`` environments."""
     config = {k: kwargs.pop(k) for k in list(kwargs) if k in CONFIG_KEYS}
-    env = gym.make(base_id, **kwargs)
+    # The outer `gym.make` of the SEABO id adds the order enforcing and the env checker around
+    # the wrapper; a second pair inside would only cost two Python calls per step.
+    base = dataclasses.replace(gym.spec(base_id), order_enforce=False, disable_env_checker=True)
+    env = gym.make(base, **kwargs)
     return SEABOReward(env, _expert_or_default(expert, default_expert), expert_episodes, **config)
 
 

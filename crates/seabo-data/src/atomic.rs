@@ -19,7 +19,7 @@ use crate::error::{DataError, IoContext, Result};
 
 static CANCELLED: AtomicBool = AtomicBool::new(false);
 
-type Probe = Box<dyn FnMut() -> bool>;
+type Probe = Box<dyn FnMut(bool) -> bool>;
 
 thread_local! {
     static PROBE: RefCell<Option<Probe>> = const { RefCell::new(None) };
@@ -39,6 +39,16 @@ pub fn reset_cancel() {
 /// installed on this thread by [`with_cancel_probe`] says to stop (it then latches: later checks
 /// on this thread fail too, without asking the probe again, until the call returns).
 pub fn check_cancel() -> Result<()> {
+    poll_cancel(false)
+}
+
+/// [`check_cancel`] right before an irreversible step (the commit's rename): the probe is told
+/// not to skip this one (a rate-limited probe would otherwise let a late Ctrl-C slip past).
+pub fn check_cancel_final() -> Result<()> {
+    poll_cancel(true)
+}
+
+fn poll_cancel(final_check: bool) -> Result<()> {
     if CANCELLED.load(Ordering::Relaxed) {
         return Err(DataError::Interrupted);
     }
@@ -46,8 +56,8 @@ pub fn check_cancel() -> Result<()> {
         // a probe that itself reaches check_cancel is not re-entered
         let Ok(mut slot) = p.try_borrow_mut() else { return false };
         let Some(probe) = slot.as_mut() else { return false };
-        if probe() {
-            *slot = Some(Box::new(|| true));
+        if probe(final_check) {
+            *slot = Some(Box::new(|_| true));
             true
         } else {
             false
@@ -62,7 +72,8 @@ pub fn check_cancel() -> Result<()> {
 
 /// Runs `f` with `probe` consulted by every [`check_cancel`] on this thread (true = stop), then
 /// restores the previous probe, also when `f` panics. Probes nest: the inner one wins meanwhile.
-pub fn with_cancel_probe<R>(probe: impl FnMut() -> bool + 'static, f: impl FnOnce() -> R) -> R {
+/// The probe's argument is true for [`check_cancel_final`], which it must not skip.
+pub fn with_cancel_probe<R>(probe: impl FnMut(bool) -> bool + 'static, f: impl FnOnce() -> R) -> R {
     struct Restore(Option<Probe>);
     impl Drop for Restore {
         fn drop(&mut self) {
@@ -113,7 +124,7 @@ impl Staging {
     /// Moves the finished folder into place (replacing an existing target, when forced,
     /// only after the new one is complete).
     pub fn commit(mut self) -> Result<PathBuf> {
-        check_cancel()?;
+        check_cancel_final()?;
         if self.target.exists() && !self.force {
             // another process finished the same id while this one was writing
             return Err(DataError::Exists { id: self.id.clone(), path: self.target.clone() });
@@ -187,7 +198,7 @@ mod tests {
         let calls = std::rc::Rc::new(std::cell::Cell::new(0));
         let c = calls.clone();
         let r = with_cancel_probe(
-            move || {
+            move |_| {
                 c.set(c.get() + 1);
                 c.get() >= 3
             },
@@ -196,11 +207,14 @@ mod tests {
         assert_eq!(r, (true, true, true, true));
         assert_eq!(calls.get(), 3, "once the probe said stop it is not asked again");
         assert!(check_cancel().is_ok(), "the probe is gone after the call");
+        // the final check reaches a probe that skips the periodic ones
+        let r = with_cancel_probe(|final_check| final_check, || (check_cancel().is_ok(), check_cancel_final().is_err()));
+        assert_eq!(r, (true, true));
         // a probe is per thread
-        let other = with_cancel_probe(|| true, || std::thread::spawn(|| check_cancel().is_ok()).join().unwrap());
+        let other = with_cancel_probe(|_| true, || std::thread::spawn(|| check_cancel().is_ok()).join().unwrap());
         assert!(other);
         // a panicking call restores the previous probe
-        let _ = std::panic::catch_unwind(|| with_cancel_probe(|| true, || panic!("boom")));
+        let _ = std::panic::catch_unwind(|| with_cancel_probe(|_| true, || panic!("boom")));
         assert!(check_cancel().is_ok());
         // (the process-wide flag is tested alone in tests/cancel.rs: other tests here check it too)
     }

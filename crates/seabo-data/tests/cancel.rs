@@ -36,7 +36,7 @@ fn interruptions_stop_annotate_cleanly_and_do_not_stick() {
         loop {
             let mut n = 0;
             let r = with_cancel_probe(
-                move || {
+                move |_| {
                     n += 1;
                     n > k
                 },

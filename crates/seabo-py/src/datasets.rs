@@ -25,7 +25,8 @@ fn data_error(e: DataError) -> PyErr {
 
 /// Runs `f` (with the GIL released) so that Ctrl-C stops it the Python way: SIGINT stays with
 /// Python's own handler, and the long loops' cancel checks (`seabo_data::atomic::check_cancel`)
-/// run the pending Python signal handlers (`PyErr_CheckSignals`, at most every 50 ms). The
+/// run the pending Python signal handlers (`PyErr_CheckSignals`, at most every 50 ms, and always
+/// right before a dataset is committed). The
 /// first error a handler raises (KeyboardInterrupt for the default SIGINT handler) stops the
 /// work (the partial output is removed) and is returned as `Err`, to be raised in place of `f`'s
 /// result. Nothing process-wide is changed, so later calls in the same session run normally.
@@ -36,8 +37,8 @@ pub(crate) fn interruptible<R: Send>(py: Python<'_>, f: impl FnOnce() -> R + Sen
         let raised: Rc<RefCell<Option<PyErr>>> = Rc::default();
         let slot = raised.clone();
         let mut last = Instant::now();
-        let probe = move || {
-            if last.elapsed() < EVERY {
+        let probe = move |final_check: bool| {
+            if !final_check && last.elapsed() < EVERY {
                 return false;
             }
             last = Instant::now();

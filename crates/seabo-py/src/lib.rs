@@ -61,11 +61,13 @@ fn optional_matrix<'py>(obj: Option<&Bound<'py, PyAny>>, name: &str) -> PyResult
 /// A 1-D float vector from a numpy array (float64 or float32, read without a numpy call) or
 /// any 1-D array-like.
 fn vector(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<f64>> {
-    if let Ok(a) = obj.extract::<numpy::PyReadonlyArray1<'_, f64>>() {
-        return Ok(a.as_array().to_vec());
+    // `cast` tests the type without building an exception, as a failed `extract` would: the
+    // wrappers call this three times per env step, mostly with float32 actions.
+    if let Ok(a) = obj.cast::<PyArray1<f64>>() {
+        return Ok(a.readonly().as_array().to_vec());
     }
-    if let Ok(a) = obj.extract::<numpy::PyReadonlyArray1<'_, f32>>() {
-        return Ok(a.as_array().iter().map(|&x| x as f64).collect());
+    if let Ok(a) = obj.cast::<PyArray1<f32>>() {
+        return Ok(a.readonly().as_array().iter().map(|&x| x as f64).collect());
     }
     let converted = obj
         .py()

@@ -163,9 +163,14 @@ impl Brute {
         let mut ks = KSmallest::new(k);
         for (i, o) in out.iter_mut().enumerate() {
             row(queries.row(i), &self.columns, &mut acc);
-            ks.clear();
-            acc.iter().for_each(|&d| ks.push(d));
-            *o = finish(self.metric, ks.bound());
+            let raw = if k == 1 {
+                simd_min_f64(&acc)
+            } else {
+                ks.clear();
+                acc.iter().for_each(|&d| ks.push(d));
+                ks.bound()
+            };
+            *o = finish(self.metric, raw);
         }
     }
 }
@@ -191,6 +196,20 @@ fn simd_min(v: &[f32]) -> f32 {
         }
     }
     tail.iter().chain(lanes.iter()).fold(f32::INFINITY, |m, &x| if x < m { x } else { m })
+}
+
+/// [`simd_min`] for f64 (the exact scans' k = 1).
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx512bw+avx2+fma", "x86_64+avx2+fma"))]
+fn simd_min_f64(v: &[f64]) -> f64 {
+    let mut lanes = [f64::INFINITY; LANES];
+    let chunks = v.chunks_exact(LANES);
+    let tail = chunks.remainder();
+    for c in chunks {
+        for l in 0..LANES {
+            lanes[l] = if c[l] < lanes[l] { c[l] } else { lanes[l] };
+        }
+    }
+    tail.iter().chain(lanes.iter()).fold(f64::INFINITY, |m, &x| if x < m { x } else { m })
 }
 
 /// Appends `(value, offset + index)` for every value `<= threshold`, testing a chunk at a time.
@@ -223,24 +242,39 @@ fn add_assign(gram: &mut [f32], e2: &[f32]) {
     gram.iter_mut().zip(e2).for_each(|(g, e)| *g += e);
 }
 
+/// Expert rows per register tile of the exact scans.
+const SCAN_TILE: usize = 32;
+
+/// `acc[j] = sum_l term(q_l, columns[l][j])` over a column-major expert, a tile of
+/// [`SCAN_TILE`] rows at a time so the partial sums stay in registers while the columns stream
+/// past (one pass over the expert, none over `acc`). Inlined into each SIMD clone below.
+#[inline(always)]
+fn scan_columns(q: &[f64], columns: &[f64], acc: &mut [f64], term: impl Fn(f64, f64) -> f64) {
+    let n = acc.len();
+    let mut tiles = acc.chunks_exact_mut(SCAN_TILE);
+    for (t, tile) in tiles.by_ref().enumerate() {
+        let j0 = t * SCAN_TILE;
+        let mut sums = [0f64; SCAN_TILE];
+        for (l, &ql) in q.iter().enumerate() {
+            let col = &columns[l * n + j0..l * n + j0 + SCAN_TILE];
+            sums.iter_mut().zip(col).for_each(|(s, &c)| *s += term(ql, c));
+        }
+        tile.copy_from_slice(&sums);
+    }
+    let j0 = n - tiles.into_remainder().len();
+    for j in j0..n {
+        acc[j] = q.iter().enumerate().fold(0.0, |s, (l, &ql)| s + term(ql, columns[l * n + j]));
+    }
+}
+
 /// `acc[j] = sum_l |q_l - columns[l][j]|`, exact in f64, vectorised over expert rows.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx512bw+avx2+fma", "x86_64+avx2+fma"))]
 fn l1_row(q: &[f64], columns: &[f64], acc: &mut [f64]) {
-    let n = acc.len();
-    acc.iter_mut().for_each(|a| *a = 0.0);
-    for (l, &ql) in q.iter().enumerate() {
-        let col = &columns[l * n..(l + 1) * n];
-        acc.iter_mut().zip(col).for_each(|(a, c)| *a += (ql - c).abs());
-    }
+    scan_columns(q, columns, acc, |x, c| (x - c).abs());
 }
 
 /// `acc[j] = sum_l (q_l - columns[l][j])^2`, exact in f64, vectorised over expert rows.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx512bw+avx2+fma", "x86_64+avx2+fma"))]
 fn l2_row(q: &[f64], columns: &[f64], acc: &mut [f64]) {
-    let n = acc.len();
-    acc.iter_mut().for_each(|a| *a = 0.0);
-    for (l, &ql) in q.iter().enumerate() {
-        let col = &columns[l * n..(l + 1) * n];
-        acc.iter_mut().zip(col).for_each(|(a, c)| *a += (ql - c) * (ql - c));
-    }
+    scan_columns(q, columns, acc, |x, c| (x - c) * (x - c));
 }
