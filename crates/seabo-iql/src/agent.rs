@@ -1,6 +1,9 @@
-//! The IQL agent: twin critics, value network and actor stored as one stack of four MLPs,
-//! so every layer of all four networks is a single batched matmul, and one backward pass
-//! over the sum of the (independent) losses gives each network its own gradient.
+//! The IQL agent: twin critics, value network and actor stored as one stack of four MLPs in
+//! host memory. The gradients of an update come from one of two implementations
+//! ([`Backend`]): the fused CPU kernels of [`crate::fused`], or burn's autodiff, where every
+//! layer of the four networks is one batched matmul and one backward pass over the sum of the
+//! (independent) losses gives each network its own gradient. Adam and the Polyak update of the
+//! target critics are shared.
 
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
@@ -244,6 +247,7 @@ impl IqlAgent {
         self.total_steps
     }
 
+    /// The first `slices` networks of stacked parameter `i`, as a tensor.
     fn tensor(&self, i: usize, slices: usize) -> Tensor<3> {
         let [k, r, c] = self.shapes[i];
         let k = slices.min(k);
@@ -299,7 +303,7 @@ impl IqlAgent {
                 "batch of {b} rows has arrays of the wrong length for obs {o}, action {a}"
             )));
         }
-        let (grads, s) = self.gradients(batch)?;
+        let (grads, s) = fused::flush_subnormals(|| self.gradients(batch))?;
         self.step += 1;
         self.apply(&grads);
         if self.cfg.backend == Backend::Fused {
@@ -443,10 +447,12 @@ impl IqlAgent {
         let cfg = &self.cfg;
         let (step, tau) = (self.step, cfg.tau as f32);
         pieces.into_par_iter().for_each(|(p, g, m, v, lr, target)| {
-            adam_fused(p, g, m, v, &[lr], p.len(), step, cfg.adam_beta1, cfg.adam_beta2, cfg.adam_eps);
-            if let Some(t) = target {
-                t.iter_mut().zip(p.iter()).for_each(|(t, p)| *t = *t * (1.0 - tau) + *p * tau);
-            }
+            fused::flush_subnormals(|| {
+                adam_fused(p, g, m, v, &[lr], p.len(), step, cfg.adam_beta1, cfg.adam_beta2, cfg.adam_eps);
+                if let Some(t) = target {
+                    t.iter_mut().zip(p.iter()).for_each(|(t, p)| *t = *t * (1.0 - tau) + *p * tau);
+                }
+            });
         });
     }
 

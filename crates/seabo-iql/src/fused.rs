@@ -11,6 +11,37 @@ use rayon::prelude::*;
 use crate::agent::{Batch, ACTOR, Q1, Q2, STACK, VALUE};
 use crate::config::{ActorKind, IqlConfig};
 
+/// Runs `f` with subnormal floats flushed to zero (x86 MXCSR FTZ and DAZ) on this thread, then
+/// restores the previous mode. Adam's moments of parameters whose gradients fade decay through
+/// the subnormal range, where every x86 operation takes a slow microcode path: without this, a
+/// Hopper run spent a third of its time in Adam by 30k steps. Elsewhere a no-op.
+pub(crate) fn flush_subnormals<R>(f: impl FnOnce() -> R) -> R {
+    #[cfg(target_arch = "x86_64")]
+    #[allow(deprecated)] // `_mm_getcsr`/`_mm_setcsr` are deprecated in favour of inline asm
+    {
+        use std::arch::x86_64::{_mm_getcsr, _mm_setcsr};
+        /// Flush-to-zero (bit 15) and denormals-are-zero (bit 6).
+        const FTZ_DAZ: u32 = 0x8040;
+        struct Restore(u32);
+        impl Drop for Restore {
+            fn drop(&mut self) {
+                // SAFETY: writes back the MXCSR value read below.
+                unsafe { _mm_setcsr(self.0) }
+            }
+        }
+        // SAFETY: SSE is part of x86_64; only the FTZ/DAZ bits change, and `Restore` puts
+        // the old value back, also when `f` panics.
+        let _restore = unsafe {
+            let old = _mm_getcsr();
+            _mm_setcsr(old | FTZ_DAZ);
+            Restore(old)
+        };
+        f()
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    f()
+}
+
 /// A read-only strided matrix: element `(i, j)` is `data[i * rs + j * cs]`.
 #[derive(Clone, Copy)]
 struct Mat<'a> {
@@ -228,7 +259,7 @@ pub(crate) fn gradients(
     ws.acts.par_iter_mut().zip(FORWARDS.par_iter()).for_each(|(acts, &(online, k, on_next))| {
         let p = if online { net(params, k, STACK) } else { net(target, k, 2) };
         let input = if on_next { next } else { x.left(d.input_of(k)) };
-        forward(d, p, input, d.output_of(k), acts);
+        flush_subnormals(|| forward(d, p, input, d.output_of(k), acts));
     });
 
     // Losses and their gradients with respect to the outputs, row by row.
@@ -316,8 +347,23 @@ pub(crate) fn gradients(
     per_net.into_par_iter().zip(ws.scratch.par_iter_mut()).enumerate().for_each(|(k, (g, s))| {
         let g: [&mut [f32]; 6] = g.try_into().expect("six parameter tensors per network");
         let input = x.left(d.input_of(k));
-        backward(d, net(params, k, STACK), input, &acts[ONLINE[k]], &douts[k], d.output_of(k), g, s);
+        flush_subnormals(|| backward(d, net(params, k, STACK), input, &acts[ONLINE[k]], &douts[k], d.output_of(k), g, s));
     });
     let n = b as f64;
     [critic / n, value / n, actor / n, q_sum / n, v_sum / n, w_sum / n]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::hint::black_box;
+
+    #[test]
+    fn subnormals_flush_inside_only() {
+        let half_min = || black_box(f32::MIN_POSITIVE) * black_box(0.5);
+        assert!(half_min() > 0.0, "subnormal results exist by default");
+        #[cfg(target_arch = "x86_64")]
+        assert_eq!(flush_subnormals(half_min), 0.0);
+        assert!(half_min() > 0.0, "the mode is restored");
+    }
 }

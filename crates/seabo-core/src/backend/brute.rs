@@ -184,10 +184,10 @@ impl Search for Brute {
     }
 }
 
-/// Minimum of a slice, in independent lanes so it vectorises (AVX-512 / AVX2 chosen at run time).
-#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx512bw+avx2+fma", "x86_64+avx2+fma"))]
-fn simd_min(v: &[f32]) -> f32 {
-    let mut lanes = [f32::INFINITY; LANES];
+/// Minimum of a slice, in independent lanes so it vectorises; inlined into the SIMD clones below.
+#[inline(always)]
+fn lane_min<T: Copy + PartialOrd>(v: &[T], infinity: T) -> T {
+    let mut lanes = [infinity; LANES];
     let chunks = v.chunks_exact(LANES);
     let tail = chunks.remainder();
     for c in chunks {
@@ -195,21 +195,19 @@ fn simd_min(v: &[f32]) -> f32 {
             lanes[l] = if c[l] < lanes[l] { c[l] } else { lanes[l] };
         }
     }
-    tail.iter().chain(lanes.iter()).fold(f32::INFINITY, |m, &x| if x < m { x } else { m })
+    tail.iter().chain(lanes.iter()).fold(infinity, |m, &x| if x < m { x } else { m })
 }
 
-/// [`simd_min`] for f64 (the exact scans' k = 1).
+/// [`lane_min`] of f32 values (AVX-512 / AVX2 chosen at run time).
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx512bw+avx2+fma", "x86_64+avx2+fma"))]
+fn simd_min(v: &[f32]) -> f32 {
+    lane_min(v, f32::INFINITY)
+}
+
+/// [`lane_min`] of f64 values (the exact scans' k = 1).
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx512bw+avx2+fma", "x86_64+avx2+fma"))]
 fn simd_min_f64(v: &[f64]) -> f64 {
-    let mut lanes = [f64::INFINITY; LANES];
-    let chunks = v.chunks_exact(LANES);
-    let tail = chunks.remainder();
-    for c in chunks {
-        for l in 0..LANES {
-            lanes[l] = if c[l] < lanes[l] { c[l] } else { lanes[l] };
-        }
-    }
-    tail.iter().chain(lanes.iter()).fold(f64::INFINITY, |m, &x| if x < m { x } else { m })
+    lane_min(v, f64::INFINITY)
 }
 
 /// Appends `(value, offset + index)` for every value `<= threshold`, testing a chunk at a time.
