@@ -132,7 +132,7 @@ impl IqlAgent {
                 "obs_dim and action_dim must be positive, got {obs_dim} and {action_dim}"
             )));
         }
-        let device = Device::flex();
+        let device = cfg.backend.device()?;
         let h = cfg.hidden_size;
         let inp = obs_dim + action_dim;
         let out = action_dim;
@@ -335,7 +335,7 @@ impl IqlAgent {
                 let stats = fused::gradients(dims, &self.cfg, &self.params, &self.target, batch, &mut self.workspace);
                 Ok((std::mem::take(&mut self.workspace.grads), stats))
             }
-            Backend::Burn => self.burn_gradients(batch),
+            Backend::Burn | Backend::Wgpu | Backend::Cuda => self.burn_gradients(batch),
         }
     }
 
@@ -576,26 +576,42 @@ mod tests {
         }
     }
 
-    /// The hand-written gradients equal burn's autodiff of the same losses.
+    /// burn's backends compiled into this build: the CPU one, and each GPU one whose cargo
+    /// feature is on (`cargo test -p seabo-iql --features wgpu` checks that path too).
+    fn burn_backends() -> Vec<Backend> {
+        let mut v = vec![Backend::Burn];
+        if cfg!(feature = "wgpu") {
+            v.push(Backend::Wgpu);
+        }
+        if cfg!(feature = "cuda") {
+            v.push(Backend::Cuda);
+        }
+        v
+    }
+
+    /// The hand-written gradients equal burn's autodiff of the same losses, on every device.
     #[test]
     fn fused_gradients_match_burn_autodiff() {
-        for actor in [ActorKind::Deterministic, ActorKind::Gaussian] {
-            let mut fused = agent(actor, Backend::Fused);
-            let burn = agent(actor, Backend::Burn);
-            let mut rng = ChaCha8Rng::seed_from_u64(9);
-            for size in [1, 17, 64] {
-                let batch = random_batch(&mut rng, size, 5, 2);
-                let (want, want_stats) = burn.burn_gradients(&batch).unwrap();
-                let (got, got_stats) = fused.gradients(&batch).unwrap();
-                assert_eq!(got.len(), want.len());
-                for (i, (g, w)) in got.iter().zip(&want).enumerate() {
-                    assert!(w.iter().any(|&x| x != 0.0), "{actor:?}: burn gradient {i} is all zero");
-                    assert_close(&format!("{actor:?} batch {size} gradient {i}"), g, w);
+        for backend in burn_backends() {
+            for actor in [ActorKind::Deterministic, ActorKind::Gaussian] {
+                let mut fused = agent(actor, Backend::Fused);
+                let burn = agent(actor, backend);
+                let mut rng = ChaCha8Rng::seed_from_u64(9);
+                for size in [1, 17, 64] {
+                    let batch = random_batch(&mut rng, size, 5, 2);
+                    let (want, want_stats) = burn.burn_gradients(&batch).unwrap();
+                    let (got, got_stats) = fused.gradients(&batch).unwrap();
+                    let what = format!("{backend:?} {actor:?} batch {size}");
+                    assert_eq!(got.len(), want.len());
+                    for (i, (g, w)) in got.iter().zip(&want).enumerate() {
+                        assert!(w.iter().any(|&x| x != 0.0), "{what}: burn gradient {i} is all zero");
+                        assert_close(&format!("{what} gradient {i}"), g, w);
+                    }
+                    for (g, w) in got_stats.iter().zip(&want_stats) {
+                        assert!((g - w).abs() <= 1e-4 * (1.0 + w.abs()), "{what}: stats {got_stats:?} vs {want_stats:?}");
+                    }
+                    fused.workspace.grads = got;
                 }
-                for (g, w) in got_stats.iter().zip(&want_stats) {
-                    assert!((g - w).abs() <= 1e-4 * (1.0 + w.abs()), "{actor:?}: stats {got_stats:?} vs {want_stats:?}");
-                }
-                fused.workspace.grads = got;
             }
         }
     }

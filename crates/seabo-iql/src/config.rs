@@ -26,6 +26,52 @@ pub enum Backend {
     Fused,
     /// burn's autodiff on its `flex` CPU backend (the reference implementation).
     Burn,
+    /// burn's autodiff on the default wgpu adapter (Vulkan, Metal, DX12); needs the cargo
+    /// feature `wgpu`.
+    Wgpu,
+    /// burn's autodiff on CUDA device 0; needs the cargo feature `cuda`.
+    Cuda,
+}
+
+impl Backend {
+    /// Every backend's name, as the command line and config files spell it.
+    pub const NAMES: [&'static str; 4] = ["fused", "burn", "wgpu", "cuda"];
+
+    /// The burn device this backend computes on, or an error naming the cargo feature a
+    /// GPU backend needs when this build lacks it.
+    pub fn device(self) -> Result<burn::tensor::Device> {
+        let missing = |feature: &str| {
+            Err(IqlError::Config(format!(
+                "this build has no `{feature}` backend: rebuild with the cargo feature `{feature}` \
+                 (e.g. `cargo install --path crates/seabo-cli --features {feature}`), or use \
+                 --iql-backend fused"
+            )))
+        };
+        match self {
+            Backend::Fused | Backend::Burn => Ok(burn::tensor::Device::flex()),
+            #[cfg(feature = "wgpu")]
+            Backend::Wgpu => Ok(burn::tensor::Device::wgpu(burn::tensor::DeviceKind::DefaultDevice)),
+            #[cfg(not(feature = "wgpu"))]
+            Backend::Wgpu => missing("wgpu"),
+            #[cfg(feature = "cuda")]
+            Backend::Cuda => Ok(burn::tensor::Device::cuda(0)),
+            #[cfg(not(feature = "cuda"))]
+            Backend::Cuda => missing("cuda"),
+        }
+    }
+}
+
+impl std::str::FromStr for Backend {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "fused" => Ok(Backend::Fused),
+            "burn" => Ok(Backend::Burn),
+            "wgpu" => Ok(Backend::Wgpu),
+            "cuda" => Ok(Backend::Cuda),
+            o => Err(format!("{o:?}: expected one of {}", Backend::NAMES.join(", "))),
+        }
+    }
 }
 
 /// How rewards are rescaled before training.
@@ -246,6 +292,21 @@ impl TrainConfig {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn backends_parse_and_gpu_ones_name_their_feature() {
+        for name in Backend::NAMES {
+            let b: Backend = name.parse().unwrap();
+            assert_eq!(serde_json::to_string(&b).unwrap(), format!("\"{name}\""));
+        }
+        assert!("gpu".parse::<Backend>().unwrap_err().contains("fused, burn, wgpu, cuda"));
+        assert!(Backend::Fused.device().is_ok() && Backend::Burn.device().is_ok());
+        #[cfg(not(feature = "cuda"))]
+        {
+            let e = Backend::Cuda.device().unwrap_err().to_string();
+            assert!(e.contains("cargo feature `cuda`") && e.contains("--iql-backend fused"), "{e}");
+        }
+    }
     use super::*;
 
     #[test]

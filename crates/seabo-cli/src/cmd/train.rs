@@ -70,9 +70,10 @@ pub struct TrainArgs {
     #[arg(long, value_parser = parse_actor)]
     pub actor: Option<ActorKind>,
     /// Gradient implementation: fused (hand-written gradients on gemm, parallel over the
-    /// networks; fastest) or burn (burn's autodiff on its flex CPU backend, the reference)
-    /// [default: fused]. Same math; results differ by float rounding.
-    #[arg(long, value_parser = parse_backend)]
+    /// networks; the fastest on CPU), burn (burn's autodiff on its flex CPU backend, the
+    /// reference), wgpu or cuda (burn's autodiff on a GPU; builds with the cargo feature of
+    /// that name) [default: fused]. Same math; results differ by float rounding.
+    #[arg(long)]
     pub iql_backend: Option<Backend>,
     /// Normalise observations with the dataset's mean and std.
     #[arg(long)]
@@ -124,13 +125,6 @@ fn parse_actor(s: &str) -> Result<ActorKind, String> {
         "deterministic" => Ok(ActorKind::Deterministic),
         "gaussian" => Ok(ActorKind::Gaussian),
         o => Err(format!("{o:?}: expected deterministic or gaussian")),
-    }
-}
-fn parse_backend(s: &str) -> Result<Backend, String> {
-    match s {
-        "fused" => Ok(Backend::Fused),
-        "burn" => Ok(Backend::Burn),
-        o => Err(format!("{o:?}: expected fused or burn")),
     }
 }
 fn parse_scaling(s: &str) -> Result<RewardScaling, String> {
