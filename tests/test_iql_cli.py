@@ -82,6 +82,23 @@ def test_bad_inputs_are_named(root, tmp_path):
     assert p.returncode == 1 and "expectile" in p.stderr
     p = run(["eval", tmp_path / "nothing-here"], root, check=False)
     assert p.returncode == 1 and "checkpoint" in p.stderr
+    # a GPU backend this build was compiled without names the cargo feature to turn on
+    p = run(["train", "seabo-bench/hopper/medium-v0", "--steps", 10, "--no-eval", "--iql-backend", "cuda",
+             "--out", tmp_path / "z"], root, check=False)
+    assert p.returncode == 1 and "--features cuda" in p.stderr, p.stderr
+    assert not (tmp_path / "z").exists()
+
+
+def test_burn_backend_trains_like_the_fused_one(root, tmp_path):
+    """The reference backend (burn autodiff) runs end to end and lands near the fused one."""
+    _env()
+    losses = {}
+    for backend in ("fused", "burn"):
+        out = tmp_path / backend
+        run_json(["train", "seabo-bench/hopper/medium-v0", "--steps", 40, "--log-every", 40, "--no-eval",
+                  "--hidden-size", 32, "--iql-backend", backend, "--out", out], root)
+        losses[backend] = next(r for r in _lines(out) if r["kind"] == "train")["critic_loss"]
+    assert losses["fused"] == pytest.approx(losses["burn"], rel=1e-3), losses
 
 
 def test_python_train_is_the_command(root, tmp_path, monkeypatch):

@@ -194,6 +194,8 @@ impl IqlConfig {
         if !(self.log_std_min < self.log_std_max) {
             return bad("log_std_min must be below log_std_max".into());
         }
+        // A GPU backend missing from this build fails here, before a run writes anything.
+        self.backend.device()?;
         Ok(())
     }
 }
