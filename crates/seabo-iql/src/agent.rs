@@ -1,6 +1,7 @@
 //! The IQL agent: twin critics, value network and actor stored as one stack of four MLPs in
 //! host memory. The gradients of an update come from one of two implementations
-//! ([`Backend`]): the fused CPU kernels of [`crate::fused`], or burn's autodiff, where every
+//! ([`Backend`]): the fused CPU kernels of [`crate::fused`], or burn's autodiff (on its CPU
+//! backend or, with a cargo feature, a GPU), where every
 //! layer of the four networks is one batched matmul and one backward pass over the sum of the
 //! (independent) losses gives each network its own gradient. Adam and the Polyak update of the
 //! target critics are shared.
