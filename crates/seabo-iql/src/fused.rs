@@ -1,7 +1,7 @@
 //! The IQL gradients on host buffers, for the CPU: every derivative written out by hand and
 //! every matmul one direct call into `gemm` (the microkernels burn's `flex` backend runs
-//! too), with no autodiff graph, no per-step allocation once the workspace has grown, and
-//! the seven forward and four backward passes spread over rayon's threads.
+//! too), with no autodiff graph, activations and gradients in a reused workspace, and the
+//! seven forward and four backward passes spread over rayon's threads.
 //!
 //! The math is [`crate::losses`]'; the tests check these gradients against burn's autodiff
 //! of the same losses (`agent::tests`).
