@@ -2,13 +2,12 @@
 //! signal check) stop annotate cleanly, and neither leaks into the next run. One test alone in
 //! this binary, since the flag is process-wide and other tests would see it.
 
-use seabo_core::SeaboConfig;
 use seabo_data::atomic::{check_cancel, request_cancel, reset_cancel, with_cancel_probe};
-use seabo_data::{annotate, AnnotateOptions, D4rlOptions, DataError, ExpertSelect, ExpertSpec, Format, Progress};
+use seabo_data::{annotate, D4rlOptions, DataError, ExpertSelect, Format, Progress};
 use serde_json::Map;
 
 mod common;
-use common::{entries, synthetic};
+use common::{annotate_options, entries, synthetic};
 
 #[test]
 fn interruptions_stop_annotate_cleanly_and_do_not_stick() {
@@ -19,15 +18,10 @@ fn interruptions_stop_annotate_cleanly_and_do_not_stick() {
         seabo_data::write_dataset(&synthetic(&id, &[30; 40], 3, 2, 1), root, &id, fmt, false, Map::new(), &Progress::hidden()).unwrap();
     }
     let before = entries(&root.join("t"));
-    let opts = |src: &str, out: &str| AnnotateOptions {
-        dataset: root.join(src).to_string_lossy().into(),
-        expert: ExpertSpec { dataset: None, select: ExpertSelect::Best(2) },
-        out_id: out.into(),
-        config: SeaboConfig::default(),
-        format: None,
-        force: false,
-        root: Some(root.to_path_buf()),
-        d4rl: D4rlOptions::default(),
+    let opts = |src: &str, out: &str| {
+        let mut o = annotate_options(root, src, None, out);
+        o.expert.select = ExpertSelect::Best(2);
+        o
     };
     for fmt in ["hdf5", "arrow"] {
         let src = format!("t/src-{fmt}-v0");

@@ -5,11 +5,11 @@ use std::path::{Path, PathBuf};
 
 use seabo_core::{ExpertIndex, KeyMode, SeaboConfig, Transitions};
 use seabo_data::model::transitions_of;
-use seabo_data::{annotate, AnnotateOptions, BoxSpace, D4rlOptions, DType, DataError, Dataset, ExpertSelect, ExpertSpec, Format, InfoData, InfoNode, Progress};
+use seabo_data::{annotate, BoxSpace, D4rlOptions, DType, DataError, Dataset, ExpertSelect, Format, InfoData, InfoNode, Progress};
 use serde_json::Map;
 
 mod common;
-use common::{entries, synthetic};
+use common::{annotate_options as opts, entries, synthetic};
 
 fn write(ds: &Dataset, root: &Path, id: &str, format: Format) -> PathBuf {
     seabo_data::write_dataset(ds, root, id, format, false, Map::new(), &Progress::hidden()).unwrap()
@@ -17,19 +17,6 @@ fn write(ds: &Dataset, root: &Path, id: &str, format: Format) -> PathBuf {
 
 fn load(root: &Path, id: &str) -> Dataset {
     seabo_data::load(root.join(id).to_str().unwrap(), &D4rlOptions::default(), &Progress::hidden()).unwrap()
-}
-
-fn opts(root: &Path, dataset: &str, expert: Option<&str>, out: &str) -> AnnotateOptions {
-    AnnotateOptions {
-        dataset: root.join(dataset).to_string_lossy().into(),
-        expert: ExpertSpec { dataset: expert.map(|e| root.join(e).to_string_lossy().into()), select: ExpertSelect::Best(1) },
-        out_id: out.into(),
-        config: SeaboConfig::default(),
-        format: None,
-        force: false,
-        root: Some(root.to_path_buf()),
-        d4rl: D4rlOptions::default(),
-    }
 }
 
 /// Infos are dicts: compared with keys sorted (HDF5 lists group members in its own order).

@@ -3,8 +3,24 @@
 
 use std::path::Path;
 
-use seabo_data::{BoxSpace, DType, Dataset, Episode, InfoData, InfoNode};
+use seabo_core::SeaboConfig;
+use seabo_data::{AnnotateOptions, BoxSpace, D4rlOptions, DType, Dataset, Episode, ExpertSelect, ExpertSpec, InfoData, InfoNode};
 use serde_json::{Map, Value};
+
+/// Annotate options for datasets under `root`: the best expert episode of `expert` (or of the
+/// dataset itself when `None`), the paper's config, output `out` in the source's format.
+pub fn annotate_options(root: &Path, dataset: &str, expert: Option<&str>, out: &str) -> AnnotateOptions {
+    AnnotateOptions {
+        dataset: root.join(dataset).to_string_lossy().into(),
+        expert: ExpertSpec { dataset: expert.map(|e| root.join(e).to_string_lossy().into()), select: ExpertSelect::Best(1) },
+        out_id: out.into(),
+        config: SeaboConfig::default(),
+        format: None,
+        force: false,
+        root: Some(root.to_path_buf()),
+        d4rl: D4rlOptions::default(),
+    }
+}
 
 pub fn rng(seed: &mut u64) -> f64 {
     *seed ^= *seed << 13;
