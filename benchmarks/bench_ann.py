@@ -61,14 +61,17 @@ def main():
     qk = np.ascontiguousarray(qk[rng.choice(len(qk), size=args.queries, replace=False)].astype(np.float64))
     action_dim = 3
     threads = os.cpu_count()
-    print(f"queries: {len(qk):,} medium-v0 transitions; key width {qk.shape[1]}; {threads} cores; "
-          f"M={args.m}, efConstruction={args.ef_construction}, efSearch={args.ef_search}; "
-          f"load average {os.getloadavg()[0]:.1f}\n")
+    print(
+        f"queries: {len(qk):,} medium-v0 transitions; key width {qk.shape[1]}; {threads} cores; "
+        f"M={args.m}, efConstruction={args.ef_construction}, efSearch={args.ef_search}; "
+        f"load average {os.getloadavg()[0]:.1f}\n"
+    )
 
     def squash(d):
         return np.exp(-0.5 * d / action_dim)
 
-    header = f"{'expert keys':>11}  {'contender':<34} {'build (s)':>9} {'query (s)':>9} {'us/query':>9} {'recall@1':>9} {'max |dr|':>9}"
+    cols = ["build (s)", "query (s)", "us/query", "recall@1", "max |dr|"]
+    header = f"{'expert keys':>11}  {'contender':<34} " + " ".join(f"{c:>9}" for c in cols)
     lines = []
     for size in [int(s) for s in args.sizes.split(",")]:
         ek = expert_keys(size, base)
@@ -82,21 +85,31 @@ def main():
         t_query = time.perf_counter() - t
         if d_exact is None:
             d_exact = -np.log(r_exact) * 2.0 * action_dim
-        lines.append(f"{size:>11,}  {'seabo exact (' + exact.backend + ')':<34} {t_build:9.2f} {t_query:9.2f} "
-                     f"{1e6 * t_query / len(qk):9.1f} {1.0:9.4f} {0.0:9.1e}")
+        lines.append(
+            f"{size:>11,}  {'seabo exact (' + exact.backend + ')':<34} {t_build:9.2f} {t_query:9.2f} "
+            f"{1e6 * t_query / len(qk):9.1f} {1.0:9.4f} {0.0:9.1e}"
+        )
         print(lines[-1], flush=True)
 
         t = time.perf_counter()
-        ann = seabo.Annotator.from_keys(ek, action_dim, backend="hnsw", hnsw_m=args.m,
-                                        hnsw_ef_construction=args.ef_construction, hnsw_ef_search=args.ef_search)
+        ann = seabo.Annotator.from_keys(
+            ek,
+            action_dim,
+            backend="hnsw",
+            hnsw_m=args.m,
+            hnsw_ef_construction=args.ef_construction,
+            hnsw_ef_search=args.ef_search,
+        )
         t_build = time.perf_counter() - t
         t = time.perf_counter()
         r = ann.rewards_from_keys(qk)
         t_query = time.perf_counter() - t
         d = -np.log(r) * 2.0 * action_dim
         hit = np.abs(d - d_exact) <= 1e-7 * (1.0 + d_exact)
-        lines.append(f"{size:>11,}  {'seabo hnsw (hnsw_rs, f32 graph)':<34} {t_build:9.2f} {t_query:9.2f} "
-                     f"{1e6 * t_query / len(qk):9.1f} {hit.mean():9.4f} {np.max(np.abs(r - r_exact)):9.1e}")
+        lines.append(
+            f"{size:>11,}  {'seabo hnsw (hnsw_rs, f32 graph)':<34} {t_build:9.2f} {t_query:9.2f} "
+            f"{1e6 * t_query / len(qk):9.1f} {hit.mean():9.4f} {np.max(np.abs(r - r_exact)):9.1e}"
+        )
         print(lines[-1], flush=True)
         del ann
 
@@ -120,8 +133,10 @@ def main():
             rf = squash(np.sqrt(np.maximum(d2[:, 0], 0)))
             d_label = np.sqrt(((ek[labels[:, 0]] - qk) ** 2).sum(axis=1))
             hit = np.abs(d_label - d_exact) <= 1e-7 * (1.0 + d_exact)
-            lines.append(f"{size:>11,}  {'faiss IndexHNSWFlat (' + faiss.__version__ + ')':<34} {t_build:9.2f} {t_query:9.2f} "
-                         f"{1e6 * t_query / len(qk):9.1f} {hit.mean():9.4f} {np.max(np.abs(rf - r_exact)):9.1e}")
+            lines.append(
+                f"{size:>11,}  {'faiss IndexHNSWFlat (' + faiss.__version__ + ')':<34} {t_build:9.2f} {t_query:9.2f} "
+                f"{1e6 * t_query / len(qk):9.1f} {hit.mean():9.4f} {np.max(np.abs(rf - r_exact)):9.1e}"
+            )
             print(lines[-1], flush=True)
             del index
 

@@ -32,7 +32,10 @@ def build_big(root: pathlib.Path, steps: int) -> str:
     out_dir.mkdir(parents=True)
     meta = json.loads((src_dir / "metadata.json").read_text())
     total_eps = total_steps = 0
-    with h5py.File(src_dir / "main_data.hdf5", "r") as src, h5py.File(out_dir / "main_data.hdf5", "w", track_order=True) as dst:
+    with (
+        h5py.File(src_dir / "main_data.hdf5", "r") as src,
+        h5py.File(out_dir / "main_data.hdf5", "w", track_order=True) as dst,
+    ):
         n_src = len(src.keys())
         while total_steps < steps:
             g = src[f"episode_{total_eps % n_src}"]
@@ -54,9 +57,9 @@ def build_big(root: pathlib.Path, steps: int) -> str:
 def minari_read(dataset_id: str) -> float:
     """Seconds for Minari to open the dataset and read every episode's arrays."""
     code = (
-        "import time, minari; t = time.perf_counter(); ds = minari.load_dataset(%r); n = 0\n"
+        f"import time, minari; t = time.perf_counter(); ds = minari.load_dataset({dataset_id!r}); n = 0\n"
         "for e in ds.iterate_episodes(): n += len(e.rewards) + e.observations.size + e.actions.size\n"
-        "print(time.perf_counter() - t)" % dataset_id
+        "print(time.perf_counter() - t)"
     )
     out = subprocess.run([sys.executable, "-c", code], env=os.environ, capture_output=True, text=True, check=True)
     return float(out.stdout.strip())
@@ -64,7 +67,17 @@ def minari_read(dataset_id: str) -> float:
 
 def seabo_annotate(dataset_id: str, fmt: str | None) -> tuple[float, dict]:
     out_id = "bench/hopper/big-seabo-v0"
-    args = [seabo_bin(), "annotate", dataset_id, "--expert", "bench/hopper/expert-v0", "--out", out_id, "--force", "--json"]
+    args = [
+        seabo_bin(),
+        "annotate",
+        dataset_id,
+        "--expert",
+        "bench/hopper/expert-v0",
+        "--out",
+        out_id,
+        "--force",
+        "--json",
+    ]
     if fmt:
         args += ["--format", fmt]
     t = time.perf_counter()
@@ -83,15 +96,23 @@ def main() -> None:
         os.environ["MINARI_DATASETS_PATH"] = str(root)
         big = build_big(root, a.steps)
         if a.format == "arrow":
-            subprocess.run([seabo_bin(), "convert", big, "--format", "arrow", "--out", "bench/hopper/big-arrow-v0", "--quiet"], check=True)
+            subprocess.run(
+                [seabo_bin(), "convert", big, "--format", "arrow", "--out", "bench/hopper/big-arrow-v0", "--quiet"],
+                check=True,
+            )
             big = "bench/hopper/big-arrow-v0"
         reads = [minari_read(big) for _ in range(a.repeat)]
         runs = [seabo_annotate(big, None) for _ in range(a.repeat)]
         rep = runs[-1][1]
         t_read, t_seabo = statistics.median(reads), statistics.median(r[0] for r in runs)
-        print(f"dataset: {big} ({a.format}), {rep['episodes']} episodes, {rep['steps']} steps; expert {rep['expert']['transitions']} transitions; {os.cpu_count()} CPUs")
-        print(f"{'minari.load_dataset + iterate_episodes (read only)':<55} {t_read:8.2f} s  (runs: {', '.join(f'{x:.2f}' for x in reads)})")
-        print(f"{'seabo annotate (read + search + write new dataset)':<55} {t_seabo:8.2f} s  (runs: {', '.join(f'{r[0]:.2f}' for r in runs)})")
+        print(
+            f"dataset: {big} ({a.format}), {rep['episodes']} episodes, {rep['steps']} steps; "
+            f"expert {rep['expert']['transitions']} transitions; {os.cpu_count()} CPUs"
+        )
+        times = ", ".join(f"{x:.2f}" for x in reads)
+        print(f"{'minari.load_dataset + iterate_episodes (read only)':<55} {t_read:8.2f} s  (runs: {times})")
+        times = ", ".join(f"{r[0]:.2f}" for r in runs)
+        print(f"{'seabo annotate (read + search + write new dataset)':<55} {t_seabo:8.2f} s  (runs: {times})")
         print(f"ratio seabo / minari-read: {t_seabo / t_read:.2f}  (target <= 2)")
 
 

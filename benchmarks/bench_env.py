@@ -103,28 +103,39 @@ def main():
     gym.register(id="NoOp-Hopper-v5", entry_point=make_noop, kwargs={"base_id": "Hopper-v5"})
     print(f"load average {os.getloadavg()[0]:.1f}; expert: {len(expert[0])} transitions, key width 25")
 
-    real = {"Hopper-v5": gym.make("Hopper-v5"),
-            "no-op wrapper (as SEABO-Hopper)": gym.make("NoOp-Hopper-v5"),
-            "SEABO-Hopper (expert 1000)": gym.make("SEABO-Hopper", expert=expert)}
+    real = {
+        "Hopper-v5": gym.make("Hopper-v5"),
+        "no-op wrapper (as SEABO-Hopper)": gym.make("NoOp-Hopper-v5"),
+        "SEABO-Hopper (expert 1000)": gym.make("SEABO-Hopper", expert=expert),
+    }
     print(f"SEABO-Hopper's search backend: {_annotator(real['SEABO-Hopper (expert 1000)']).backend!r}")
     best, per_block = race(real, args.steps, args.blocks)
     hopper, noop, seabo_t = best.values()
-    print(f"\n{'environment (real MuJoCo)':<34} {'steps/s':>9} {'us/step':>9}   (best of {args.blocks} alternating blocks of {per_block})")
+    print(
+        f"\n{'environment (real MuJoCo)':<34} {'steps/s':>9} {'us/step':>9}   "
+        f"(best of {args.blocks} alternating blocks of {per_block})"
+    )
     for name, t in best.items():
         print(f"{name:<34} {1 / t:9.0f} {1e6 * t:9.2f}")
-    print(f"SEABO-Hopper / Hopper-v5 = {seabo_t / hopper:.3f};  SEABO-Hopper / no-op wrapper = {seabo_t / noop:.3f};  "
-          f"difference to the no-op: {1e6 * (seabo_t - noop):+.2f} us/step")
+    print(
+        f"SEABO-Hopper / Hopper-v5 = {seabo_t / hopper:.3f};  SEABO-Hopper / no-op wrapper = {seabo_t / noop:.3f};  "
+        f"difference to the no-op: {1e6 * (seabo_t - noop):+.2f} us/step"
+    )
 
     source = gym.make("Hopper-v5")
-    replay = {"no-op wrapper on replay": NoOp(Replay(source, 5000)),
-              "SEABOReward on replay": SEABOReward(Replay(source, 5000), expert=expert)}
+    replay = {
+        "no-op wrapper on replay": NoOp(Replay(source, 5000)),
+        "SEABOReward on replay": SEABOReward(Replay(source, 5000), expert=expert),
+    }
     best, per_block = race(replay, args.steps, args.blocks)
     noop_r, seabo_r = best.values()
     print(f"\n{'replayed Hopper rollout (no physics)':<34} {'steps/s':>9} {'us/step':>9}")
     for name, t in best.items():
         print(f"{name:<34} {1 / t:9.0f} {1e6 * t:9.2f}")
-    print(f"SEABO reward overhead over a no-op wrapper: {1e6 * (seabo_r - noop_r):.2f} us per step "
-          f"(target <= 3 us); with MuJoCo's step that is {seabo_t / noop:.3f}x the no-op's step time")
+    print(
+        f"SEABO reward overhead over a no-op wrapper: {1e6 * (seabo_r - noop_r):.2f} us per step "
+        f"(target <= 3 us); with MuJoCo's step that is {seabo_t / noop:.3f}x the no-op's step time"
+    )
 
 
 def _annotator(env):

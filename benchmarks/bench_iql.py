@@ -7,6 +7,7 @@ the same update, same number of threads, in one run.
 
 Builds the Rust side with `cargo build --release -p seabo-learn --example bench_update`.
 """
+
 import argparse
 import json
 import os
@@ -20,14 +21,20 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 
 def rust(steps, threads, batch, reps, backend):
     target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
-    subprocess.run(["cargo", "build", "--release", "-q", "-p", "seabo-learn", "--example", "bench_update"],
-                   cwd=ROOT, check=True)
+    subprocess.run(
+        ["cargo", "build", "--release", "-q", "-p", "seabo-learn", "--example", "bench_update"], cwd=ROOT, check=True
+    )
     exe = target / "release" / "examples" / "bench_update"
     env = dict(os.environ, RAYON_NUM_THREADS=str(threads))
     best = None
     for _ in range(reps):
-        out = subprocess.run([str(exe), str(steps), str(batch), "deterministic", backend], env=env, check=True,
-                             capture_output=True, text=True).stdout
+        out = subprocess.run(
+            [str(exe), str(steps), str(batch), "deterministic", backend],
+            env=env,
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout
         r = json.loads(out.strip().splitlines()[-1])
         best = r if best is None or r["steps_per_s"] > best["steps_per_s"] else best
     return best["steps_per_s"], best["impl"]
@@ -35,15 +42,24 @@ def rust(steps, threads, batch, reps, backend):
 
 def torch_rate(steps, threads, batch, reps):
     import torch
+
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from iql_torch import TorchIQL
+
     torch.set_num_threads(threads)
     torch.manual_seed(0)
     agent = TorchIQL(11, 3)
     g = torch.Generator().manual_seed(1)
-    batches = [(torch.rand(batch, 11, generator=g) * 2 - 1, torch.rand(batch, 3, generator=g) * 2 - 1,
-                torch.rand(batch, 1, generator=g), torch.rand(batch, 11, generator=g) * 2 - 1,
-                torch.ones(batch, 1)) for _ in range(16)]
+    batches = [
+        (
+            torch.rand(batch, 11, generator=g) * 2 - 1,
+            torch.rand(batch, 3, generator=g) * 2 - 1,
+            torch.rand(batch, 1, generator=g),
+            torch.rand(batch, 11, generator=g) * 2 - 1,
+            torch.ones(batch, 1),
+        )
+        for _ in range(16)
+    ]
     for i in range(30):
         agent.update(*batches[i % 16])
     best = 0.0

@@ -50,9 +50,11 @@ def main():
     qk = np.ascontiguousarray(np.hstack([qs, qa, qs2]))
     action_dim = ea.shape[1]
     threads = os.cpu_count()
-    print(f"expert: episode {best['id']} of seabo-bench/hopper/expert-v0, {len(ek)} transitions; "
-          f"queries: {len(qk):,} (medium-v0 tiled); key width {qk.shape[1]}; {threads} cores; "
-          f"load average {os.getloadavg()[0]:.1f}")
+    print(
+        f"expert: episode {best['id']} of seabo-bench/hopper/expert-v0, {len(ek)} transitions; "
+        f"queries: {len(qk):,} (medium-v0 tiled); key width {qk.shape[1]}; {threads} cores; "
+        f"load average {os.getloadavg()[0]:.1f}"
+    )
     flops = 2.0 * len(ek) * qk.size
     print(f"distance arithmetic: {flops / 1e9:.0f} GFLOP\n")
 
@@ -68,12 +70,14 @@ def main():
     ref = None
     if not args.skip_scipy:
         from scipy.spatial import KDTree
+
         t_scipy, d = best_of(lambda: KDTree(ek).query(qk, k=[1], workers=-1)[0][:, 0], max(1, args.repeat - 2))
         ref = squash(d)
         add("scipy KDTree.query(workers=-1)", t_scipy, ref, ref)
 
     try:
         import faiss
+
         faiss.omp_set_num_threads(threads)
 
         def run_faiss():
@@ -81,14 +85,17 @@ def main():
             index.add(ek.astype(np.float32))
             d2, _ = index.search(qk.astype(np.float32), 1)
             return squash(np.sqrt(np.maximum(d2[:, 0], 0)))
+
         t_faiss, r = best_of(run_faiss, args.repeat)
         add(f"faiss IndexFlatL2 ({faiss.__version__}, float32)", t_faiss, r, ref)
     except ImportError:
         print("faiss-cpu not installed: pip install faiss-cpu to compare with it")
 
     for backend in ["auto", "pca", "brute"] + ([] if args.skip_kdtree else ["kdtree"]):
-        def run_seabo():
+
+        def run_seabo(backend=backend):
             return seabo.Annotator.from_keys(ek, action_dim, backend=backend).rewards_from_keys(qk)
+
         t, r = best_of(run_seabo, args.repeat)
         add(f"seabo backend={backend}", t, r, ref)
     t, r = best_of(lambda: seabo.Annotator(es, ea, es2).rewards(qs, qa, qs2), args.repeat)
@@ -111,12 +118,15 @@ def main():
         worst = float(np.max(np.abs(r - squash(d)) / squash(d)))
         print(f"seabo auto vs an f64 numpy scan on 5000 sampled queries: max rel err {worst:.1e}")
         assert worst <= 1e-12, worst
-    for name, t, err in rows:
+    for name, _, err in rows:
         if name.startswith("seabo"):
             assert not err > 1e-12, f"{name} differs from the f64 reference by {err:.2e}"
     if t_scipy and t_faiss:
         auto = next(t for n, t, _ in rows if n == "seabo backend=auto")
-        print(f"targets: seabo auto {auto / t_faiss:.2f}x faiss's time (<= 0.5), {t_scipy / auto:.1f}x faster than scipy (>= 12)")
+        print(
+            f"targets: seabo auto {auto / t_faiss:.2f}x faiss's time (<= 0.5), "
+            f"{t_scipy / auto:.1f}x faster than scipy (>= 12)"
+        )
 
 
 if __name__ == "__main__":

@@ -38,14 +38,18 @@ def main() -> None:
     import seabo
     from seabo.sweep import expand, sweep
 
-    train = {"steps": a.steps, "hidden_size": a.hidden_size, "batch_size": a.batch_size,
-             "checkpoint_every": 0}
+    train = {"steps": a.steps, "hidden_size": a.hidden_size, "batch_size": a.batch_size, "checkpoint_every": 0}
     if a.eval_episodes:
         train.update(eval_every=0, eval_episodes=a.eval_episodes)
     else:
         train["no_eval"] = True
-    spec = {"name": "bench", "seeds": a.seeds, "datasets": a.datasets, "train": train,
-            "methods": {"iql": {}, "iql-seabo": {"expert": a.expert}}}
+    spec = {
+        "name": "bench",
+        "seeds": a.seeds,
+        "datasets": a.datasets,
+        "train": train,
+        "methods": {"iql": {}, "iql-seabo": {"expert": a.expert}},
+    }
     points = expand(spec)
     root = Path(a.keep or tempfile.mkdtemp(prefix="bench_sweep_"))
     rows = []
@@ -65,9 +69,11 @@ def main() -> None:
         sweep(spec, out=root / "ray-parallel", threads_per_run=1, progress=False)
         rows.append(("seabo.sweep on Ray (default)", f"{cores} x 1 thread", time.time() - t0))
 
-    print(f"{len(points)} runs ({len(a.datasets)} datasets x 2 methods x {a.seeds} seeds), {a.steps} steps each, "
-          f"hidden {a.hidden_size}, batch {a.batch_size}, {cores} cores, load average "
-          f"{os.getloadavg()[0]:.1f}")
+    print(
+        f"{len(points)} runs ({len(a.datasets)} datasets x 2 methods x {a.seeds} seeds), {a.steps} steps each, "
+        f"hidden {a.hidden_size}, batch {a.batch_size}, {cores} cores, load average "
+        f"{os.getloadavg()[0]:.1f}"
+    )
     base = rows[0][2] if rows else 1.0
     print("| how | runs at once x threads | wall time (s) | vs the first row |")
     print("|---|---|---|---|")

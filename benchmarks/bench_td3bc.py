@@ -8,6 +8,7 @@ number of steps, so half of them also update the actor and the targets (policy d
 
 Builds the Rust side with `cargo build --release -p seabo-learn --example bench_td3bc`.
 """
+
 import argparse
 import json
 import os
@@ -21,14 +22,16 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 
 def rust(steps, threads, batch, reps, backend):
     target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
-    subprocess.run(["cargo", "build", "--release", "-q", "-p", "seabo-learn", "--example", "bench_td3bc"],
-                   cwd=ROOT, check=True)
+    subprocess.run(
+        ["cargo", "build", "--release", "-q", "-p", "seabo-learn", "--example", "bench_td3bc"], cwd=ROOT, check=True
+    )
     exe = target / "release" / "examples" / "bench_td3bc"
     env = dict(os.environ, RAYON_NUM_THREADS=str(threads))
     best = None
     for _ in range(reps):
-        out = subprocess.run([str(exe), str(steps), str(batch), backend], env=env, check=True,
-                             capture_output=True, text=True).stdout
+        out = subprocess.run(
+            [str(exe), str(steps), str(batch), backend], env=env, check=True, capture_output=True, text=True
+        ).stdout
         r = json.loads(out.strip().splitlines()[-1])
         best = r if best is None or r["steps_per_s"] > best["steps_per_s"] else best
     return best["steps_per_s"], best["impl"]
@@ -36,15 +39,24 @@ def rust(steps, threads, batch, reps, backend):
 
 def torch_rate(steps, threads, batch, reps):
     import torch
+
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from td3bc_torch import TorchTD3BC
+
     torch.set_num_threads(threads)
     torch.manual_seed(0)
     agent = TorchTD3BC(11, 3)
     g = torch.Generator().manual_seed(1)
-    batches = [(torch.rand(batch, 11, generator=g) * 2 - 1, torch.rand(batch, 3, generator=g) * 2 - 1,
-                torch.rand(batch, 1, generator=g), torch.rand(batch, 11, generator=g) * 2 - 1,
-                torch.ones(batch, 1)) for _ in range(16)]
+    batches = [
+        (
+            torch.rand(batch, 11, generator=g) * 2 - 1,
+            torch.rand(batch, 3, generator=g) * 2 - 1,
+            torch.rand(batch, 1, generator=g),
+            torch.rand(batch, 11, generator=g) * 2 - 1,
+            torch.ones(batch, 1),
+        )
+        for _ in range(16)
+    ]
     for i in range(30):
         agent.update(*batches[i % 16])
     best = 0.0
@@ -69,8 +81,10 @@ def main():
     rows = [rust(steps, a.threads, a.batch, a.reps, b) for b in a.backends.split(",") if b]
     t, tv = torch_rate(steps, a.threads, a.batch, a.reps)
     load1 = os.getloadavg()[0]
-    print(f"TD3+BC update, Hopper shapes, batch {a.batch}, {a.threads} thread(s), best of {a.reps} x {steps} steps"
-          f" (1-min load average {load0:.2f} at the start, {load1:.2f} at the end)")
+    print(
+        f"TD3+BC update, Hopper shapes, batch {a.batch}, {a.threads} thread(s), best of {a.reps} x {steps} steps"
+        f" (1-min load average {load0:.2f} at the start, {load1:.2f} at the end)"
+    )
     print(f"{'implementation':<28}{'steps/s':>10}{'ms/step':>10}{'vs torch':>10}")
     for r, name in rows:
         print(f"{name:<28}{r:>10.1f}{1000 / r:>10.2f}{r / t:>9.2f}x")

@@ -2,23 +2,37 @@
 separate twin critics, value net and deterministic actor (256-256 ReLU MLPs), three Adam
 optimisers, cosine schedule on the actor, Polyak targets. The math matches seabo-learn's
 update; used as the peer in `bench_iql.py`."""
+
 import copy
-import math
 
 import torch
 from torch import nn
 
 
 def mlp(inp, out, hidden=256):
-    return nn.Sequential(nn.Linear(inp, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
-                         nn.Linear(hidden, out))
+    return nn.Sequential(
+        nn.Linear(inp, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, out)
+    )
 
 
 class TorchIQL:
-    def __init__(self, obs_dim, act_dim, steps=1_000_000, lr=3e-4, discount=0.99, tau=0.005,
-                 expectile=0.7, temperature=3.0, max_weight=100.0):
+    def __init__(
+        self,
+        obs_dim,
+        act_dim,
+        steps=1_000_000,
+        lr=3e-4,
+        discount=0.99,
+        tau=0.005,
+        expectile=0.7,
+        temperature=3.0,
+        max_weight=100.0,
+    ):
         self.q1, self.q2 = mlp(obs_dim + act_dim, 1), mlp(obs_dim + act_dim, 1)
-        self.q1_t, self.q2_t = copy.deepcopy(self.q1).requires_grad_(False), copy.deepcopy(self.q2).requires_grad_(False)
+        self.q1_t, self.q2_t = (
+            copy.deepcopy(self.q1).requires_grad_(False),
+            copy.deepcopy(self.q2).requires_grad_(False),
+        )
         self.v = mlp(obs_dim, 1)
         self.actor = mlp(obs_dim, act_dim)
         self.q_opt = torch.optim.Adam(list(self.q1.parameters()) + list(self.q2.parameters()), lr=lr)
@@ -36,7 +50,7 @@ class TorchIQL:
         v = self.v(s)
         diff = q_t - v
         w = torch.abs(self.expectile - (diff < 0).float())
-        v_loss = (w * diff ** 2).mean()
+        v_loss = (w * diff**2).mean()
         self.v_opt.zero_grad(set_to_none=True)
         v_loss.backward()
         self.v_opt.step()

@@ -9,6 +9,7 @@ regression) on the shared Hopper datasets; normalized score at the end of each r
 `--smoke` runs a few hundred steps with one evaluation episode (what CI runs). Prints a
 Markdown table; every run directory (metrics.jsonl, learning_curve.png) stays under --runs.
 """
+
 import argparse
 import json
 import os
@@ -20,12 +21,14 @@ import sys
 METHODS = {
     "IQL (true rewards)": [],
     "IQL + SEABO": ["--expert", "seabo-bench/hopper/expert-v0", "--expert-episodes", "1"],
-    "BC": ["--temperature", "0"],   # IQL at temperature 0, as in the README table (seabo sweep uses --algo bc)
+    "BC": ["--temperature", "0"],  # IQL at temperature 0, as in the README table (seabo sweep uses --algo bc)
 }
 
 
 def run(seabo, dataset, method, seed, a, runs):
-    out = runs / f"{dataset.replace('/', '_')}-{method.split()[0].lower()}{'-seabo' if 'SEABO' in method else ''}-s{seed}"
+    out = (
+        runs / f"{dataset.replace('/', '_')}-{method.split()[0].lower()}{'-seabo' if 'SEABO' in method else ''}-s{seed}"
+    )
     if (out / "checkpoint.safetensors").exists() and not a.force:
         rec = None
         for line in open(out / "metrics.jsonl"):
@@ -37,10 +40,29 @@ def run(seabo, dataset, method, seed, a, runs):
         subprocess.run(["rm", "-rf", str(out)], check=True)
     elif out.exists():
         subprocess.run(["rm", "-rf", str(out)], check=True)
-    cmd = [seabo, "train", dataset, *METHODS[method], "--steps", str(a.steps), "--seed", str(seed),
-           "--eval-every", str(a.eval_every or a.steps), "--eval-episodes", str(a.episodes),
-           "--checkpoint-every", str(a.steps), "--log-every", str(min(1000, a.steps)),
-           "--out", str(out), "--json", "-q", *a.train_args.split()]
+    cmd = [
+        seabo,
+        "train",
+        dataset,
+        *METHODS[method],
+        "--steps",
+        str(a.steps),
+        "--seed",
+        str(seed),
+        "--eval-every",
+        str(a.eval_every or a.steps),
+        "--eval-episodes",
+        str(a.episodes),
+        "--checkpoint-every",
+        str(a.steps),
+        "--log-every",
+        str(min(1000, a.steps)),
+        "--out",
+        str(out),
+        "--json",
+        "-q",
+        *a.train_args.split(),
+    ]
     p = subprocess.run(cmd, capture_output=True, text=True)
     if p.returncode != 0:
         sys.exit(f"failed: {' '.join(cmd)}\n{p.stderr}")
@@ -74,8 +96,10 @@ def main():
                 scores.append(rec["normalized_mean"])
                 print(f"{ds} {m} seed {s}: {rec['normalized_mean']:.1f}", file=sys.stderr, flush=True)
             results[(ds, m)] = scores
-    print(f"\nHopper-v5, normalized score after {a.steps} gradient steps ({a.episodes} evaluation episodes, "
-          f"seeds {a.seeds}; mean ± std over seeds{'; ' + a.train_args if a.train_args else ''})\n")
+    print(
+        f"\nHopper-v5, normalized score after {a.steps} gradient steps ({a.episodes} evaluation episodes, "
+        f"seeds {a.seeds}; mean ± std over seeds{'; ' + a.train_args if a.train_args else ''})\n"
+    )
     print("| dataset | " + " | ".join(a.methods) + " |")
     print("|---|" + "---|" * len(a.methods))
     for ds in a.datasets:

@@ -3,6 +3,7 @@ one critic module holding twin Q networks (256-256 ReLU MLPs), one Adam each (3e
 smoothing (noise 0.2, clip 0.5), the actor and the Polyak targets every second step, the actor
 loss `-lambda * Q1.mean() + mse(pi, a)` with `lambda = alpha / |Q1|.mean()` detached. The math
 matches seabo-learn's TD3+BC update; used as the peer in `bench_td3bc.py`."""
+
 import copy
 
 import torch
@@ -22,8 +23,16 @@ class Actor(nn.Module):
 class Critic(nn.Module):
     def __init__(self, obs_dim, act_dim, hidden=256):
         super().__init__()
-        self.l1, self.l2, self.l3 = nn.Linear(obs_dim + act_dim, hidden), nn.Linear(hidden, hidden), nn.Linear(hidden, 1)
-        self.l4, self.l5, self.l6 = nn.Linear(obs_dim + act_dim, hidden), nn.Linear(hidden, hidden), nn.Linear(hidden, 1)
+        self.l1, self.l2, self.l3 = (
+            nn.Linear(obs_dim + act_dim, hidden),
+            nn.Linear(hidden, hidden),
+            nn.Linear(hidden, 1),
+        )
+        self.l4, self.l5, self.l6 = (
+            nn.Linear(obs_dim + act_dim, hidden),
+            nn.Linear(hidden, hidden),
+            nn.Linear(hidden, 1),
+        )
 
     def forward(self, s, a):
         sa = torch.cat([s, a], 1)
@@ -37,8 +46,18 @@ class Critic(nn.Module):
 
 
 class TorchTD3BC:
-    def __init__(self, obs_dim, act_dim, lr=3e-4, discount=0.99, tau=0.005, policy_noise=0.2,
-                 noise_clip=0.5, policy_freq=2, alpha=2.5):
+    def __init__(
+        self,
+        obs_dim,
+        act_dim,
+        lr=3e-4,
+        discount=0.99,
+        tau=0.005,
+        policy_noise=0.2,
+        noise_clip=0.5,
+        policy_freq=2,
+        alpha=2.5,
+    ):
         self.actor = Actor(obs_dim, act_dim)
         self.actor_target = copy.deepcopy(self.actor)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=lr)

@@ -28,7 +28,7 @@ if [ ! -x .venv/bin/python ]; then
 fi
 echo "==> installing Python dependencies"
 .venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q "maturin>=1.7,<2" numpy scipy "gymnasium[mujoco]>=1.0" "minari>=0.5" h5py pytest matplotlib tqdm
+.venv/bin/python -m pip install -q "maturin>=1.7,<2" ruff numpy scipy "gymnasium[mujoco]>=1.0" "minari>=0.5" h5py pytest matplotlib tqdm
 # seabo sweep runs on Ray; its report is checked against rliable, which needs pandas < 3.
 .venv/bin/python -m pip install -q ray rliable "pandas<3"
 # HDF5 (built from source by hdf5-metno-src) needs CMake >= 3.26, newer than Debian 12 ships: take it from PyPI

@@ -5,6 +5,11 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 export PATH="$PWD/.venv/bin:$PATH" VIRTUAL_ENV="$PWD/.venv"
+echo "==> formatting and lint (cargo fmt, ruff)"
+cargo fmt --version >/dev/null 2>&1 || rustup component add rustfmt
+cargo fmt --all --check
+ruff check python tests benchmarks scripts
+ruff format --check python tests benchmarks scripts
 echo "==> cargo test (release: reuses the extension build's artifacts)"
 cargo test --workspace --release
 echo "==> pytest"

@@ -32,8 +32,12 @@ def seabo_bin() -> str:
     if _BIN:
         return _BIN
     target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", REPO / "target"))
-    candidates = [os.environ.get("SEABO_BIN"), shutil.which("seabo"),
-                  target / "release" / "seabo", target / "debug" / "seabo"]
+    candidates = [
+        os.environ.get("SEABO_BIN"),
+        shutil.which("seabo"),
+        target / "release" / "seabo",
+        target / "debug" / "seabo",
+    ]
     for c in candidates:
         if c and pathlib.Path(c).exists() and _works(c):
             _BIN = str(c)

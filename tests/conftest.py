@@ -20,14 +20,16 @@ def read_episodes(dataset_id: str):
     with h5py.File(path, "r") as f:
         for name in sorted(f.keys(), key=lambda n: int(n.split("_")[1])):
             g = f[name]
-            episodes.append({
-                "id": int(name.split("_")[1]),
-                "observations": g["observations"][()],
-                "actions": g["actions"][()],
-                "rewards": g["rewards"][()],
-                "terminations": g["terminations"][()],
-                "truncations": g["truncations"][()],
-            })
+            episodes.append(
+                {
+                    "id": int(name.split("_")[1]),
+                    "observations": g["observations"][()],
+                    "actions": g["actions"][()],
+                    "rewards": g["rewards"][()],
+                    "terminations": g["terminations"][()],
+                    "truncations": g["truncations"][()],
+                }
+            )
     return episodes
 
 

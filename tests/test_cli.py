@@ -21,7 +21,11 @@ MEDIUM = "seabo-bench/hopper/medium-v0"
 
 
 def visible_datasets(root):
-    return sorted(str(p.parent.relative_to(root)) for p in root.rglob("data") if p.is_dir() and not any(part.startswith(".") for part in p.relative_to(root).parts))
+    return sorted(
+        str(p.parent.relative_to(root))
+        for p in root.rglob("data")
+        if p.is_dir() and not any(part.startswith(".") for part in p.relative_to(root).parts)
+    )
 
 
 @pytest.fixture
@@ -33,8 +37,22 @@ def test_help_and_version():
     out = subprocess.run([seabo_bin(), "--help"], capture_output=True, text=True)
     assert out.returncode == 0 and "annotate" in out.stdout and "convert" in out.stdout and "info" in out.stdout
     out = subprocess.run([seabo_bin(), "annotate", "--help"], capture_output=True, text=True)
-    for flag in ("--expert", "--expert-episodes", "--expert-ids", "--out", "--mode", "--k", "--alpha", "--beta",
-                 "--metric", "--no-action-dim", "--bias", "--format", "--force", "--json"):
+    for flag in (
+        "--expert",
+        "--expert-episodes",
+        "--expert-ids",
+        "--out",
+        "--mode",
+        "--k",
+        "--alpha",
+        "--beta",
+        "--metric",
+        "--no-action-dim",
+        "--bias",
+        "--format",
+        "--force",
+        "--json",
+    ):
         assert flag in out.stdout, flag
 
 
@@ -54,7 +72,10 @@ def test_bad_inputs(root, tmp_path):
     fails(["annotate", MEDIUM, "--expert", EXPERT, "--out", EXPERT], "already exists", "--force")
     fails(["annotate", MEDIUM, "--expert", EXPERT, "--out", MEDIUM, "--force"], "never modified in place")
     fails(["annotate", MEDIUM, "--expert", EXPERT, "--out", "bad id"], "malformed dataset id")
-    fails(["annotate", MEDIUM, "--expert", EXPERT, "--expert-ids", "5000", "--out", "xx/y-v0"], "episode 5000 does not exist")
+    fails(
+        ["annotate", MEDIUM, "--expert", EXPERT, "--expert-ids", "5000", "--out", "xx/y-v0"],
+        "episode 5000 does not exist",
+    )
     fails(["annotate", MEDIUM, "--expert", EXPERT, "--k", "0", "--out", "xx/y-v0"], "k must be")
     # unwritable output folder: the datasets root is a file
     blocker = tmp_path / "blocker"
@@ -90,7 +111,18 @@ def test_bad_inputs(root, tmp_path):
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
 def test_killed_mid_write_leaves_no_dataset(root, sig):
     before = tree_digest(root)
-    args = [seabo_bin(), "annotate", MEDIUM, "--expert", MEDIUM, "--expert-episodes", "455", "--out", "seabo-bench/hopper/killed-v0", "--quiet"]
+    args = [
+        seabo_bin(),
+        "annotate",
+        MEDIUM,
+        "--expert",
+        MEDIUM,
+        "--expert-episodes",
+        "455",
+        "--out",
+        "seabo-bench/hopper/killed-v0",
+        "--quiet",
+    ]
     env = dict(os.environ, MINARI_DATASETS_PATH=str(root))
     p = subprocess.Popen(args, env=env, stderr=subprocess.PIPE, text=True)
     # wait until the temporary folder appears (the write has started), then strike
@@ -108,7 +140,7 @@ def test_killed_mid_write_leaves_no_dataset(root, sig):
         if sig == signal.SIGINT:
             assert rc == 130, p.stderr.read()
             assert not list(root.rglob(".seabo-tmp-*"))
-    assert tree_digest(root / MEDIUM) == {k[len(MEDIUM) + 1:]: v for k, v in before.items() if k.startswith(MEDIUM)}
+    assert tree_digest(root / MEDIUM) == {k[len(MEDIUM) + 1 :]: v for k, v in before.items() if k.startswith(MEDIUM)}
     # a later run cleans up what a killed one left and succeeds
     run(["annotate", MEDIUM, "--expert", EXPERT, "--out", "seabo-bench/hopper/after-v0", "--quiet"], root)
     assert not list(root.rglob(".seabo-tmp-*"))
@@ -117,7 +149,20 @@ def test_killed_mid_write_leaves_no_dataset(root, sig):
 
 def test_force_replaces_and_info_reports(root):
     run(["annotate", EXPERT, "--expert", "self", "--out", "seabo-bench/hopper/e-v0"], root)
-    run(["annotate", EXPERT, "--expert", "self", "--expert-episodes", "3", "--out", "seabo-bench/hopper/e-v0", "--force"], root)
+    run(
+        [
+            "annotate",
+            EXPERT,
+            "--expert",
+            "self",
+            "--expert-episodes",
+            "3",
+            "--out",
+            "seabo-bench/hopper/e-v0",
+            "--force",
+        ],
+        root,
+    )
     ds = load(root, "seabo-bench/hopper/e-v0")
     assert ds.storage.metadata["seabo"]["expert_episode_ids"][0] == 80
     assert len(ds.storage.metadata["seabo"]["expert_episode_ids"]) == 3

@@ -32,7 +32,10 @@ def assert_same_but_rewards(src, out):
         assert a.infos.keys() == b.infos.keys()
         for k in a.infos:
             assert np.array_equal(a.infos[k], b.infos[k])
-    for ma, mb in zip(src.storage.get_episode_metadata(range(src.total_episodes)), out.storage.get_episode_metadata(range(out.total_episodes))):
+    for ma, mb in zip(
+        src.storage.get_episode_metadata(range(src.total_episodes)),
+        out.storage.get_episode_metadata(range(out.total_episodes)),
+    ):
         assert ma == mb
 
 
@@ -51,8 +54,16 @@ def test_annotate_hdf5_matches_scipy_and_keeps_everything_else(tmp_path):
     prov = meta["seabo"]
     assert prov["source_dataset_id"] == MEDIUM and prov["expert_dataset_id"] == EXPERT
     assert prov["expert_episode_ids"] == [80]
-    want = {"alpha": 1.0, "beta": 0.5, "k": 1, "mode": "sas", "metric": "euclidean",
-            "divide_by_action_dim": True, "bias": 0.0, "backend": "auto"}
+    want = {
+        "alpha": 1.0,
+        "beta": 0.5,
+        "k": 1,
+        "mode": "sas",
+        "metric": "euclidean",
+        "divide_by_action_dim": True,
+        "bias": 0.0,
+        "backend": "auto",
+    }
     # the full config is recorded (backend parameters such as hnsw_* included)
     assert {k: prov["config"][k] for k in want} == want
     assert meta["ref_max_score"] == src.storage.metadata["ref_max_score"]
@@ -70,8 +81,21 @@ def test_convert_to_arrow_and_annotate_arrow(tmp_path):
     assert_same_but_rewards(src, arr)
     for a, b in zip(src.iterate_episodes(), arr.iterate_episodes()):
         assert np.array_equal(a.rewards, b.rewards)
-    rep = run_json(["annotate", "seabo-bench/hopper/expert-arrow-v0", "--expert", "self", "--expert-episodes", "2",
-                    "--out", "seabo-bench/hopper/expert-arrow-seabo-v0", "--beta", "1.0"], root)
+    rep = run_json(
+        [
+            "annotate",
+            "seabo-bench/hopper/expert-arrow-v0",
+            "--expert",
+            "self",
+            "--expert-episodes",
+            "2",
+            "--out",
+            "seabo-bench/hopper/expert-arrow-seabo-v0",
+            "--beta",
+            "1.0",
+        ],
+        root,
+    )
     assert rep["format"] == "arrow"
     out = load(root, "seabo-bench/hopper/expert-arrow-seabo-v0")
     assert_same_but_rewards(arr, out)
@@ -81,7 +105,17 @@ def test_convert_to_arrow_and_annotate_arrow(tmp_path):
     for w, e in zip(want, out.iterate_episodes()):
         np.testing.assert_allclose(e.rewards, w, rtol=1e-10, atol=1e-12)
     # and back to hdf5
-    run(["convert", "seabo-bench/hopper/expert-arrow-seabo-v0", "--format", "hdf5", "--out", "seabo-bench/hopper/back-v0"], root)
+    run(
+        [
+            "convert",
+            "seabo-bench/hopper/expert-arrow-seabo-v0",
+            "--format",
+            "hdf5",
+            "--out",
+            "seabo-bench/hopper/back-v0",
+        ],
+        root,
+    )
     back = load(root, "seabo-bench/hopper/back-v0")
     assert_same_but_rewards(out, back)
     for a, b in zip(out.iterate_episodes(), back.iterate_episodes()):
@@ -92,9 +126,12 @@ def make_d4rl(path, eps, next_obs=True, obs_width=None):
     """A D4RL-style flat file from Minari episodes (terminals/timeouts as D4RL marks them)."""
     o, a, r, term, tout, nxt = [], [], [], [], [], []
     for e in eps:
-        n = len(e.rewards)
-        o.append(e.observations[:-1]); nxt.append(e.observations[1:]); a.append(e.actions); r.append(e.rewards)
-        term.append(e.terminations); tout.append(e.truncations)
+        o.append(e.observations[:-1])
+        nxt.append(e.observations[1:])
+        a.append(e.actions)
+        r.append(e.rewards)
+        term.append(e.terminations)
+        tout.append(e.truncations)
     with h5py.File(path, "w") as f:
         obs = np.concatenate(o).astype(np.float32)
         if obs_width:
@@ -115,7 +152,9 @@ def test_d4rl_convert_and_annotate(tmp_path):
     exp = load(root, EXPERT)
     eps = [exp[i] for i in range(6)]
     make_d4rl(tmp_path / "hopper-expert.hdf5", eps)
-    rep = run_json(["convert", tmp_path / "hopper-expert.hdf5", "--env-id", "Hopper-v5", "--out", "d4rl/hopper-expert-v0"], root)
+    rep = run_json(
+        ["convert", tmp_path / "hopper-expert.hdf5", "--env-id", "Hopper-v5", "--out", "d4rl/hopper-expert-v0"], root
+    )
     assert rep["episodes"] == 6
     ds = load(root, "d4rl/hopper-expert-v0")
     assert ds.env_spec.id == "Hopper-v5"
@@ -126,8 +165,19 @@ def test_d4rl_convert_and_annotate(tmp_path):
         np.testing.assert_array_equal(f.truncations, e.truncations)
     assert ds.recover_environment().spec.id == "Hopper-v5"
     # D4RL input annotated directly, expert from Minari; rewards follow the kernel on the float32 data
-    rep = run_json(["annotate", tmp_path / "hopper-expert.hdf5", "--env-id", "Hopper-v5", "--expert", EXPERT,
-                    "--out", "d4rl/hopper-expert-seabo-v0"], root)
+    rep = run_json(
+        [
+            "annotate",
+            tmp_path / "hopper-expert.hdf5",
+            "--env-id",
+            "Hopper-v5",
+            "--expert",
+            EXPERT,
+            "--out",
+            "d4rl/hopper-expert-seabo-v0",
+        ],
+        root,
+    )
     out = load(root, "d4rl/hopper-expert-seabo-v0")
     want = seabo_reference([exp[80]], ds.iterate_episodes())
     for w, e in zip(want, out.iterate_episodes()):
@@ -177,8 +227,13 @@ def _make_infos_dataset(root, dataset_id, fmt, foreign=False):
             "pixels": rng.integers(0, 255, size=(rows, 2, 2), dtype=np.uint8),
             "force": rng.normal(size=(rows, 3)).astype(np.float32),
             "phase": [f"phase-{i % 3}-é" for i in range(rows)],
-            "robot": {"joint": rng.integers(-5, 5, size=(rows, 2)).astype(np.int16),
-                      "sensors": {"temperature": rng.normal(size=(rows, 1)), "ok": rng.integers(0, 2, size=(rows, 1)).astype(bool)}},
+            "robot": {
+                "joint": rng.integers(-5, 5, size=(rows, 2)).astype(np.int16),
+                "sensors": {
+                    "temperature": rng.normal(size=(rows, 1)),
+                    "ok": rng.integers(0, 2, size=(rows, 1)).astype(bool),
+                },
+            },
         }
         infos["robot"]["mode"] = ["walk" if i % 2 else "stand" for i in range(rows)]
         if fmt == "hdf5":
@@ -186,13 +241,29 @@ def _make_infos_dataset(root, dataset_id, fmt, foreign=False):
         if foreign:
             infos["maybe"] = [None if i % 4 == 1 else i for i in range(rows)]
             infos["blob"] = [bytes([i, 0, 255]) for i in range(rows)]
-        bufs.append(EpisodeBuffer(id=ep, seed=ep, observations=rng.normal(size=(rows, 11)),
-                                  actions=rng.uniform(-1, 1, size=(n, 3)).astype(np.float32), rewards=rng.normal(size=n),
-                                  terminations=np.r_[np.zeros(n - 1, bool), ep % 2 == 0],
-                                  truncations=np.r_[np.zeros(n - 1, bool), ep % 2 == 1], infos=infos))
-    minari.create_dataset_from_buffers(dataset_id=dataset_id, buffer=bufs, env="Hopper-v5", algorithm_name="test",
-                                       author="seabo tests", author_email="none@example.org", code_permalink="tests",
-                                       description="infos of many types", data_format=fmt)
+        bufs.append(
+            EpisodeBuffer(
+                id=ep,
+                seed=ep,
+                observations=rng.normal(size=(rows, 11)),
+                actions=rng.uniform(-1, 1, size=(n, 3)).astype(np.float32),
+                rewards=rng.normal(size=n),
+                terminations=np.r_[np.zeros(n - 1, bool), ep % 2 == 0],
+                truncations=np.r_[np.zeros(n - 1, bool), ep % 2 == 1],
+                infos=infos,
+            )
+        )
+    minari.create_dataset_from_buffers(
+        dataset_id=dataset_id,
+        buffer=bufs,
+        env="Hopper-v5",
+        algorithm_name="test",
+        author="seabo tests",
+        author_email="none@example.org",
+        code_permalink="tests",
+        description="infos of many types",
+        data_format=fmt,
+    )
 
 
 def _h5_infos(path):
@@ -201,9 +272,17 @@ def _h5_infos(path):
     with h5py.File(path, "r") as f:
         for ep in f:
             leaves = {}
-            f[ep]["infos"].visititems(lambda k, v: leaves.__setitem__(k, v[()]) if isinstance(v, h5py.Dataset) else None)
-            out[ep] = {k: (np.asarray(v).dtype.kind if np.asarray(v).dtype.kind in "OSU" else np.asarray(v).dtype.str, np.asarray(v).shape,
-                           [x.decode() if isinstance(x, bytes) else x for x in np.asarray(v).ravel().tolist()]) for k, v in leaves.items()}
+            f[ep]["infos"].visititems(
+                lambda k, v, leaves=leaves: leaves.__setitem__(k, v[()]) if isinstance(v, h5py.Dataset) else None
+            )
+            out[ep] = {
+                k: (
+                    np.asarray(v).dtype.kind if np.asarray(v).dtype.kind in "OSU" else np.asarray(v).dtype.str,
+                    np.asarray(v).shape,
+                    [x.decode() if isinstance(x, bytes) else x for x in np.asarray(v).ravel().tolist()],
+                )
+                for k, v in leaves.items()
+            }
     return out
 
 
@@ -223,6 +302,7 @@ def _arrow_infos(data_dir):
         else:
             v = arr.to_numpy(zero_copy_only=False)
             leaves[key] = ("O" if v.dtype.kind in "OU" else v.dtype.str, v.shape, arr.to_pylist())
+
     out = {}
     for ep in sorted((p for p in data_dir.iterdir() if p.is_dir()), key=lambda p: int(p.name)):
         t = pa.ipc.open_file(ep / "part-0.arrow").read_all()
@@ -245,12 +325,31 @@ def test_infos_of_every_type_survive_conversion_and_annotation(tmp_path):
     # hdf5 -> arrow -> hdf5: every leaf, dtype, shape and value the same
     run(["convert", "test/infos-h-v0", "--format", "arrow", "--out", "test/infos-ha-v0"], root)
     arrow = _arrow_infos(root / "test/infos-ha-v0/data")
-    strings = lambda d: {ep: {k: ("O" if v[0] == "O" else v[0], v[1], v[2]) for k, v in leaves.items()} for ep, leaves in d.items()}
+
+    def strings(d):
+        return {
+            ep: {k: ("O" if v[0] == "O" else v[0], v[1], v[2]) for k, v in leaves.items()} for ep, leaves in d.items()
+        }
+
     assert strings(arrow) == strings(src)
     run(["convert", "test/infos-ha-v0", "--format", "hdf5", "--out", "test/infos-hah-v0"], root)
     assert _h5_infos(root / "test/infos-hah-v0/data/main_data.hdf5") == src
     # annotate into the other format, and into the same one
-    run(["annotate", "test/infos-h-v0", "--expert", EXPERT, "--mode", "ss", "--format", "arrow", "--out", "test/infos-seabo-a-v0"], root)
+    run(
+        [
+            "annotate",
+            "test/infos-h-v0",
+            "--expert",
+            EXPERT,
+            "--mode",
+            "ss",
+            "--format",
+            "arrow",
+            "--out",
+            "test/infos-seabo-a-v0",
+        ],
+        root,
+    )
     assert strings(_arrow_infos(root / "test/infos-seabo-a-v0/data")) == strings(src)
     run(["annotate", "test/infos-h-v0", "--expert", EXPERT, "--mode", "ss", "--out", "test/infos-seabo-h-v0"], root)
     assert _h5_infos(root / "test/infos-seabo-h-v0/data/main_data.hdf5") == src
@@ -259,7 +358,9 @@ def test_infos_of_every_type_survive_conversion_and_annotation(tmp_path):
     a, b = load(root, "test/infos-h-v0"), load(root, "test/infos-hah-v0")
     for x, y in zip(a.iterate_episodes(), b.iterate_episodes()):
         assert x.infos.keys() == y.infos.keys() and x.infos["robot"].keys() == y.infos["robot"].keys()
-        np.testing.assert_array_equal(x.infos["robot"]["sensors"]["temperature"], y.infos["robot"]["sensors"]["temperature"])
+        np.testing.assert_array_equal(
+            x.infos["robot"]["sensors"]["temperature"], y.infos["robot"]["sensors"]["temperature"]
+        )
         np.testing.assert_array_equal(x.infos["phase"], y.infos["phase"])
         assert x.infos["pixels"].dtype == y.infos["pixels"].dtype == np.uint8
     arr = load(root, "test/infos-seabo-a-v0")
@@ -271,8 +372,11 @@ def test_arrow_infos_hdf5_cannot_hold_are_kept_in_arrow_and_named_when_convertin
     root = copy_shared(tmp_path, ids=("expert-v0",))
     _make_infos_dataset(root, "test/infos-a-v0", "arrow", foreign=True)
     before = tree_digest(root)
-    src_infos = {ep.name: pa.ipc.open_file(ep / "part-0.arrow").read_all().column("infos")
-                 for ep in (root / "test/infos-a-v0/data").iterdir() if ep.is_dir()}
+    src_infos = {
+        ep.name: pa.ipc.open_file(ep / "part-0.arrow").read_all().column("infos")
+        for ep in (root / "test/infos-a-v0/data").iterdir()
+        if ep.is_dir()
+    }
     # arrow -> arrow (annotate): the infos column is carried over exactly, nulls and bytes included
     run(["annotate", "test/infos-a-v0", "--expert", EXPERT, "--mode", "ss", "--out", "test/infos-a-seabo-v0"], root)
     for ep, col in src_infos.items():

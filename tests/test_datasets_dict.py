@@ -29,15 +29,19 @@ class GoalPoint(gym.Env):
         box = lambda n: gym.spaces.Box(-10.0, 10.0, shape=(n,), dtype=np.float64)  # noqa: E731
         spaces = {"observation": box(4), "desired_goal": box(2), "achieved_goal": box(2)}
         if nested:
-            spaces["extra"] = gym.spaces.Tuple((gym.spaces.Box(-1.0, 1.0, shape=(2, 2), dtype=np.float32),
-                                                gym.spaces.Dict({"z": box(1)})))
+            spaces["extra"] = gym.spaces.Tuple(
+                (gym.spaces.Box(-1.0, 1.0, shape=(2, 2), dtype=np.float32), gym.spaces.Dict({"z": box(1)}))
+            )
         self.observation_space = gym.spaces.Dict(spaces)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.nested = nested
 
     def _obs(self):
-        o = {"observation": np.concatenate([self.pos, self.vel]), "achieved_goal": self.pos.copy(),
-             "desired_goal": self.goal.copy()}
+        o = {
+            "observation": np.concatenate([self.pos, self.vel]),
+            "achieved_goal": self.pos.copy(),
+            "desired_goal": self.goal.copy(),
+        }
         if self.nested:
             o["extra"] = (np.full((2, 2), self.t / 100, dtype=np.float32), {"z": np.array([float(self.t)])})
         return o
@@ -85,11 +89,27 @@ def record(root, dataset_id, fmt, episodes=6, nested=False, seed=0):
             a = obs["desired_goal"] - obs["achieved_goal"] if i % 2 == 0 else rng.uniform(-1, 1, 2)
             a = np.clip(a, -1, 1).astype(np.float32)
             obs, r, term, trunc, info = env.step(a)
-            o.append(obs), acts.append(a), rews.append(r), terms.append(term), truncs.append(trunc), dists.append(info["dist"])
+            (
+                o.append(obs),
+                acts.append(a),
+                rews.append(r),
+                terms.append(term),
+                truncs.append(trunc),
+                dists.append(info["dist"]),
+            )
             done = term or trunc
-        buffers.append(EpisodeBuffer(id=i, seed=seed * 100 + i, observations=_stack(o), actions=np.stack(acts),
-                                     rewards=rews, terminations=terms, truncations=truncs,
-                                     infos={"dist": [float(x) for x in dists]}))
+        buffers.append(
+            EpisodeBuffer(
+                id=i,
+                seed=seed * 100 + i,
+                observations=_stack(o),
+                actions=np.stack(acts),
+                rewards=rews,
+                terminations=terms,
+                truncations=truncs,
+                infos={"dist": [float(x) for x in dists]},
+            )
+        )
     return minari.create_dataset_from_buffers(dataset_id, buffers, env=env, algorithm_name="scripted", data_format=fmt)
 
 
@@ -159,7 +179,12 @@ def test_annotated_dict_rewards_use_gymnasium_flatten_order(tmp_path, fmt):
         args = ["annotate", "test/goal-v0", "--expert", "self", "--out", out, "--mode", "ss"]
         rep = run_json(args + ([] if key_leaves is None else ["--key-leaves", key_leaves]), root)
         assert rep["expert"]["episode_ids"] == [best]
-        keys = lambda e: np.concatenate([flat(space, e.observations)[:-1][:, cols], flat(space, e.observations)[1:][:, cols]], 1)  # noqa: E731
+
+        def keys(e, cols=cols):
+            return np.concatenate(
+                [flat(space, e.observations)[:-1][:, cols], flat(space, e.observations)[1:][:, cols]], 1
+            )
+
         tree = cKDTree(keys(eps[best]))
         got = minari.load_dataset(out)
         assert got.storage.metadata["data_format"] == fmt
@@ -187,7 +212,9 @@ def test_non_box_leaves_and_bad_ids_are_refused_and_nothing_is_written(tmp_path)
     for bad in ["test/o.k-v0", "a/ok-v0"]:
         p = run(["convert", "test/ok-v0", "--out", bad], root, check=False)
         assert p.returncode != 0 and "malformed dataset id" in p.stderr, p.stderr
-    p = run(["annotate", "test/ok-v0", "--expert", "self", "--out", "test/o-v0", "--key-leaves", "goal"], root, check=False)
+    p = run(
+        ["annotate", "test/ok-v0", "--expert", "self", "--out", "test/o-v0", "--key-leaves", "goal"], root, check=False
+    )
     assert p.returncode != 0 and "desired_goal" in p.stderr
     assert sorted(x.name for x in (root / "test").iterdir()) == ["goal-v0", "namespace_metadata.json", "ok-v0"]
 
@@ -195,7 +222,9 @@ def test_non_box_leaves_and_bad_ids_are_refused_and_nothing_is_written(tmp_path)
 def test_annotating_a_dataset_without_episodes_is_an_error(tmp_path):
     root = tmp_path / "minari"
     os.environ["MINARI_DATASETS_PATH"] = str(root)
-    minari.create_dataset_from_buffers("test/empty-v0", [], env=GoalPoint(), algorithm_name="none", data_format="parquet")
+    minari.create_dataset_from_buffers(
+        "test/empty-v0", [], env=GoalPoint(), algorithm_name="none", data_format="parquet"
+    )
     p = run(["annotate", "test/empty-v0", "--expert", "self", "--out", "test/o-v0"], root, check=False)
     assert p.returncode != 0 and "no episodes" in p.stderr, p.stderr
     assert not (root / "test/o-v0").exists()
@@ -224,7 +253,10 @@ def test_dict_env_wrappers_key_like_the_datasets(tmp_path):
         want = ref.reward(gym.spaces.flatten(space, obs)[cols], a, gym.spaces.flatten(space, nxt)[cols])
         assert r == pytest.approx(want, rel=1e-12)
         obs = nxt
-    assert np.array_equal(flatten_batch(space, best.observations)[3], gym.spaces.flatten(space, {k: v[3] for k, v in best.observations.items()}))
+    assert np.array_equal(
+        flatten_batch(space, best.observations)[3],
+        gym.spaces.flatten(space, {k: v[3] for k, v in best.observations.items()}),
+    )
     venv = gym.vector.SyncVectorEnv([lambda: gym.wrappers.TimeLimit(GoalPoint(), 12)] * 2)
     venv = SEABORewardVector(venv, expert=path, key_leaves=["observation"])
     obs, _ = venv.reset(seed=0)
@@ -241,6 +273,7 @@ def test_robotics_envs_say_what_to_install():
     pytest.importorskip("seabo")
     try:
         import gymnasium_robotics  # noqa: F401
+
         pytest.skip("gymnasium-robotics is installed")
     except ImportError:
         pass
@@ -248,7 +281,7 @@ def test_robotics_envs_say_what_to_install():
 
     for env_id in ["SEABO-AntMaze-UMaze", "SEABO-PointMaze-Medium", "SEABO-Adroit-Door"]:
         assert env_id + ("-v4" if "Ant" in env_id else "-v3" if "Point" in env_id else "-v1") in gym.registry
-        with pytest.raises(ModuleNotFoundError, match=r'seabo\[robotics\]'):
+        with pytest.raises(ModuleNotFoundError, match=r"seabo\[robotics\]"):
             gym.make(env_id, expert=(np.zeros((2, 8)), np.zeros((2, 2)), np.zeros((2, 8))))
 
 
@@ -264,8 +297,14 @@ def test_the_dataset_env_is_rebuilt_from_its_env_spec_kwargs(tmp_path):
     env = gym.make("seabo-test/GoalPoint-v0", nested=True)  # not the default kwargs
     obs, _ = env.reset(seed=0)
     obs2, r, term, trunc, _ = env.step(env.action_space.sample())
-    buf = EpisodeBuffer(id=0, observations=_stack([obs, obs2]), actions=np.zeros((1, 2), np.float32),
-                        rewards=[r], terminations=[term], truncations=[True])
+    buf = EpisodeBuffer(
+        id=0,
+        observations=_stack([obs, obs2]),
+        actions=np.zeros((1, 2), np.float32),
+        rewards=[r],
+        terminations=[term],
+        truncations=[True],
+    )
     minari.create_dataset_from_buffers("test/kw-v0", [buf], env=env, algorithm_name="none", data_format="parquet")
     spec = sd.env_spec("test/kw-v0")
     assert spec.kwargs == {"nested": True} and spec.max_episode_steps == 12

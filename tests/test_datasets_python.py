@@ -25,7 +25,9 @@ def _core_has_datasets():
     return hasattr(_core, "_annotate_dataset") and hasattr(_core, "_cli_main")
 
 
-needs_core = pytest.mark.skipif(not _core_has_datasets(), reason="seabo._core built without datasets.rs (register it in seabo-py)")
+needs_core = pytest.mark.skipif(
+    not _core_has_datasets(), reason="seabo._core built without datasets.rs (register it in seabo-py)"
+)
 
 
 @needs_core
@@ -76,12 +78,20 @@ def test_annotate_errors_are_python_exceptions(tmp_path, monkeypatch):
 def test_console_entry_point_runs_the_rust_cli(tmp_path):
     root = copy_shared(tmp_path, ids=("expert-v0",))
     code = "import sys; from seabo.cli import main; sys.exit(main(sys.argv[1:]))"
-    p = subprocess.run([sys.executable, "-c", code, "info", EXPERT, "--json"], capture_output=True, text=True,
-                       env={**__import__("os").environ, "MINARI_DATASETS_PATH": str(root)})
+    p = subprocess.run(
+        [sys.executable, "-c", code, "info", EXPERT, "--json"],
+        capture_output=True,
+        text=True,
+        env={**__import__("os").environ, "MINARI_DATASETS_PATH": str(root)},
+    )
     assert p.returncode == 0, p.stderr
     assert json.loads(p.stdout)["episodes"] == 103
-    p = subprocess.run([sys.executable, "-c", code, "info", "nope/nope-v0"], capture_output=True, text=True,
-                       env={**__import__("os").environ, "MINARI_DATASETS_PATH": str(root)})
+    p = subprocess.run(
+        [sys.executable, "-c", code, "info", "nope/nope-v0"],
+        capture_output=True,
+        text=True,
+        env={**__import__("os").environ, "MINARI_DATASETS_PATH": str(root)},
+    )
     assert p.returncode == 1 and "not found" in p.stderr
 
 
@@ -129,14 +139,23 @@ def test_ctrl_c_in_python_raises_keyboard_interrupt_and_later_calls_work(tmp_pat
     root = copy_shared(tmp_path)
     medium = "seabo-bench/hopper/medium-v0"
     before = tree_digest(root)
-    p = subprocess.Popen([sys.executable, "-c", _INTERRUPTED_CHILD, entry, phase, medium, EXPERT], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, env={**os.environ, "MINARI_DATASETS_PATH": str(root)})
+    p = subprocess.Popen(
+        [sys.executable, "-c", _INTERRUPTED_CHILD, entry, phase, medium, EXPERT],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "MINARI_DATASETS_PATH": str(root)},
+    )
     assert p.stdout.readline().strip() == "started"
     if phase == "computing":
         time.sleep(1.5)
     else:  # the temporary output folder exists: the write has begun
         deadline = time.time() + 120
-        while time.time() < deadline and p.poll() is None and not list((root / "seabo-bench/hopper").glob(".seabo-tmp-interrupted*")):
+        while (
+            time.time() < deadline
+            and p.poll() is None
+            and not list((root / "seabo-bench/hopper").glob(".seabo-tmp-interrupted*"))
+        ):
             time.sleep(0.002)
     if p.poll() is None:
         p.send_signal(signal.SIGINT)

@@ -9,8 +9,12 @@ import numpy as np
 
 
 def test_demo_quick_end_to_end(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "seabo.demo", "--quick", "--out", str(tmp_path)],
-                         capture_output=True, text=True, timeout=600)
+    out = subprocess.run(
+        [sys.executable, "-m", "seabo.demo", "--quick", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert out.returncode == 0, out.stdout + out.stderr
     assert "| IQL + SEABO |" in out.stdout and "| BC |" in out.stdout
 
@@ -20,8 +24,9 @@ def test_demo_quick_end_to_end(tmp_path):
     for name in ("seabo_vs_true.png", "learning_curves.png"):
         assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
     for run in ("iql-seabo", "iql-true-rewards", "bc"):
-        evals = [json.loads(l) for l in (tmp_path / "runs" / run / "metrics.jsonl").read_text().splitlines()
-                 if '"eval"' in l]
+        evals = [
+            json.loads(l) for l in (tmp_path / "runs" / run / "metrics.jsonl").read_text().splitlines() if '"eval"' in l
+        ]
         assert evals[-1]["step"] == results["steps"]
 
     import minari

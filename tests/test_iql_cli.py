@@ -32,8 +32,25 @@ def _lines(run_dir):
 def test_train_dataset_rewards_eval_and_resume(root, tmp_path):
     _env()
     out = tmp_path / "run"
-    rep = run_json(["train", "seabo-bench/hopper/medium-v0", "--steps", STEPS, "--eval-every", 100,
-                    "--eval-episodes", 2, "--log-every", 50, "--checkpoint-every", 100, "--out", out], root)
+    rep = run_json(
+        [
+            "train",
+            "seabo-bench/hopper/medium-v0",
+            "--steps",
+            STEPS,
+            "--eval-every",
+            100,
+            "--eval-episodes",
+            2,
+            "--log-every",
+            50,
+            "--checkpoint-every",
+            100,
+            "--out",
+            out,
+        ],
+        root,
+    )
     assert rep["steps"] == STEPS
     ev = rep["last_eval"]
     assert ev["step"] == STEPS and ev["episodes"] == 2
@@ -54,8 +71,12 @@ def test_train_dataset_rewards_eval_and_resume(root, tmp_path):
     assert record["request"]["config"]["iql"]["expectile"] == 0.7
     assert record["request"]["rewards"] == {"kind": "dataset"}
     assert record["label"] == "IQL on true rewards" and record["seabo_version"]
-    assert sorted(p.name for p in out.iterdir()) == ["checkpoint.safetensors", "learning_curve.png",
-                                                     "metrics.jsonl", "run.json"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "checkpoint.safetensors",
+        "learning_curve.png",
+        "metrics.jsonl",
+        "run.json",
+    ]
 
     # Evaluating the checkpoint again with the same seed gives the same return.
     again = run_json(["eval", out, "--episodes", 2, "--seed", str(1_000_003 * 0 + STEPS)], root)
@@ -72,8 +93,22 @@ def test_train_dataset_rewards_eval_and_resume(root, tmp_path):
 def test_train_seabo_rewards_in_process(root, tmp_path):
     _env()
     out = tmp_path / "seabo"
-    rep = run_json(["train", "seabo-bench/hopper/medium-v0", "--expert", "seabo-bench/hopper/expert-v0",
-                    "--steps", 50, "--log-every", 25, "--no-eval", "--out", out], root)
+    rep = run_json(
+        [
+            "train",
+            "seabo-bench/hopper/medium-v0",
+            "--expert",
+            "seabo-bench/hopper/expert-v0",
+            "--steps",
+            50,
+            "--log-every",
+            25,
+            "--no-eval",
+            "--out",
+            out,
+        ],
+        root,
+    )
     assert rep["steps"] == 50 and rep["last_eval"] is None
     req = json.loads((out / "run.json").read_text())["request"]
     assert req["rewards"]["kind"] == "seabo" and req["rewards"]["config"]["beta"] == 0.5
@@ -82,17 +117,46 @@ def test_train_seabo_rewards_in_process(root, tmp_path):
 
 def test_bad_inputs_are_named(root, tmp_path):
     _env()
-    p = run(["train", "seabo-bench/hopper/medium-v0", "--steps", 10, "--env-id", "NoSuchEnv-v9",
-             "--out", tmp_path / "x"], root, check=False)
+    p = run(
+        ["train", "seabo-bench/hopper/medium-v0", "--steps", 10, "--env-id", "NoSuchEnv-v9", "--out", tmp_path / "x"],
+        root,
+        check=False,
+    )
     assert p.returncode == 1 and "NoSuchEnv-v9" in p.stderr
-    p = run(["train", "seabo-bench/hopper/medium-v0", "--steps", 10, "--expectile", "1.5", "--no-eval",
-             "--out", tmp_path / "y"], root, check=False)
+    p = run(
+        [
+            "train",
+            "seabo-bench/hopper/medium-v0",
+            "--steps",
+            10,
+            "--expectile",
+            "1.5",
+            "--no-eval",
+            "--out",
+            tmp_path / "y",
+        ],
+        root,
+        check=False,
+    )
     assert p.returncode == 1 and "expectile" in p.stderr
     p = run(["eval", tmp_path / "nothing-here"], root, check=False)
     assert p.returncode == 1 and "not a seabo run directory" in p.stderr
     # a GPU backend this build was compiled without names the cargo feature to turn on
-    p = run(["train", "seabo-bench/hopper/medium-v0", "--steps", 10, "--no-eval", "--iql-backend", "cuda",
-             "--out", tmp_path / "z"], root, check=False)
+    p = run(
+        [
+            "train",
+            "seabo-bench/hopper/medium-v0",
+            "--steps",
+            10,
+            "--no-eval",
+            "--iql-backend",
+            "cuda",
+            "--out",
+            tmp_path / "z",
+        ],
+        root,
+        check=False,
+    )
     assert p.returncode == 1 and "--features cuda" in p.stderr, p.stderr
     assert not (tmp_path / "z").exists()
 
@@ -103,8 +167,24 @@ def test_burn_backend_trains_like_the_fused_one(root, tmp_path):
     losses = {}
     for backend in ("fused", "burn"):
         out = tmp_path / backend
-        run_json(["train", "seabo-bench/hopper/medium-v0", "--steps", 40, "--log-every", 40, "--no-eval",
-                  "--hidden-size", 32, "--iql-backend", backend, "--out", out], root)
+        run_json(
+            [
+                "train",
+                "seabo-bench/hopper/medium-v0",
+                "--steps",
+                40,
+                "--log-every",
+                40,
+                "--no-eval",
+                "--hidden-size",
+                32,
+                "--iql-backend",
+                backend,
+                "--out",
+                out,
+            ],
+            root,
+        )
         losses[backend] = next(r for r in _lines(out) if r["kind"] == "train")["critic_loss"]
     assert losses["fused"] == pytest.approx(losses["burn"], rel=1e-3), losses
 
@@ -121,8 +201,25 @@ def test_python_train_is_the_command(root, tmp_path, monkeypatch):
     assert r.last_eval["step"] == 60 and r.last_eval["episodes"] == 1
     assert r.learning_curve.read_bytes()[:4] == b"\x89PNG"
     assert [m["step"] for m in r.metrics("train")] == [30, 60]
-    run_json(["train", "seabo-bench/hopper/medium-v0", "--steps", 60, "--seed", 3, "--log-every", 30,
-              "--eval-every", 60, "--eval-episodes", 1, "--out", tmp_path / "cli"], root)
+    run_json(
+        [
+            "train",
+            "seabo-bench/hopper/medium-v0",
+            "--steps",
+            60,
+            "--seed",
+            3,
+            "--log-every",
+            30,
+            "--eval-every",
+            60,
+            "--eval-episodes",
+            1,
+            "--out",
+            tmp_path / "cli",
+        ],
+        root,
+    )
     assert _lines(tmp_path / "cli") == r.metrics()
 
     with pytest.raises(ValueError, match="unknown keyword `bogus`"):

@@ -16,8 +16,10 @@ def keys(mode, s, a, s2):
 def reference_rewards(expert_keys, query_keys, *, metric, k, action_dim, alpha=1.0, beta=0.5, bias=0.0):
     """What the authors' code computes: KDTree(...).query(key, k=[k]) then the exponential squashing."""
     if metric == "cosine":
+
         def unit(x):
             return x / np.linalg.norm(x, axis=1, keepdims=True)
+
         d, _ = KDTree(unit(expert_keys)).query(unit(query_keys), k=[k], p=2, workers=-1)
         d = d[:, 0] ** 2 / 2.0  # |u - v|^2 / 2 = 1 - cos for unit vectors
     else:
@@ -32,7 +34,9 @@ def reference_rewards(expert_keys, query_keys, *, metric, k, action_dim, alpha=1
 def test_matches_scipy_on_hopper(hopper_expert, hopper_medium, mode, metric, k):
     es, ea, es2 = hopper_expert
     qs, qa, qs2 = hopper_medium
-    want = reference_rewards(keys(mode, es, ea, es2), keys(mode, qs, qa, qs2), metric=metric, k=k, action_dim=ea.shape[1])
+    want = reference_rewards(
+        keys(mode, es, ea, es2), keys(mode, qs, qa, qs2), metric=metric, k=k, action_dim=ea.shape[1]
+    )
     # every query for the fast backends; every 10th for the KD-tree, which is slow at width 25
     for backend, step in [("auto", 1), ("brute", 1), ("kdtree", 10)]:
         ann = seabo.Annotator(es, ea, es2, mode=mode, metric=metric, k=k, backend=backend)
@@ -46,8 +50,16 @@ def test_alpha_beta_bias_and_no_action_dim(hopper_expert, hopper_medium):
     es, ea, es2 = hopper_expert
     qs, qa, qs2 = (x[:5000] for x in hopper_medium)
     ann = seabo.Annotator(es, ea, es2, alpha=2.0, beta=1.5, bias=0.5, divide_by_action_dim=False)
-    want = reference_rewards(keys("sas", es, ea, es2), keys("sas", qs, qa, qs2), metric="euclidean", k=1,
-                             action_dim=1, alpha=2.0, beta=1.5, bias=0.5)
+    want = reference_rewards(
+        keys("sas", es, ea, es2),
+        keys("sas", qs, qa, qs2),
+        metric="euclidean",
+        k=1,
+        action_dim=1,
+        alpha=2.0,
+        beta=1.5,
+        bias=0.5,
+    )
     np.testing.assert_allclose(ann.rewards(qs, qa, qs2), want, rtol=1e-6)
 
 
@@ -60,8 +72,9 @@ def test_float32_input_and_from_keys(hopper_expert, hopper_medium):
     qk32 = keys("sas", qs, qa, qs2).astype(np.float32).astype(np.float64)
     np.testing.assert_allclose(got, reference_rewards(ek32, qk32, metric="euclidean", k=1, action_dim=3), rtol=1e-6)
     from_keys = seabo.Annotator.from_keys(keys("sas", es, ea, es2), action_dim=3)
-    np.testing.assert_array_equal(from_keys.rewards_from_keys(keys("sas", qs, qa, qs2)),
-                                  seabo.Annotator(es, ea, es2).rewards(qs, qa, qs2))
+    np.testing.assert_array_equal(
+        from_keys.rewards_from_keys(keys("sas", qs, qa, qs2)), seabo.Annotator(es, ea, es2).rewards(qs, qa, qs2)
+    )
 
 
 def test_streaming_chunks_equal_one_batch(hopper_expert, hopper_medium):
@@ -69,7 +82,9 @@ def test_streaming_chunks_equal_one_batch(hopper_expert, hopper_medium):
     qs, qa, qs2 = (x[:10_000] for x in hopper_medium)
     ann = seabo.Annotator(es, ea, es2)
     whole = ann.rewards(qs, qa, qs2)
-    parts = np.concatenate([ann.rewards(qs[i:i + 999], qa[i:i + 999], qs2[i:i + 999]) for i in range(0, len(qs), 999)])
+    parts = np.concatenate(
+        [ann.rewards(qs[i : i + 999], qa[i : i + 999], qs2[i : i + 999]) for i in range(0, len(qs), 999)]
+    )
     np.testing.assert_array_equal(whole, parts)
 
 
@@ -93,6 +108,7 @@ def test_pickle_round_trip_and_introspection(hopper_expert):
 
 
 # ---- bad input: every one a ValueError with a message that names the problem ----
+
 
 def _expert():
     rng = np.random.default_rng(0)
@@ -159,7 +175,8 @@ def test_single_transition_reward_equals_the_batch(hopper_expert, hopper_medium,
     for i in range(0, 50, 7):
         assert ann.reward(s[i], a[i], s2[i]) == batch[i]
         assert ann.reward(s[i].astype(np.float32), a[i].astype(np.float32), list(s2[i])) == pytest.approx(
-            ann.rewards(s[i:i + 1].astype(np.float32), a[i:i + 1].astype(np.float32), s2[i:i + 1])[0], rel=1e-12)
+            ann.rewards(s[i : i + 1].astype(np.float32), a[i : i + 1].astype(np.float32), s2[i : i + 1])[0], rel=1e-12
+        )
     if mode == "ss":
         assert ann.reward(s[0], None, s2[0]) == batch[0]
 

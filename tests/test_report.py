@@ -12,7 +12,7 @@ import pytest
 
 from seabo import stats
 
-rp = importlib.import_module("seabo.report")   # the module (seabo.report is also the function)
+rp = importlib.import_module("seabo.report")  # the module (seabo.report is also the function)
 
 # Fixed final scores: dataset -> method -> per-seed normalized scores.
 SCORES = {
@@ -27,18 +27,36 @@ def _fake_sweep(root):
     for d, by_method in SCORES.items():
         for m, vals in by_method.items():
             for seed, v in enumerate(vals):
-                p = {"name": f"runs/{d}/{m}/seed{seed}", "dataset": d, "dataset_label": d, "method": m,
-                     "label": m, "rewards": "seabo" if "seabo" in m else "dataset", "algo": "iql",
-                     "seed": seed, "axes": {}, "flags": {"steps": 200, "seed": seed}}
+                p = {
+                    "name": f"runs/{d}/{m}/seed{seed}",
+                    "dataset": d,
+                    "dataset_label": d,
+                    "method": m,
+                    "label": m,
+                    "rewards": "seabo" if "seabo" in m else "dataset",
+                    "algo": "iql",
+                    "seed": seed,
+                    "axes": {},
+                    "flags": {"steps": 200, "seed": seed},
+                }
                 rd = root / p["name"]
                 rd.mkdir(parents=True)
                 (rd / "point.json").write_text(json.dumps(p))
-                evals = [{"kind": "eval", "step": 100, "episodes": 2, "normalized_mean": v / 2, "return_mean": v},
-                         # per-episode lists are used when present: their mean is the score
-                         {"kind": "eval", "step": 200, "episodes": 2, "normalized_mean": -1.0,
-                          "normalized": [v - 1, v + 1], "return_mean": v * 10}]
-                (rd / "metrics.jsonl").write_text("".join(json.dumps(e) + "\n" for e in
-                                                          [{"kind": "train", "step": 100}] + evals))
+                evals = [
+                    {"kind": "eval", "step": 100, "episodes": 2, "normalized_mean": v / 2, "return_mean": v},
+                    # per-episode lists are used when present: their mean is the score
+                    {
+                        "kind": "eval",
+                        "step": 200,
+                        "episodes": 2,
+                        "normalized_mean": -1.0,
+                        "normalized": [v - 1, v + 1],
+                        "return_mean": v * 10,
+                    },
+                ]
+                (rd / "metrics.jsonl").write_text(
+                    "".join(json.dumps(e) + "\n" for e in [{"kind": "train", "step": 100}] + evals)
+                )
                 (rd / "result.json").write_text(json.dumps({"point": p, "steps": 200, "last_eval": evals[-1]}))
                 points.append(p)
     # an unfinished run: listed in the grid, no result.json -> left out with a note
@@ -115,9 +133,14 @@ def test_report_cli_compare_and_run_dirs(tmp_path, capsys):
 
 def test_stats_small_cases():
     tasks = [np.array([1.0, 2.0, 3.0, 4.0]), np.array([5.0, 6.0, 7.0, 8.0])]
-    assert stats.point(stats.iqm, tasks) == pytest.approx(4.5)          # 3 4 5 6
-    assert stats.point(stats.optimality_gap, tasks, ) == pytest.approx(100 - 4.5)
-    assert stats.point(lambda t: stats.optimality_gap(t, 5.0), tasks) == pytest.approx(5 - 3.75)   # min(x, 5): 1 2 3 4 5 5 5 5
+    assert stats.point(stats.iqm, tasks) == pytest.approx(4.5)  # 3 4 5 6
+    assert stats.point(
+        stats.optimality_gap,
+        tasks,
+    ) == pytest.approx(100 - 4.5)
+    assert stats.point(lambda t: stats.optimality_gap(t, 5.0), tasks) == pytest.approx(
+        5 - 3.75
+    )  # min(x, 5): 1 2 3 4 5 5 5 5
     prof = stats.point(stats.score_distribution(np.array([0.0, 4.0, 8.0])), tasks)
     assert list(prof) == [1.0, 0.5, 0.0]
     with pytest.raises(ValueError):
@@ -137,22 +160,31 @@ def test_against_rliable():
     rng = np.random.default_rng(3)
     x = rng.normal(60, 15, size=(5, 4))
     y = rng.normal(50, 15, size=(5, 4))
-    for ours, theirs in [(stats.iqm, metrics.aggregate_iqm), (stats.mean, metrics.aggregate_mean),
-                         (stats.median, metrics.aggregate_median),
-                         (stats.optimality_gap, lambda s: metrics.aggregate_optimality_gap(s, 100))]:
+    for ours, theirs in [
+        (stats.iqm, metrics.aggregate_iqm),
+        (stats.mean, metrics.aggregate_mean),
+        (stats.median, metrics.aggregate_median),
+        (stats.optimality_gap, lambda s: metrics.aggregate_optimality_gap(s, 100)),
+    ]:
         assert stats.point(ours, x) == pytest.approx(theirs(x), rel=1e-12)
         est, lo, hi = stats.interval(ours, x, reps=20_000, seed=0)
-        _, ci = rly.get_interval_estimates({"x": x}, lambda s: np.array([theirs(s)]), reps=5_000,
-                                           random_state=np.random.RandomState(0))
+        _, ci = rly.get_interval_estimates(
+            {"x": x}, lambda s, theirs=theirs: np.array([theirs(s)]), reps=5_000, random_state=np.random.RandomState(0)
+        )
         # different random draws: the percentile CIs agree to Monte-Carlo error
         width = ci["x"][1, 0] - ci["x"][0, 0]
         assert abs(lo - ci["x"][0, 0]) < 0.06 * width and abs(hi - ci["x"][1, 0]) < 0.06 * width
     assert stats.point(stats.probability_of_improvement, x, y) == pytest.approx(
-        metrics.probability_of_improvement(x, y))
+        metrics.probability_of_improvement(x, y)
+    )
     # rliable's bootstrap of P(X > Y) calls scipy per task and replicate (slow): few replicates
     est, lo, hi = stats.interval(stats.probability_of_improvement, x, y, reps=20_000, seed=0)
-    _, ci = rly.get_interval_estimates({"p": [x, y]}, lambda a, b: np.array([metrics.probability_of_improvement(a, b)]),
-                                       reps=300, random_state=np.random.RandomState(0))
+    _, ci = rly.get_interval_estimates(
+        {"p": [x, y]},
+        lambda a, b: np.array([metrics.probability_of_improvement(a, b)]),
+        reps=300,
+        random_state=np.random.RandomState(0),
+    )
     assert abs(lo - ci["p"][0, 0]) <= 0.06 and abs(hi - ci["p"][1, 0]) <= 0.06
     taus = np.linspace(0, 100, 21)
     prof = stats.point(stats.score_distribution(taus), x)

@@ -77,11 +77,18 @@ def _state(sw):
 def _driver(sw, spec_file, env):
     """`seabo sweep` in a process (and process group) of its own, with Python's SIGINT handler
     (a shell's background job would inherit SIGINT ignored)."""
-    code = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
-            "from seabo.cli import main; sys.exit(main(sys.argv[1:]))")
-    return subprocess.Popen([sys.executable, "-c", code, "sweep", str(spec_file), "--out", str(sw), "--quiet"],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
+    code = (
+        "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+        "from seabo.cli import main; sys.exit(main(sys.argv[1:]))"
+    )
+    return subprocess.Popen(
+        [sys.executable, "-c", code, "sweep", str(spec_file), "--out", str(sw), "--quiet"],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
 
 
 def _wait_mid_sweep(proc, sw, timeout=240):
@@ -129,7 +136,7 @@ def test_sweep_interrupted_killed_and_resumed(env, tmp_path):
         time.sleep(0.3)
         proc.kill()
         proc.wait(timeout=30)
-        try:                                 # and its Ray workers, so none finishes a run on its own
+        try:  # and its Ray workers, so none finishes a run on its own
             os.killpg(proc.pid, signal.SIGKILL)
         except (ProcessLookupError, PermissionError):
             pass
@@ -144,7 +151,7 @@ def test_sweep_interrupted_killed_and_resumed(env, tmp_path):
         # 3. Rerun to the end, in-process.
         res = sweep.sweep(spec_file, out=sw, progress=False)
     finally:
-        for pgid in groups:                  # Ray agents a killed driver leaves behind
+        for pgid in groups:  # Ray agents a killed driver leaves behind
             try:
                 os.killpg(pgid, signal.SIGKILL)
             except (ProcessLookupError, PermissionError):
@@ -163,9 +170,9 @@ def test_sweep_interrupted_killed_and_resumed(env, tmp_path):
         point = json.loads((rd / "point.json").read_text())
         assert point["flags"]["seed"] == p["seed"] and (point["expert"] is not None) == (p["method"] == "iql-seabo")
         attempts = [json.loads(l) for l in (rd / "attempts.jsonl").read_text().splitlines()]
-        if p["name"] in finished:            # finished before the rerun: untouched, one attempt
+        if p["name"] in finished:  # finished before the rerun: untouched, one attempt
             assert _digest(rd / "result.json") == finished[p["name"]]
-            assert len(attempts) == tries[p["name"]], attempts     # not started again
+            assert len(attempts) == tries[p["name"]], attempts  # not started again
         # a run stopped (Ctrl-C) or killed after a checkpoint goes on from it
         if p["name"] in killed:
             assert attempts[-1]["resume"], attempts
@@ -174,7 +181,7 @@ def test_sweep_interrupted_killed_and_resumed(env, tmp_path):
         resumed += sum(a["resume"] for a in attempts)
         lines = [json.loads(l) for l in (rd / "metrics.jsonl").read_text().splitlines()]
         steps = [l["step"] for l in lines if l["kind"] == "train"]
-        assert steps == list(range(50, STEPS + 1, 50)), steps      # each step logged once
+        assert steps == list(range(50, STEPS + 1, 50)), steps  # each step logged once
         assert [l["step"] for l in lines if l["kind"] == "eval"] == [STEPS]
     assert resumed >= 1 or not (killed or stopped)
     # a third call has nothing to do and starts no Ray

@@ -9,7 +9,6 @@ import os
 import re
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -32,8 +31,19 @@ def trained(root, tmp_path_factory):
     import seabo
 
     out = tmp_path_factory.mktemp("runs") / "seabo"
-    r = seabo.train(MEDIUM, expert=EXPERT, out=out, quiet=True, steps=60, seed=1, hidden_size=32,
-                    batch_size=64, eval_every=60, eval_episodes=2, eval_obs_noise=0.01)
+    r = seabo.train(
+        MEDIUM,
+        expert=EXPERT,
+        out=out,
+        quiet=True,
+        steps=60,
+        seed=1,
+        hidden_size=32,
+        batch_size=64,
+        eval_every=60,
+        eval_episodes=2,
+        eval_obs_noise=0.01,
+    )
     return r
 
 
@@ -115,8 +125,16 @@ def test_bc_and_presets_from_python(root, tmp_path):
 
     bc = seabo.train(MEDIUM, out=tmp_path / "bc", algo="bc", steps=20, hidden_size=16, no_eval=True, quiet=True)
     assert bc.label == "BC" and bc.record()["request"]["rewards"] == {"kind": "none"}
-    am = seabo.train(MEDIUM, out=tmp_path / "am", preset="antmaze", steps=5, hidden_size=16, no_eval=True,
-                     quiet=True, set={"iql.max_weight": 50.0})
+    am = seabo.train(
+        MEDIUM,
+        out=tmp_path / "am",
+        preset="antmaze",
+        steps=5,
+        hidden_size=16,
+        no_eval=True,
+        quiet=True,
+        set={"iql.max_weight": 50.0},
+    )
     cfg = am.record()["request"]["config"]
     assert (cfg["iql"]["expectile"], cfg["iql"]["temperature"], cfg["iql"]["max_weight"]) == (0.9, 10.0, 50.0)
     with pytest.raises(ValueError, match="algo bc trains on no rewards"):
@@ -145,8 +163,9 @@ def test_defaults_are_written_once(root):
     sys.path.insert(0, str(REPO / "scripts"))
     from options_table import table
 
-    assert table() in (REPO / "README.md").read_text(), "README's run-option table is stale: " \
-        "regenerate it with `python scripts/options_table.py`"
+    assert table() in (REPO / "README.md").read_text(), (
+        "README's run-option table is stale: regenerate it with `python scripts/options_table.py`"
+    )
 
 
 def test_python_m_seabo_and_completions(root):
@@ -163,8 +182,26 @@ def test_tensorboard_event_files_hold_the_evaluation_scalars(root, tmp_path):
     os.environ.setdefault("VIRTUAL_ENV", sys.prefix)  # the binary's embedded Python finds the venv
     event_accumulator = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
     out = tmp_path / "tb"
-    run_json(["train", MEDIUM, "--steps", 40, "--log-every", 20, "--eval-every", 20, "--eval-episodes", 1,
-              "--hidden-size", 16, "--tensorboard", "--out", out], root)
+    run_json(
+        [
+            "train",
+            MEDIUM,
+            "--steps",
+            40,
+            "--log-every",
+            20,
+            "--eval-every",
+            20,
+            "--eval-episodes",
+            1,
+            "--hidden-size",
+            16,
+            "--tensorboard",
+            "--out",
+            out,
+        ],
+        root,
+    )
     files = list((out / "tensorboard").glob("events.out.tfevents.*"))
     assert files, list(out.iterdir())
     acc = event_accumulator.EventAccumulator(str(out / "tensorboard"))
@@ -172,7 +209,10 @@ def test_tensorboard_event_files_hold_the_evaluation_scalars(root, tmp_path):
     tags = acc.Tags()["scalars"]
     assert "eval/normalized_mean" in tags and "train/critic_loss" in tags, tags
     evals = [(e.step, e.value) for e in acc.Scalars("eval/normalized_mean")]
-    logged = [(m["step"], m["normalized_mean"]) for m in
-              (json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines()) if m["kind"] == "eval"]
+    logged = [
+        (m["step"], m["normalized_mean"])
+        for m in (json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines())
+        if m["kind"] == "eval"
+    ]
     assert [s for s, _ in evals] == [s for s, _ in logged] == [20, 40]
     assert all(abs(a - b) < 1e-3 for (_, a), (_, b) in zip(evals, logged))

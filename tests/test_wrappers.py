@@ -31,7 +31,11 @@ def test_embedded_specs_are_the_repository_files():
     embedded = seabo.envs.specs()
     assert [s["id"] for s in embedded] == [s["id"] for s in on_disk]
     for e, d in zip(embedded, on_disk):
-        assert (e["base_id"], e["expert_dataset"], e["expert_episodes"]) == (d["base_id"], d["expert_dataset"], d["expert_episodes"])
+        assert (e["base_id"], e["expert_dataset"], e["expert_episodes"]) == (
+            d["base_id"],
+            d["expert_dataset"],
+            d["expert_episodes"],
+        )
         assert {k: e["seabo"][k] for k in d["seabo"]} == d["seabo"]
         assert gym.registry[e["id"]].kwargs["beta"] == d["seabo"]["beta"]
 

@@ -21,4 +21,15 @@ from seabo.training import Policy, TrainResult, evaluate, load_policy, run_optio
 
 _register_all()
 
-__all__ = ["Annotator", "Policy", "TrainResult", "__version__", "evaluate", "load_policy", "run_options", "train"]
+__all__ = [
+    "Annotator",
+    "Policy",
+    "TrainResult",
+    "__version__",
+    "evaluate",
+    "load_policy",
+    "report",
+    "run_options",
+    "sweep",
+    "train",
+]

@@ -14,16 +14,33 @@ import json
 import os
 import pathlib
 import re
-from typing import Any, Iterable, Optional
+from typing import Any
+from collections.abc import Iterable
 
 import numpy as np
 
-__all__ = ["annotate", "load_dataset", "derived_id", "seabo_config", "dataset_metadata", "env_spec",
-           "make_env", "observation_layout"]
+__all__ = [
+    "annotate",
+    "load_dataset",
+    "derived_id",
+    "seabo_config",
+    "dataset_metadata",
+    "env_spec",
+    "make_env",
+    "observation_layout",
+]
 
 _CONFIG_KEYS = ("alpha", "beta", "k", "mode", "metric", "divide_by_action_dim", "bias", "backend")
-_DEFAULTS = {"alpha": 1.0, "beta": 0.5, "k": 1, "mode": "sas", "metric": "euclidean",
-             "divide_by_action_dim": True, "bias": 0.0, "backend": "auto"}
+_DEFAULTS = {
+    "alpha": 1.0,
+    "beta": 0.5,
+    "k": 1,
+    "mode": "sas",
+    "metric": "euclidean",
+    "divide_by_action_dim": True,
+    "bias": 0.0,
+    "backend": "auto",
+}
 
 
 def seabo_config(**config: Any) -> dict:
@@ -35,15 +52,21 @@ def seabo_config(**config: Any) -> dict:
     out.update(config)
     out["alpha"], out["beta"], out["bias"] = float(out["alpha"]), float(out["beta"]), float(out["bias"])
     out["k"] = int(out["k"])
-    out["mode"], out["metric"], out["backend"] = str(out["mode"]).lower(), str(out["metric"]).lower(), str(out["backend"]).lower()
+    out["mode"], out["metric"], out["backend"] = (
+        str(out["mode"]).lower(),
+        str(out["metric"]).lower(),
+        str(out["backend"]).lower(),
+    )
     out["divide_by_action_dim"] = bool(out["divide_by_action_dim"])
     return out
 
 
-def _selection(expert_episodes: Optional[int], expert_ids: Optional[Iterable[int]]) -> dict:
+def _selection(expert_episodes: int | None, expert_ids: Iterable[int] | None) -> dict:
     ids = None if expert_ids is None else [int(i) for i in expert_ids]
-    return {"expert_episodes": None if ids is not None else (1 if expert_episodes is None else int(expert_episodes)),
-            "expert_ids": ids}
+    return {
+        "expert_episodes": None if ids is not None else (1 if expert_episodes is None else int(expert_episodes)),
+        "expert_ids": ids,
+    }
 
 
 def _key_leaves(key_leaves: Any) -> str:
@@ -54,11 +77,21 @@ def _key_leaves(key_leaves: Any) -> str:
     return ",".join(str(k) for k in key_leaves)
 
 
-def derived_id(dataset_id: str, expert: str, expert_episodes: Optional[int] = None,
-               expert_ids: Optional[Iterable[int]] = None, key_leaves: Any = "auto", **config: Any) -> str:
+def derived_id(
+    dataset_id: str,
+    expert: str,
+    expert_episodes: int | None = None,
+    expert_ids: Iterable[int] | None = None,
+    key_leaves: Any = "auto",
+    **config: Any,
+) -> str:
     """The id ``load_dataset`` uses: ``<namespace>/<name>-seabo-<8 hex>-v0``, a hash of the inputs."""
-    inputs = {"dataset": dataset_id, "expert": expert, **_selection(expert_episodes, expert_ids),
-              "config": seabo_config(**config)}
+    inputs = {
+        "dataset": dataset_id,
+        "expert": expert,
+        **_selection(expert_episodes, expert_ids),
+        "config": seabo_config(**config),
+    }
     if _key_leaves(key_leaves) != "auto":
         inputs["key_leaves"] = _key_leaves(key_leaves)
     key = json.dumps(inputs, sort_keys=True)
@@ -67,9 +100,20 @@ def derived_id(dataset_id: str, expert: str, expert_episodes: Optional[int] = No
     return f"{base}-seabo-{h}-v0"
 
 
-def annotate(dataset_id: str, expert: str, out_id: str, *, expert_episodes: Optional[int] = None,
-             expert_ids: Optional[Iterable[int]] = None, format: Optional[str] = None, force: bool = False,
-             env_id: Optional[str] = None, progress: bool = True, key_leaves: Any = "auto", **config: Any) -> dict:
+def annotate(
+    dataset_id: str,
+    expert: str,
+    out_id: str,
+    *,
+    expert_episodes: int | None = None,
+    expert_ids: Iterable[int] | None = None,
+    format: str | None = None,
+    force: bool = False,
+    env_id: str | None = None,
+    progress: bool = True,
+    key_leaves: Any = "auto",
+    **config: Any,
+) -> dict:
     """Writes ``out_id``: ``dataset_id`` with SEABO rewards against ``expert`` (an id, a path, or
     ``"self"``); everything else identical. Returns the report (a dict). Config keys: alpha, beta,
     k, mode, metric, divide_by_action_dim, bias, backend. ``key_leaves`` (Dict / Tuple
@@ -79,9 +123,16 @@ def annotate(dataset_id: str, expert: str, out_id: str, *, expert_episodes: Opti
 
     sel = _selection(expert_episodes, expert_ids)
     report = _core._annotate_dataset(
-        str(dataset_id), str(expert), str(out_id),
-        expert_episodes=sel["expert_episodes"], expert_ids=sel["expert_ids"], format=format, force=force,
-        env_id=env_id, progress=progress, config_json=json.dumps(seabo_config(**config)),
+        str(dataset_id),
+        str(expert),
+        str(out_id),
+        expert_episodes=sel["expert_episodes"],
+        expert_ids=sel["expert_ids"],
+        format=format,
+        force=force,
+        env_id=env_id,
+        progress=progress,
+        config_json=json.dumps(seabo_config(**config)),
         key_leaves=_key_leaves(key_leaves),
     )
     return json.loads(report)
@@ -107,9 +158,17 @@ def _matches(path: pathlib.Path, dataset_id: str, expert: str, sel: dict, config
     return True
 
 
-def load_dataset(dataset_id: str, expert: str, *, expert_episodes: Optional[int] = None,
-                 expert_ids: Optional[Iterable[int]] = None, format: Optional[str] = None,
-                 progress: bool = True, key_leaves: Any = "auto", **config: Any):
+def load_dataset(
+    dataset_id: str,
+    expert: str,
+    *,
+    expert_episodes: int | None = None,
+    expert_ids: Iterable[int] | None = None,
+    format: str | None = None,
+    progress: bool = True,
+    key_leaves: Any = "auto",
+    **config: Any,
+):
     """``minari.load_dataset`` of ``dataset_id`` relabelled by SEABO; annotates on first use into
     :func:`derived_id` and reuses that dataset while its recorded config matches."""
     import minari
@@ -120,10 +179,19 @@ def load_dataset(dataset_id: str, expert: str, *, expert_episodes: Optional[int]
     out_id = derived_id(dataset_id, expert, expert_episodes, expert_ids, key_leaves=key_leaves, **config)
     path = pathlib.Path(get_dataset_path()) / out_id
     if not (path.exists() and _matches(path, dataset_id, expert, sel, cfg)):
-        annotate(dataset_id, expert, out_id, expert_episodes=expert_episodes, expert_ids=expert_ids,
-                 format=format, force=path.exists(), progress=progress, key_leaves=key_leaves, **config)
+        annotate(
+            dataset_id,
+            expert,
+            out_id,
+            expert_episodes=expert_episodes,
+            expert_ids=expert_ids,
+            format=format,
+            force=path.exists(),
+            progress=progress,
+            key_leaves=key_leaves,
+            **config,
+        )
     return minari.load_dataset(out_id)
-
 
 
 def _data_dir(dataset: Any) -> pathlib.Path:
@@ -139,8 +207,11 @@ def _data_dir(dataset: Any) -> pathlib.Path:
     text = str(dataset)
     if not re.search(r"-v\d+$", text):
         stem = root / text
-        versions = sorted((int(m.group(1)), c) for c in stem.parent.glob(stem.name + "-v*")
-                          if (m := re.fullmatch(re.escape(stem.name) + r"-v(\d+)", c.name)))
+        versions = sorted(
+            (int(m.group(1)), c)
+            for c in stem.parent.glob(stem.name + "-v*")
+            if (m := re.fullmatch(re.escape(stem.name) + r"-v(\d+)", c.name))
+        )
         if not versions:
             raise FileNotFoundError(f"dataset {text!r} not found under {root}")
         return versions[-1][1] / "data"
@@ -169,8 +240,11 @@ def env_spec(dataset: Any, eval_env: bool = True):
     if isinstance(text, dict):
         text = json.dumps(text)
     # the keys Minari itself drops for gymnasium >= 1.0 (minari_storage.py, minari_dataset.py)
-    text = (text.replace('"order_enforce": true,', "").replace('"apply_api_compatibility": false,', "")
-            .replace('"autoreset": false, ', ""))
+    text = (
+        text.replace('"order_enforce": true,', "")
+        .replace('"apply_api_compatibility": false,', "")
+        .replace('"autoreset": false, ', "")
+    )
     return EnvSpec.from_json(text)
 
 

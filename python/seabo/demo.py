@@ -64,11 +64,23 @@ def rollout(env, behaviour: str, seed: int, rng: np.random.Generator, steps: int
         action = np.clip(action, -1, 1).astype(np.float32)
         obs, r, term, trunc, _ = env.step(action)
         trunc = trunc or t == steps - 1
-        O.append(obs); A.append(action); R.append(r); TE.append(term); TR.append(trunc)
+        O.append(obs)
+        A.append(action)
+        R.append(r)
+        TE.append(term)
+        TR.append(trunc)
         if term or trunc:
             break
-    return EpisodeBuffer(id=episode_id, seed=seed, observations=np.array(O), actions=np.array(A),
-                         rewards=np.array(R), terminations=np.array(TE), truncations=np.array(TR), infos={})
+    return EpisodeBuffer(
+        id=episode_id,
+        seed=seed,
+        observations=np.array(O),
+        actions=np.array(A),
+        rewards=np.array(R),
+        terminations=np.array(TE),
+        truncations=np.array(TR),
+        infos={},
+    )
 
 
 def make_datasets(mixture: dict[str, int], episode_steps: int, seed: int) -> dict[str, float]:
@@ -91,14 +103,25 @@ def make_datasets(mixture: dict[str, int], episode_steps: int, seed: int) -> dic
     random_returns = [float(np.sum(roll("random", seed + 100 + i).rewards)) for i in range(5)]
     mixed = [roll(behaviour, seed + 1000 + i, i) for i, behaviour in enumerate(plan)]
     bar.close()
-    ref = {"ref_min_score": float(np.mean(random_returns)),
-           "ref_max_score": float(np.mean([np.sum(b.rewards) for b in expert]))}
-    common = dict(env=ENV_ID, author="seabo demo", author_email="none@example.org",
-                  code_permalink="python -m seabo.demo", algorithm_name="scripted sine gaits", **ref)
-    for dataset_id, buffers, what in [(EXPERT_ID, expert, "the forward gait"),
-                                      (MIXED_ID, mixed, f"episodes {mixture} (noisy = forward + N(0, 0.1))")]:
-        minari.create_dataset_from_buffers(dataset_id=dataset_id, buffer=buffers,
-                                           description=f"scripted {ENV_ID}: {what}", **common)
+    ref = {
+        "ref_min_score": float(np.mean(random_returns)),
+        "ref_max_score": float(np.mean([np.sum(b.rewards) for b in expert])),
+    }
+    common = dict(
+        env=ENV_ID,
+        author="seabo demo",
+        author_email="none@example.org",
+        code_permalink="python -m seabo.demo",
+        algorithm_name="scripted sine gaits",
+        **ref,
+    )
+    for dataset_id, buffers, what in [
+        (EXPERT_ID, expert, "the forward gait"),
+        (MIXED_ID, mixed, f"episodes {mixture} (noisy = forward + N(0, 0.1))"),
+    ]:
+        minari.create_dataset_from_buffers(
+            dataset_id=dataset_id, buffer=buffers, description=f"scripted {ENV_ID}: {what}", **common
+        )
     return ref
 
 
@@ -134,8 +157,9 @@ def plot_curves(runs: dict, png: Path, title: str) -> None:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m seabo.demo", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m seabo.demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--out", help="folder for datasets, runs and plots (default: a new temporary folder)")
     p.add_argument("--quick", action="store_true", help="a smoke run of well under a minute (tiny data, 300 steps)")
     p.add_argument("--steps", type=int, help="gradient steps per method (default 10000; --quick: 300)")
@@ -154,8 +178,10 @@ def main(argv=None) -> int:
     t0 = time.time()
     print(f"==> 1/4 making {EXPERT_ID} and {MIXED_ID} under {out / 'datasets'}", flush=True)
     ref = make_datasets(mixture, 200 if quick else 1000, args.seed)
-    print(f"    reference returns: random {ref['ref_min_score']:.0f}, expert {ref['ref_max_score']:.0f} "
-          f"({time.time() - t0:.0f} s)")
+    print(
+        f"    reference returns: random {ref['ref_min_score']:.0f}, expert {ref['ref_max_score']:.0f} "
+        f"({time.time() - t0:.0f} s)"
+    )
 
     print(f"==> 2/4 seabo annotate {MIXED_ID} --expert {EXPERT_ID} --out {LABELED_ID}", flush=True)
     code = cli.main(["annotate", MIXED_ID, "--expert", EXPERT_ID, "--out", LABELED_ID, "--force"])
@@ -169,8 +195,15 @@ def main(argv=None) -> int:
     print(f"==> 4/4 training {steps} steps each: IQL + SEABO, IQL + true rewards, BC", flush=True)
     # Smaller networks and a shorter horizon than the paper's (256 units, gamma 0.99) so that three
     # methods train in minutes on two cores; all three get the same settings.
-    common = dict(steps=steps, seed=args.seed, eval_every=max(steps // 5, 1), eval_episodes=1 if quick else 5,
-                  checkpoint_every=0, hidden_size=HIDDEN_SIZE, normalize_states=True)
+    common = dict(
+        steps=steps,
+        seed=args.seed,
+        eval_every=max(steps // 5, 1),
+        eval_episodes=1 if quick else 5,
+        checkpoint_every=0,
+        hidden_size=HIDDEN_SIZE,
+        normalize_states=True,
+    )
     iql = dict(discount=DISCOUNT)
     methods = {"IQL + SEABO": dict(expert=EXPERT_ID, **iql), "IQL + true rewards": iql, "BC": dict(algo="bc")}
     rows, runs = [], {}
@@ -185,13 +218,24 @@ def main(argv=None) -> int:
         rows.append((name, e["normalized_mean"], e["normalized_std"], e["return_mean"], time.time() - t))
 
     plot_curves(runs, out / "learning_curves.png", f"{ENV_ID}, mixed data, {steps} steps")
-    print(f"\n| method | normalized score | return | time (s) |\n|---|---|---|---|")
+    print("\n| method | normalized score | return | time (s) |\n|---|---|---|---|")
     for name, n, s, r, secs in rows:
         print(f"| {name} | {n:.1f} ± {s:.1f} | {r:.0f} | {secs:.0f} |")
-    (out / "results.json").write_text(json.dumps(
-        {"steps": steps, "seed": args.seed, "reference": ref, "mixture": mixture,
-         "results": [dict(zip(["method", "normalized_mean", "normalized_std", "return_mean", "seconds"], r))
-                     for r in rows]}, indent=2))
+    (out / "results.json").write_text(
+        json.dumps(
+            {
+                "steps": steps,
+                "seed": args.seed,
+                "reference": ref,
+                "mixture": mixture,
+                "results": [
+                    dict(zip(["method", "normalized_mean", "normalized_std", "return_mean", "seconds"], r))
+                    for r in rows
+                ],
+            },
+            indent=2,
+        )
+    )
     print(f"\nplots: {out / 'seabo_vs_true.png'}, {out / 'learning_curves.png'}; results.json and runs/ in {out}")
     print(f"total {time.time() - t0:.0f} s")
     return 0

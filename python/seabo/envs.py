@@ -18,8 +18,10 @@ import json
 import gymnasium as gym
 
 #: Modules that register Gymnasium environments, and the pip requirement that installs each.
-_INSTALL = {"gymnasium_robotics": 'pip install "seabo[robotics]" (or pip install gymnasium-robotics)',
-            "mujoco": 'pip install "gymnasium[mujoco]"'}
+_INSTALL = {
+    "gymnasium_robotics": 'pip install "seabo[robotics]" (or pip install gymnasium-robotics)',
+    "mujoco": 'pip install "gymnasium[mujoco]"',
+}
 
 
 def specs() -> list[dict]:
@@ -36,10 +38,18 @@ def register_all() -> list[str]:
     for spec in specs():
         if spec["id"] in gym.registry:
             continue
-        kwargs = {"base_id": spec["base_id"], "default_expert": spec["expert_dataset"],
-                  "expert_episodes": spec["expert_episodes"], **spec["seabo"]}
-        gym.register(id=spec["id"], entry_point="seabo.wrappers:make_env",
-                     vector_entry_point="seabo.wrappers:make_vec_env", kwargs=kwargs)
+        kwargs = {
+            "base_id": spec["base_id"],
+            "default_expert": spec["expert_dataset"],
+            "expert_episodes": spec["expert_episodes"],
+            **spec["seabo"],
+        }
+        gym.register(
+            id=spec["id"],
+            entry_point="seabo.wrappers:make_env",
+            vector_entry_point="seabo.wrappers:make_vec_env",
+            kwargs=kwargs,
+        )
         ids.append(spec["id"])
     return ids
 
@@ -54,8 +64,9 @@ def _import_or_explain(module: str, env_id: str, hint: str | None = None):
         mod = importlib.import_module(module)
     except ImportError as e:
         how = hint or _INSTALL.get(module, f"pip install {module}")
-        raise ModuleNotFoundError(f"the environment {env_id} needs the Python package {module}, which is not "
-                                  f"installed: {how}") from e
+        raise ModuleNotFoundError(
+            f"the environment {env_id} needs the Python package {module}, which is not installed: {how}"
+        ) from e
     if hasattr(gym, "register_envs"):
         gym.register_envs(mod)
     return mod
@@ -70,8 +81,9 @@ def ensure_registered(env_id: str) -> None:
         return
     fam = _family(env_id)
     for spec in specs():
-        if spec.get("requires_module") and (spec["base_id"] == env_id or _family(spec["base_id"]) == fam
-                                            or fam in spec.get("also_for", [])):
+        if spec.get("requires_module") and (
+            spec["base_id"] == env_id or _family(spec["base_id"]) == fam or fam in spec.get("also_for", [])
+        ):
             extra = spec.get("requires_extra")
             hint = f'pip install "seabo[{extra}]" (it installs {spec["requires_module"]})' if extra else None
             _import_or_explain(spec["requires_module"], env_id, hint)

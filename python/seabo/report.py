@@ -30,7 +30,6 @@ import re
 import sys
 from collections import OrderedDict
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -40,6 +39,7 @@ SWEEP_FILE = "sweep.json"
 
 
 # --- finding runs -----------------------------------------------------------------------------------
+
 
 def _read_jsonl(path: Path) -> list[dict]:
     out = []
@@ -67,8 +67,17 @@ def _point_of_plain_run(rd: Path) -> dict:
     expert = (req.get("rewards", {}).get("expert") or {}).get("dataset") if rewards == "seabo" else None
     algo = cfg.get("algo", "iql")
     method = "bc" if rewards == "none" else (f"{algo}-seabo" if rewards == "seabo" else str(algo))
-    return {"dataset": dataset, "dataset_label": dataset, "method": method, "label": rec.get("label", method),
-            "rewards": rewards, "expert": expert, "algo": algo, "seed": cfg.get("seed", 0), "axes": {}}
+    return {
+        "dataset": dataset,
+        "dataset_label": dataset,
+        "method": method,
+        "label": rec.get("label", method),
+        "rewards": rewards,
+        "expert": expert,
+        "algo": algo,
+        "seed": cfg.get("seed", 0),
+        "axes": {},
+    }
 
 
 def collect_runs(paths: list[str | Path]) -> tuple[list[dict], list[str]]:
@@ -132,12 +141,19 @@ def _score(ev: dict, key: str) -> float | None:
 
 # --- the numbers ----------------------------------------------------------------------------------
 
+
 def _ci(est, lo, hi) -> dict:
     return {"estimate": float(est), "low": float(lo), "high": float(hi)}
 
 
-def analyse(runs: list[dict], *, reps: int = 10_000, confidence: float = 0.95, seed: int = 0,
-            compare: list[tuple[str, str]] | None = None) -> dict:
+def analyse(
+    runs: list[dict],
+    *,
+    reps: int = 10_000,
+    confidence: float = 0.95,
+    seed: int = 0,
+    compare: list[tuple[str, str]] | None = None,
+) -> dict:
     """Every number of the report, from the runs of ``collect_runs``."""
     notes = []
     evaluated = [r for r in runs if r["evals"]]
@@ -158,8 +174,15 @@ def analyse(runs: list[dict], *, reps: int = 10_000, confidence: float = 0.95, s
         p = r["point"]
         d, m = p.get("dataset_label") or p["dataset"], p.get("label") or p["method"]
         datasets.setdefault(d)
-        methods.setdefault(m, {"rewards": p.get("rewards"), "algo": p.get("algo", "iql"),
-                               "axes": p.get("axes", {}), "method": p.get("method", m)})
+        methods.setdefault(
+            m,
+            {
+                "rewards": p.get("rewards"),
+                "algo": p.get("algo", "iql"),
+                "axes": p.get("axes", {}),
+                "method": p.get("method", m),
+            },
+        )
         scores.setdefault((d, m), []).append(_score(r["evals"][-1], key))
         seeds.setdefault((d, m), []).append(p.get("seed"))
         curves.setdefault((d, m), []).append([(e["step"], _score(e, key)) for e in r["evals"]])
@@ -171,8 +194,13 @@ def analyse(runs: list[dict], *, reps: int = 10_000, confidence: float = 0.95, s
             s = scores.get((d, m))
             if s:
                 est, lo, hi = stats.interval(stats.mean, [np.array(s)], **kw)
-                table[(d, m)] = {**_ci(est, lo, hi), "n": len(s), "scores": s, "seeds": seeds[(d, m)],
-                                 "std": float(np.std(s))}
+                table[(d, m)] = {
+                    **_ci(est, lo, hi),
+                    "n": len(s),
+                    "scores": s,
+                    "seeds": seeds[(d, m)],
+                    "std": float(np.std(s)),
+                }
 
     # aggregates over the datasets every method has
     common = [d for d in datasets if all((d, m) in table for m in methods)]
@@ -195,8 +223,12 @@ def analyse(runs: list[dict], *, reps: int = 10_000, confidence: float = 0.95, s
     if compare is None:
         for a, ia in methods.items():
             for b, ib in methods.items():
-                if (ia["rewards"] == "seabo" and ib["rewards"] == "dataset" and ia["algo"] == ib["algo"]
-                        and ia["axes"] == ib["axes"]):
+                if (
+                    ia["rewards"] == "seabo"
+                    and ib["rewards"] == "dataset"
+                    and ia["algo"] == ib["algo"]
+                    and ia["axes"] == ib["axes"]
+                ):
                     pairs.append((a, b))
     poi = []
     for a, b in pairs:
@@ -209,17 +241,25 @@ def analyse(runs: list[dict], *, reps: int = 10_000, confidence: float = 0.95, s
         poi.append({"x": a, "y": b, **_ci(*stats.interval(stats.probability_of_improvement, tx, ty, **kw))})
 
     return {
-        "score": key, "confidence": confidence, "reps": reps, "gamma": gamma,
-        "datasets": list(datasets), "methods": {m: v for m, v in methods.items()},
+        "score": key,
+        "confidence": confidence,
+        "reps": reps,
+        "gamma": gamma,
+        "datasets": list(datasets),
+        "methods": {m: v for m, v in methods.items()},
         "common_datasets": common,
         "table": [{"dataset": d, "method": m, **v} for (d, m), v in table.items()],
-        "totals": totals, "aggregates": aggs, "probability_of_improvement": poi,
+        "totals": totals,
+        "aggregates": aggs,
+        "probability_of_improvement": poi,
         "notes": notes,
-        "_curves": curves, "_scores": scores,
+        "_curves": curves,
+        "_scores": scores,
     }
 
 
 # --- tables -----------------------------------------------------------------------------------------
+
 
 def _cell(c: dict | None, digits: int = 1, bold: bool = False) -> str:
     if c is None:
@@ -267,20 +307,32 @@ def markdown(a: dict) -> str:
     out.append("")
     if a["aggregates"]:
         names = list(stats.AGGREGATES)
-        out += [f"## Aggregates over {len(a['common_datasets'])} dataset(s) ({pct}% stratified-bootstrap CI, "
-                f"{a['reps']} replicates)", "",
-                "| method | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+        out += [
+            f"## Aggregates over {len(a['common_datasets'])} dataset(s) ({pct}% stratified-bootstrap CI, "
+            f"{a['reps']} replicates)",
+            "",
+            "| method | " + " | ".join(names) + " |",
+            "|---|" + "---|" * len(names),
+        ]
         for m in ms:
             out.append(f"| {m} | " + " | ".join(_cell(a["aggregates"][m][n]) for n in names) + " |")
-        out += ["", f"Optimality gap: the mean shortfall below {a['gamma']:g} (lower is better). "
-                "IQM: mean of the middle 50% of all runs.", ""]
+        out += [
+            "",
+            f"Optimality gap: the mean shortfall below {a['gamma']:g} (lower is better). "
+            "IQM: mean of the middle 50% of all runs.",
+            "",
+        ]
     if a["probability_of_improvement"]:
         out += ["## Probability of improvement", "", "| X | Y | P(X > Y) |", "|---|---|---|"]
         for p in a["probability_of_improvement"]:
             out.append(f"| {p['x']} | {p['y']} | {_cell(p, 2)} |")
-        out += ["", "P(X > Y): the chance that a random run of X beats a random run of Y on the same "
-                "dataset (ties count half), averaged over datasets; > 0.5 with a CI above 0.5 is a "
-                "significant improvement.", ""]
+        out += [
+            "",
+            "P(X > Y): the chance that a random run of X beats a random run of Y on the same "
+            "dataset (ties count half), averaged over datasets; > 0.5 with a CI above 0.5 is a "
+            "significant improvement.",
+            "",
+        ]
     if a["notes"]:
         out += ["Notes:", ""] + [f"- {n}" for n in a["notes"]] + [""]
     return "\n".join(out)
@@ -290,23 +342,37 @@ def latex(a: dict) -> str:
     pct = round(100 * a["confidence"])
     ms = list(a["methods"])
     what = "normalized score" if a["score"] == "normalized" else "return"
-    out = ["% generated by seabo report; needs \\usepackage{booktabs}",
-           "\\begin{table}[t]", "\\centering",
-           f"\\caption{{Final {what} (mean over seeds, {pct}\\% stratified-bootstrap CI).}}",
-           "\\begin{tabular}{l" + "c" * len(ms) + "}", "\\toprule",
-           "Dataset & " + " & ".join(map(_tex_escape, ms)) + " \\\\", "\\midrule"]
+    out = [
+        "% generated by seabo report; needs \\usepackage{booktabs}",
+        "\\begin{table}[t]",
+        "\\centering",
+        f"\\caption{{Final {what} (mean over seeds, {pct}\\% stratified-bootstrap CI).}}",
+        "\\begin{tabular}{l" + "c" * len(ms) + "}",
+        "\\toprule",
+        "Dataset & " + " & ".join(map(_tex_escape, ms)) + " \\\\",
+        "\\midrule",
+    ]
     for d, row, best in _rows(a):
-        out.append(_tex_escape(d) + " & " + " & ".join(
-            _tex_cell(c, bold=bool(c and c["estimate"] == best and len(ms) > 1)) for c in row) + " \\\\")
+        out.append(
+            _tex_escape(d)
+            + " & "
+            + " & ".join(_tex_cell(c, bold=bool(c and c["estimate"] == best and len(ms) > 1)) for c in row)
+            + " \\\\"
+        )
     if a["totals"] and len(a["common_datasets"]) > 1:
         out += ["\\midrule", "Total & " + " & ".join(_tex_cell(a["totals"].get(m)) for m in ms) + " \\\\"]
     out += ["\\bottomrule", "\\end{tabular}", "\\end{table}", ""]
     if a["aggregates"]:
         names = list(stats.AGGREGATES)
-        out += ["\\begin{table}[t]", "\\centering",
-                f"\\caption{{Aggregate {what} over {len(a['common_datasets'])} dataset(s), {pct}\\% CIs.}}",
-                "\\begin{tabular}{l" + "c" * len(names) + "}", "\\toprule",
-                "Method & " + " & ".join(n.capitalize() if n != "IQM" else n for n in names) + " \\\\", "\\midrule"]
+        out += [
+            "\\begin{table}[t]",
+            "\\centering",
+            f"\\caption{{Aggregate {what} over {len(a['common_datasets'])} dataset(s), {pct}\\% CIs.}}",
+            "\\begin{tabular}{l" + "c" * len(names) + "}",
+            "\\toprule",
+            "Method & " + " & ".join(n.capitalize() if n != "IQM" else n for n in names) + " \\\\",
+            "\\midrule",
+        ]
         for m in ms:
             out.append(_tex_escape(m) + " & " + " & ".join(_tex_cell(a["aggregates"][m][n]) for n in names) + " \\\\")
         out += ["\\bottomrule", "\\end{tabular}", "\\end{table}", ""]
@@ -319,6 +385,7 @@ def latex(a: dict) -> str:
 
 
 # --- figures ----------------------------------------------------------------------------------------
+
 
 def _plt():
     import matplotlib
@@ -341,9 +408,10 @@ def plot_profile(a: dict, path: Path, reps: int = 2000, seed: int = 0) -> Path |
     fig, ax = plt.subplots(figsize=(6, 4))
     for m in a["methods"]:
         tasks = [np.array(a["_scores"][(d, m)]) for d in a["common_datasets"]]
-        est, l, h = stats.interval(stats.score_distribution(taus), tasks, reps=reps, seed=seed,
-                                   confidence=a["confidence"])
-        line, = ax.plot(taus, est, label=m)
+        est, l, h = stats.interval(
+            stats.score_distribution(taus), tasks, reps=reps, seed=seed, confidence=a["confidence"]
+        )
+        (line,) = ax.plot(taus, est, label=m)
         ax.fill_between(taus, l, h, color=line.get_color(), alpha=0.2)
     ax.set_xlabel("normalized score τ" if a["score"] == "normalized" else "return τ")
     ax.set_ylabel("fraction of runs with score > τ")
@@ -388,7 +456,7 @@ def plot_curves(a: dict, path: Path, reps: int = 2000, seed: int = 0) -> Path:
             if band is None:
                 continue
             x, mean, lo, hi = band
-            line, = ax.plot(x, mean, marker="o" if len(x) < 3 else None, label=m, color=f"C{j}")
+            (line,) = ax.plot(x, mean, marker="o" if len(x) < 3 else None, label=m, color=f"C{j}")
             ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2)
         ax.set_title(d, fontsize=9)
         ax.set_xlabel("gradient step")
@@ -405,9 +473,17 @@ def plot_curves(a: dict, path: Path, reps: int = 2000, seed: int = 0) -> Path:
 
 # --- the entry points ---------------------------------------------------------------------------------
 
-def report(paths: list[str | Path] | str | Path, *, out: str | Path | None = None, reps: int = 10_000,
-           confidence: float = 0.95, seed: int = 0, compare: list[tuple[str, str]] | None = None,
-           plots: bool = True) -> dict:
+
+def report(
+    paths: list[str | Path] | str | Path,
+    *,
+    out: str | Path | None = None,
+    reps: int = 10_000,
+    confidence: float = 0.95,
+    seed: int = 0,
+    compare: list[tuple[str, str]] | None = None,
+    plots: bool = True,
+) -> dict:
     """Collects the runs under ``paths``, computes the report and writes it into ``out``
     (default ``SWEEP_DIR/report`` for one sweep directory, else ``./report``). Returns the
     numbers (``report.json``'s content) with ``"files"`` and ``"markdown"`` added."""
@@ -415,7 +491,9 @@ def report(paths: list[str | Path] | str | Path, *, out: str | Path | None = Non
         paths = [paths]
     runs, notes = collect_runs(paths)
     if not runs:
-        raise ValueError("no finished runs under " + ", ".join(map(str, paths)) + (": " + "; ".join(notes) if notes else ""))
+        raise ValueError(
+            "no finished runs under " + ", ".join(map(str, paths)) + (": " + "; ".join(notes) if notes else "")
+        )
     a = analyse(runs, reps=reps, confidence=confidence, seed=seed, compare=compare)
     a["notes"] = notes + a["notes"]
     if out is None:
@@ -442,18 +520,26 @@ def report(paths: list[str | Path] | str | Path, *, out: str | Path | None = Non
 
 def main(argv: list[str] | None = None) -> int:
     """``seabo report SWEEP_DIR|RUN_DIR... [--out DIR] ...``; returns the exit code."""
-    ap = argparse.ArgumentParser(prog="seabo report", description=(
-        "Tables (Markdown, LaTeX) and plots of final normalized scores with stratified-bootstrap "
-        "confidence intervals, IQM, mean, median, optimality gap and probability of improvement "
-        "(Agarwal et al., 2021)."))
+    ap = argparse.ArgumentParser(
+        prog="seabo report",
+        description=(
+            "Tables (Markdown, LaTeX) and plots of final normalized scores with stratified-bootstrap "
+            "confidence intervals, IQM, mean, median, optimality gap and probability of improvement "
+            "(Agarwal et al., 2021)."
+        ),
+    )
     ap.add_argument("paths", nargs="+", help="sweep directories, run directories, or folders holding runs")
     ap.add_argument("--out", help="where to write [default: SWEEP_DIR/report, or ./report]")
     ap.add_argument("--reps", type=int, default=10_000, help="bootstrap replicates [default: 10000]")
     ap.add_argument("--confidence", type=float, default=0.95, help="CI coverage [default: 0.95]")
     ap.add_argument("--seed", type=int, default=0, help="bootstrap seed [default: 0]")
-    ap.add_argument("--compare", action="append", metavar="X,Y",
-                    help="report P(X > Y) for these two method labels (repeatable) [default: every SEABO "
-                         "method against the same learner on dataset rewards]")
+    ap.add_argument(
+        "--compare",
+        action="append",
+        metavar="X,Y",
+        help="report P(X > Y) for these two method labels (repeatable) [default: every SEABO "
+        "method against the same learner on dataset rewards]",
+    )
     ap.add_argument("--no-plots", action="store_true", help="tables only")
     ap.add_argument("--json", action="store_true", help="print report.json instead of the Markdown")
     a = ap.parse_args(argv)
@@ -466,8 +552,9 @@ def main(argv: list[str] | None = None) -> int:
                 ap.error(f"--compare wants X,Y, not {c!r}")
             compare.append((x.strip(), y.strip()))
     try:
-        rep = report(a.paths, out=a.out, reps=a.reps, confidence=a.confidence, seed=a.seed,
-                     compare=compare, plots=not a.no_plots)
+        rep = report(
+            a.paths, out=a.out, reps=a.reps, confidence=a.confidence, seed=a.seed, compare=compare, plots=not a.no_plots
+        )
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

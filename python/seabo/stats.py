@@ -57,6 +57,7 @@ def _as_tasks(scores) -> list[np.ndarray]:
 
 # --- batched statistics -------------------------------------------------------------------------
 
+
 def mean(tasks: Sequence[np.ndarray]) -> np.ndarray:
     """Mean over tasks of each task's mean score (rliable's ``aggregate_mean``)."""
     return np.mean(np.stack([t.mean(axis=1) for t in tasks], axis=1), axis=1)
@@ -74,7 +75,7 @@ def iqm(tasks: Sequence[np.ndarray]) -> np.ndarray:
     flat = np.sort(np.concatenate(tasks, axis=1), axis=1)
     n = flat.shape[1]
     cut = int(0.25 * n)
-    return flat[:, cut:n - cut].mean(axis=1)
+    return flat[:, cut : n - cut].mean(axis=1)
 
 
 def optimality_gap(tasks: Sequence[np.ndarray], gamma: float = 100.0) -> np.ndarray:
@@ -101,8 +102,8 @@ def score_distribution(taus: np.ndarray) -> Statistic:
     taus = np.asarray(taus, dtype=np.float64)
 
     def profile(tasks: Sequence[np.ndarray]) -> np.ndarray:
-        flat = np.concatenate(tasks, axis=1)                      # (R, N)
-        return (flat[:, :, None] > taus[None, None, :]).mean(axis=1)   # (R, len(taus))
+        flat = np.concatenate(tasks, axis=1)  # (R, N)
+        return (flat[:, :, None] > taus[None, None, :]).mean(axis=1)  # (R, len(taus))
 
     return profile
 
@@ -115,12 +116,13 @@ def probability_of_improvement(tasks_x: Sequence[np.ndarray], tasks_y: Sequence[
         raise ValueError("X and Y must have the same tasks")
     per_task = []
     for x, y in zip(tasks_x, tasks_y):
-        d = x[:, :, None] - y[:, None, :]                          # (R, n_x, n_y)
+        d = x[:, :, None] - y[:, None, :]  # (R, n_x, n_y)
         per_task.append(((d > 0) + 0.5 * (d == 0)).mean(axis=(1, 2)))
     return np.mean(np.stack(per_task, axis=1), axis=1)
 
 
 # --- point estimates and bootstrap intervals -----------------------------------------------------
+
 
 def point(stat: Statistic, scores, *more) -> np.ndarray:
     """``stat`` on the data itself (no resampling): a scalar array, or a vector for profiles."""
@@ -128,8 +130,9 @@ def point(stat: Statistic, scores, *more) -> np.ndarray:
     return stat(*[[t[None, :] for t in g] for g in groups])[0]
 
 
-def bootstrap(stat: Statistic, scores, *more, reps: int = 10_000, seed: int | None = 0,
-              chunk: int = 2_000) -> np.ndarray:
+def bootstrap(
+    stat: Statistic, scores, *more, reps: int = 10_000, seed: int | None = 0, chunk: int = 2_000
+) -> np.ndarray:
     """``reps`` stratified-bootstrap replicates of ``stat``: in each, every task's runs (of each
     score group independently) are drawn with replacement, as many as the task has. Returns an
     array of shape (reps,) or (reps, k)."""
@@ -147,8 +150,9 @@ def bootstrap(stat: Statistic, scores, *more, reps: int = 10_000, seed: int | No
     return np.concatenate(out, axis=0)
 
 
-def interval(stat: Statistic, scores, *more, reps: int = 10_000, confidence: float = 0.95,
-             seed: int | None = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def interval(
+    stat: Statistic, scores, *more, reps: int = 10_000, confidence: float = 0.95, seed: int | None = 0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(point estimate, lower, upper): the percentile interval of ``reps`` stratified-bootstrap
     replicates at ``confidence`` (two-sided, e.g. the 2.5th and 97.5th percentiles)."""
     if not 0 < confidence < 1:

@@ -65,17 +65,35 @@ CHECKPOINT_NAMES = ("checkpoint.iql", "checkpoint.safetensors")
 
 INSTALL_HINT = 'seabo sweep runs on Ray: pip install "seabo[sweep]"  (or: pip install ray)'
 
-TOP_KEYS = {"name", "description", "out", "seeds", "datasets", "threads_per_run", "max_parallel",
-            "train", "methods", "grid"}
+TOP_KEYS = {
+    "name",
+    "description",
+    "out",
+    "seeds",
+    "datasets",
+    "threads_per_run",
+    "max_parallel",
+    "train",
+    "methods",
+    "grid",
+}
 DATASET_KEYS = {"id", "label", "expert"}
 METHOD_KEYS = {"rewards", "label"}
 #: `seabo train` flags a sweep sets itself (or that make no sense in one).
 RESERVED = {"out", "resume", "quiet", "json", "help", "version", "dataset"}
 #: Keywords of seabo.train besides its run options (``seabo.run_options()``), and whether each
 #: takes a value.
-_PY_KEYWORDS = {"expert": "value", "expert_episodes": "value", "expert_ids": "value", "env_id": "value",
-                "max_episode_steps": "value", "no_eval": "switch", "set": "table", "preset": "value",
-                "config": "value"}
+_PY_KEYWORDS = {
+    "expert": "value",
+    "expert_episodes": "value",
+    "expert_ids": "value",
+    "env_id": "value",
+    "max_episode_steps": "value",
+    "no_eval": "switch",
+    "set": "table",
+    "preset": "value",
+    "config": "value",
+}
 
 
 class SweepError(ValueError):
@@ -108,7 +126,7 @@ def train_fields() -> dict[str, str]:
         try:
             _core._train(["seabo", "train", "--help"])
             text = ""
-        except (ValueError, TypeError) as e:   # clap's DisplayHelp comes back as the error's text
+        except (ValueError, TypeError) as e:  # clap's DisplayHelp comes back as the error's text
             text = str(e)
         for m in re.finditer(r"^\s*(?:-\w, )?--([a-z][a-z0-9-]*)(?:[ =]<[^>]+>)?", text, re.M):
             fields[m.group(1).replace("-", "_")] = "value" if "<" in m.group(0) else "switch"
@@ -128,8 +146,10 @@ def _check_fields(where: str, flags: dict, fields: dict[str, str]) -> None:
         if key not in fields:
             close = difflib.get_close_matches(key.replace("-", "_"), list(fields), n=1, cutoff=0.75)
             hint = f" (did you mean `{close[0]}`?)" if close else ""
-            raise SweepError(f"{where}: unknown field `{key}`{hint}; `seabo train` accepts: "
-                             + ", ".join(sorted(k for k in fields if k not in RESERVED)))
+            raise SweepError(
+                f"{where}: unknown field `{key}`{hint}; `seabo train` accepts: "
+                + ", ".join(sorted(k for k in fields if k not in RESERVED))
+            )
         kind = fields[key]
         if kind == "switch" and not isinstance(value, bool):
             raise SweepError(f"{where}: `{key}` is a switch, give true or false (not {value!r})")
@@ -142,6 +162,7 @@ def _check_fields(where: str, flags: dict, fields: dict[str, str]) -> None:
 
 
 # --- datasets -------------------------------------------------------------------------------------
+
 
 def datasets_root() -> Path:
     """Local Minari datasets: ``$MINARI_DATASETS_PATH``, else ``~/.minari/datasets`` (as seabo's
@@ -166,17 +187,23 @@ def resolve_dataset(arg: str) -> Path:
         d = root / arg
         if (d / "data" / "metadata.json").is_file():
             return d
-        raise SweepError(f"dataset {arg!r} not found: looked for {d} (set MINARI_DATASETS_PATH, "
-                         f"pass a path, or `minari download {arg}`)")
+        raise SweepError(
+            f"dataset {arg!r} not found: looked for {d} (set MINARI_DATASETS_PATH, "
+            f"pass a path, or `minari download {arg}`)"
+        )
     parent = (root / arg).parent
-    versions = sorted((int(m.group(1)), c) for c in (parent.iterdir() if parent.is_dir() else [])
-                      if (m := re.fullmatch(re.escape(name) + r"-v(\d+)", c.name)))
+    versions = sorted(
+        (int(m.group(1)), c)
+        for c in (parent.iterdir() if parent.is_dir() else [])
+        if (m := re.fullmatch(re.escape(name) + r"-v(\d+)", c.name))
+    )
     if versions:
         return versions[-1][1]
     raise SweepError(f"dataset {arg!r} not found: looked for {root / arg}-v* (set MINARI_DATASETS_PATH)")
 
 
 # --- the grid -------------------------------------------------------------------------------------
+
 
 def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._=+-]+", "_", text).strip("_") or "x"
@@ -193,7 +220,7 @@ def load_spec(spec: str | os.PathLike | dict) -> tuple[dict, Path | None]:
     path = Path(spec)
     try:
         import tomllib
-    except ModuleNotFoundError:               # Python 3.10
+    except ModuleNotFoundError:  # Python 3.10
         import tomli as tomllib  # type: ignore[no-redef]
     try:
         with open(path, "rb") as f:
@@ -211,8 +238,9 @@ def expand(spec: dict, *, check_datasets: bool = True) -> list[dict]:
     ``out``)."""
     unknown = set(spec) - TOP_KEYS
     if unknown:
-        raise SweepError(f"unknown sweep field(s) {', '.join(sorted(unknown))}; a sweep file has: "
-                         + ", ".join(sorted(TOP_KEYS)))
+        raise SweepError(
+            f"unknown sweep field(s) {', '.join(sorted(unknown))}; a sweep file has: " + ", ".join(sorted(TOP_KEYS))
+        )
     fields = train_fields()
     train = spec.get("train", {})
     if not isinstance(train, dict):
@@ -220,8 +248,10 @@ def expand(spec: dict, *, check_datasets: bool = True) -> list[dict]:
     _check_fields("[train]", train, fields)
     for table, what in ((train, "[train]"),):
         if "expert" in table:
-            raise SweepError(f"{what}: put `expert` into the methods that use SEABO rewards (or into a "
-                             "dataset's table), not into every run")
+            raise SweepError(
+                f"{what}: put `expert` into the methods that use SEABO rewards (or into a "
+                "dataset's table), not into every run"
+            )
     seeds = spec.get("seeds", [0])
     if isinstance(seeds, int) and not isinstance(seeds, bool):
         seeds = list(range(seeds))
@@ -245,7 +275,7 @@ def expand(spec: dict, *, check_datasets: bool = True) -> list[dict]:
             if isinstance(d.get("expert"), str) and d["expert"] != "self":
                 resolve_dataset(d["expert"])
         datasets.append({"id": d["id"], "label": d.get("label") or d["id"], "expert": d.get("expert"), "flags": flags})
-    short = ["-".join(d["id"].strip("/").split("/")[-2:]) for d in datasets]   # hopper-medium-v0
+    short = ["-".join(d["id"].strip("/").split("/")[-2:]) for d in datasets]  # hopper-medium-v0
     if len(set(short)) == len(short):
         for d, sh in zip(datasets, short):
             if d["label"] == d["id"] and not Path(d["id"]).exists():
@@ -278,41 +308,50 @@ def expand(spec: dict, *, check_datasets: bool = True) -> list[dict]:
             _check_fields(f"[methods.{mname}]", mflags, fields)
             rewards = m.get("rewards", "seabo" if "expert" in m else "dataset")
             if rewards not in ("dataset", "seabo"):
-                raise SweepError(f"[methods.{mname}] rewards must be \"dataset\" or \"seabo\", not {rewards!r}")
+                raise SweepError(f'[methods.{mname}] rewards must be "dataset" or "seabo", not {rewards!r}')
             expert = mflags.pop("expert", None)
             if rewards == "seabo":
                 expert = expert or d["expert"]
                 if not expert:
-                    raise SweepError(f"[methods.{mname}] uses SEABO rewards but neither it nor dataset "
-                                     f"{d['id']!r} names an `expert`")
+                    raise SweepError(
+                        f"[methods.{mname}] uses SEABO rewards but neither it nor dataset {d['id']!r} names an `expert`"
+                    )
                 if check_datasets and expert != "self":
                     resolve_dataset(expert)
             elif expert:
-                raise SweepError(f"[methods.{mname}] has rewards = \"dataset\" and an expert")
+                raise SweepError(f'[methods.{mname}] has rewards = "dataset" and an expert')
             for ax in axes:
                 for seed in seeds:
                     flags = {**train, **d["flags"], **mflags, **ax, "seed": seed}
                     if expert:
                         flags["expert"] = expert
-                    for k in ("expert", "config"):       # the workers' cwd is not ours
+                    for k in ("expert", "config"):  # the workers' cwd is not ours
                         if isinstance(flags.get(k), str) and Path(flags[k]).expanduser().exists():
                             flags[k] = str(Path(flags[k]).expanduser().resolve())
                     label = mname + "".join(f" {k}={_fmt(v)}" for k, v in ax.items())
                     sub = _slug(mname + "".join(f"__{k}={_fmt(v)}" for k, v in ax.items()))
                     dpath = Path(d["id"]).expanduser()
-                    points.append({
-                        "name": f"runs/{dlabel}/{sub}/seed{seed}",
-                        "dataset": str(dpath.resolve()) if dpath.exists() else d["id"], "dataset_label": d["label"],
-                        "method": mname, "label": m.get("label", label), "rewards": rewards,
-                        "expert": expert, "seed": seed,
-                        # IQL at temperature 0 is behaviour cloning: no reward source to compare
-                        "algo": flags.get("algo") or ("bc" if flags.get("temperature") == 0 else "iql"),
-                        "axes": ax, "flags": flags,
-                    })
+                    points.append(
+                        {
+                            "name": f"runs/{dlabel}/{sub}/seed{seed}",
+                            "dataset": str(dpath.resolve()) if dpath.exists() else d["id"],
+                            "dataset_label": d["label"],
+                            "method": mname,
+                            "label": m.get("label", label),
+                            "rewards": rewards,
+                            "expert": expert,
+                            "seed": seed,
+                            # IQL at temperature 0 is behaviour cloning: no reward source to compare
+                            "algo": flags.get("algo") or ("bc" if flags.get("temperature") == 0 else "iql"),
+                            "axes": ax,
+                            "flags": flags,
+                        }
+                    )
     return points
 
 
 # --- one run (inside a Ray task) ------------------------------------------------------------------
+
 
 def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
@@ -334,7 +373,7 @@ def _read_jsonl(path: Path) -> list[dict]:
         try:
             out.append(json.loads(line))
         except ValueError:
-            pass                                  # a line cut by a kill
+            pass  # a line cut by a kill
     return out
 
 
@@ -370,15 +409,25 @@ def run_point(run_dir: str, point: dict, env: dict | None = None) -> dict:
     rd = Path(run_dir)
     rd.mkdir(parents=True, exist_ok=True)
     with open(rd / LOCK_FILE, "a") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)      # a stray worker of a killed sweep still on it: wait
+        fcntl.flock(lock, fcntl.LOCK_EX)  # a stray worker of a killed sweep still on it: wait
         if (rd / RESULT_FILE).exists():
             return json.loads((rd / RESULT_FILE).read_text())
         if not (rd / POINT_FILE).exists():
             _write_json(rd / POINT_FILE, point)
         resume = _has_checkpoint(rd)
         with open(rd / ATTEMPTS_FILE, "a") as f:
-            f.write(json.dumps({"started": _now(), "host": socket.gethostname(), "pid": os.getpid(),
-                                "resume": resume, "logged_step": last_step(rd) if resume else 0}) + "\n")
+            f.write(
+                json.dumps(
+                    {
+                        "started": _now(),
+                        "host": socket.gethostname(),
+                        "pid": os.getpid(),
+                        "resume": resume,
+                        "logged_step": last_step(rd) if resume else 0,
+                    }
+                )
+                + "\n"
+            )
         t0 = time.time()
         res = None
         if resume:
@@ -410,6 +459,7 @@ def run_point(run_dir: str, point: dict, env: dict | None = None) -> dict:
 
 # --- the driver -----------------------------------------------------------------------------------
 
+
 @dataclass
 class SweepResult:
     """What a sweep did: its directory, every run's point and result, and the failures."""
@@ -434,21 +484,30 @@ def _plan(spec, out, check_datasets=True):
     points = expand(data, check_datasets=check_datasets)
     out = out or data.get("out")
     if not out:
-        raise SweepError("no sweep directory: give --out DIR (or `out = \"DIR\"` in the sweep file)")
+        raise SweepError('no sweep directory: give --out DIR (or `out = "DIR"` in the sweep file)')
     sweep_dir = Path(out).expanduser().resolve()
-    for p in points:                          # a changed sweep file must not mix into old runs
+    for p in points:  # a changed sweep file must not mix into old runs
         old = sweep_dir / p["name"] / POINT_FILE
         if old.exists():
             prev = json.loads(old.read_text())
             if prev.get("flags") != p["flags"] or prev.get("dataset") != p["dataset"]:
-                raise SweepError(f"{old.parent} was run with other settings ({prev.get('flags')}) than "
-                                 f"this sweep asks ({p['flags']}); use another --out or remove that run")
+                raise SweepError(
+                    f"{old.parent} was run with other settings ({prev.get('flags')}) than "
+                    f"this sweep asks ({p['flags']}); use another --out or remove that run"
+                )
     return data, path, points, sweep_dir
 
 
-def sweep(spec: str | os.PathLike | dict, *, out: str | os.PathLike | None = None,
-          address: str | None = None, threads_per_run: int | None = None,
-          max_parallel: int | None = None, progress: bool = True, dry_run: bool = False) -> SweepResult:
+def sweep(
+    spec: str | os.PathLike | dict,
+    *,
+    out: str | os.PathLike | None = None,
+    address: str | None = None,
+    threads_per_run: int | None = None,
+    max_parallel: int | None = None,
+    progress: bool = True,
+    dry_run: bool = False,
+) -> SweepResult:
     """Runs every point of the sweep file ``spec`` (a path, or the parsed dict) on Ray.
 
     ``out`` is the sweep directory (default: the file's ``out``). ``address`` joins an existing
@@ -466,14 +525,20 @@ def sweep(spec: str | os.PathLike | dict, *, out: str | os.PathLike | None = Non
         raise SweepError("threads_per_run must be >= 1")
     max_parallel = max_parallel or data.get("max_parallel")
     if not dry_run:
-        _import_ray()                         # say what to install before writing anything
+        _import_ray()  # say what to install before writing anything
     sweep_dir.mkdir(parents=True, exist_ok=True)
-    _write_json(sweep_dir / SWEEP_FILE, {
-        "name": data.get("name", path.stem if path else sweep_dir.name),
-        "description": data.get("description"),
-        "source": str(path.resolve()) if path else None,
-        "spec": data, "threads_per_run": threads, "points": points, "written": _now(),
-    })
+    _write_json(
+        sweep_dir / SWEEP_FILE,
+        {
+            "name": data.get("name", path.stem if path else sweep_dir.name),
+            "description": data.get("description"),
+            "source": str(path.resolve()) if path else None,
+            "spec": data,
+            "threads_per_run": threads,
+            "points": points,
+            "written": _now(),
+        },
+    )
     result = SweepResult(sweep_dir)
     todo = []
     for p in points:
@@ -492,9 +557,8 @@ def sweep(spec: str | os.PathLike | dict, *, out: str | os.PathLike | None = Non
     env = {"RAYON_NUM_THREADS": str(threads), "OMP_NUM_THREADS": str(threads)}
     if os.environ.get("MINARI_DATASETS_PATH"):
         env["MINARI_DATASETS_PATH"] = str(Path(os.environ["MINARI_DATASETS_PATH"]).resolve())
-    own_ray = not ray.is_initialized()       # a Ray the caller started is left running
-    task = ray.remote(run_point).options(num_cpus=threads, max_retries=0,
-                                         runtime_env={"env_vars": env})
+    own_ray = not ray.is_initialized()  # a Ray the caller started is left running
+    task = ray.remote(run_point).options(num_cpus=threads, max_retries=0, runtime_env={"env_vars": env})
     t0 = time.time()
     bar = _Progress(points, todo, sweep_dir, enabled=progress)
     inflight: dict[Any, dict] = {}
@@ -505,7 +569,7 @@ def sweep(spec: str | os.PathLike | dict, *, out: str | os.PathLike | None = Non
 
             kw: dict[str, Any] = dict(include_dashboard=False, log_to_driver=False, logging_level=logging.ERROR)
             if address is None:
-                kw["object_store_memory"] = 256 * 1024 ** 2      # runs return small dicts only
+                kw["object_store_memory"] = 256 * 1024**2  # runs return small dicts only
             ray.init(address=address, **kw)
         while queue or inflight:
             while queue and (not max_parallel or len(inflight) < max_parallel):
@@ -518,7 +582,7 @@ def sweep(spec: str | os.PathLike | dict, *, out: str | os.PathLike | None = Non
                 try:
                     res = ray.get(ref)
                     result.runs.append({"point": p, "run_dir": str(rd), "result": res})
-                except Exception as e:           # a failed run: report it, run the others
+                except Exception as e:  # a failed run: report it, run the others
                     cause = getattr(e, "cause", None) or e
                     msg = f"{type(cause).__name__}: {cause}"
                     rd.mkdir(parents=True, exist_ok=True)
@@ -529,8 +593,9 @@ def sweep(spec: str | os.PathLike | dict, *, out: str | os.PathLike | None = Non
             bar.poll(inflight.values())
     except KeyboardInterrupt:
         if inflight:
-            bar.write(f"seabo sweep: stopping {len(inflight)} run(s); each saves a checkpoint "
-                      "(Ctrl-C again to kill them)...")
+            bar.write(
+                f"seabo sweep: stopping {len(inflight)} run(s); each saves a checkpoint (Ctrl-C again to kill them)..."
+            )
             _cancel(ray, list(inflight))
         print(f"seabo sweep: stopped; rerun the same command to resume ({sweep_dir})", file=sys.stderr)
         raise
@@ -602,8 +667,9 @@ class _Progress:
                 tqdm = None
             total = sum(self.steps[p["name"]] for p in todo)
             if tqdm is not None:
-                self.bar = tqdm(total=total, unit="step", unit_scale=True, dynamic_ncols=True,
-                                desc="sweep", file=sys.stderr)
+                self.bar = tqdm(
+                    total=total, unit="step", unit_scale=True, dynamic_ncols=True, desc="sweep", file=sys.stderr
+                )
                 self._text()
             else:
                 print(f"seabo sweep: {len(todo)} run(s) to go in {sweep_dir}", file=sys.stderr)
@@ -645,15 +711,23 @@ class _Progress:
 
 # --- the command ----------------------------------------------------------------------------------
 
+
 def main(argv: list[str] | None = None) -> int:
     """``seabo sweep SWEEP.toml [--out DIR] [--address ADDR] ...``; returns the exit code."""
-    ap = argparse.ArgumentParser(prog="seabo sweep", description=(
-        "Run a grid of seabo trainings (datasets x methods x seeds x fields) on Ray. Rerunning "
-        "skips finished runs and resumes killed ones; Ctrl-C leaves every run resumable."))
+    ap = argparse.ArgumentParser(
+        prog="seabo sweep",
+        description=(
+            "Run a grid of seabo trainings (datasets x methods x seeds x fields) on Ray. Rerunning "
+            "skips finished runs and resumes killed ones; Ctrl-C leaves every run resumable."
+        ),
+    )
     ap.add_argument("sweep_file", help="the sweep file (TOML); see `python -m pydoc seabo.sweep`")
     ap.add_argument("--out", help="the sweep directory [default: the file's `out`]")
-    ap.add_argument("--address", help="join this Ray cluster (e.g. auto) instead of starting a local "
-                    "one; --out must then be a path every node shares")
+    ap.add_argument(
+        "--address",
+        help="join this Ray cluster (e.g. auto) instead of starting a local "
+        "one; --out must then be a path every node shares",
+    )
     ap.add_argument("--threads-per-run", type=int, help="CPUs and rayon threads per run [default: the file's, else 1]")
     ap.add_argument("--max-parallel", type=int, help="at most this many runs at once [default: as many as fit]")
     ap.add_argument("--dry-run", action="store_true", help="check the file, write sweep.json, list the runs")
@@ -661,8 +735,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="print the runs' results as JSON")
     a = ap.parse_args(argv)
     try:
-        res = sweep(a.sweep_file, out=a.out, address=a.address, threads_per_run=a.threads_per_run,
-                    max_parallel=a.max_parallel, progress=not (a.quiet or a.json), dry_run=a.dry_run)
+        res = sweep(
+            a.sweep_file,
+            out=a.out,
+            address=a.address,
+            threads_per_run=a.threads_per_run,
+            max_parallel=a.max_parallel,
+            progress=not (a.quiet or a.json),
+            dry_run=a.dry_run,
+        )
     except (SweepError, ModuleNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2 if isinstance(e, SweepError) else 1
@@ -676,11 +757,23 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{len(spec['points'])} runs, {res.skipped} finished", file=sys.stderr)
         return 0
     if a.json:
-        print(json.dumps({"sweep_dir": str(res.sweep_dir), "runs": res.runs, "failed": res.failed,
-                          "skipped": res.skipped, "wall_time_s": res.wall_time_s}, default=str))
+        print(
+            json.dumps(
+                {
+                    "sweep_dir": str(res.sweep_dir),
+                    "runs": res.runs,
+                    "failed": res.failed,
+                    "skipped": res.skipped,
+                    "wall_time_s": res.wall_time_s,
+                },
+                default=str,
+            )
+        )
     else:
-        print(f"seabo sweep: {len(res.runs)} runs finished ({res.skipped} already were), "
-              f"{len(res.failed)} failed, {res.wall_time_s:.0f} s; report: seabo report {res.sweep_dir}")
+        print(
+            f"seabo sweep: {len(res.runs)} runs finished ({res.skipped} already were), "
+            f"{len(res.failed)} failed, {res.wall_time_s:.0f} s; report: seabo report {res.sweep_dir}"
+        )
     for f in res.failed:
         print(f"failed: {f['run_dir']}: {f['error']}", file=sys.stderr)
     return 1 if res.failed else 0

@@ -15,7 +15,8 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 import numpy as np
 
@@ -57,9 +58,15 @@ def train_defaults() -> dict:
     return json.loads(_core._train_defaults())
 
 
-def train(dataset: str | os.PathLike | None = None, *, out: str | os.PathLike | None = None,
-          expert: str | os.PathLike | None = None, resume: str | os.PathLike | None = None,
-          quiet: bool = False, **options: Any) -> TrainResult:
+def train(
+    dataset: str | os.PathLike | None = None,
+    *,
+    out: str | os.PathLike | None = None,
+    expert: str | os.PathLike | None = None,
+    resume: str | os.PathLike | None = None,
+    quiet: bool = False,
+    **options: Any,
+) -> TrainResult:
     """Trains a learner on ``dataset`` (a Minari id, a dataset folder or a D4RL file) into ``out``.
 
     Rewards are the dataset's, or SEABO's against ``expert`` (an id, a path or ``"self"``),
@@ -80,9 +87,16 @@ def train(dataset: str | os.PathLike | None = None, *, out: str | os.PathLike | 
     from seabo import _core
 
     fs = lambda p: None if p is None else os.fspath(p)  # noqa: E731
-    report = json.loads(_core._train(fs(dataset), fs(out), fs(expert), fs(resume), quiet,
-                                     {k: (fs(v) if isinstance(v, os.PathLike) else v)
-                                      for k, v in options.items()}))
+    report = json.loads(
+        _core._train(
+            fs(dataset),
+            fs(out),
+            fs(expert),
+            fs(resume),
+            quiet,
+            {k: (fs(v) if isinstance(v, os.PathLike) else v) for k, v in options.items()},
+        )
+    )
     return TrainResult(
         run_dir=Path(report["run_dir"]),
         label=report["label"],
@@ -93,8 +107,9 @@ def train(dataset: str | os.PathLike | None = None, *, out: str | os.PathLike | 
     )
 
 
-def evaluate(run_dir: str | os.PathLike, *, episodes: int = 10, seed: int = 0,
-             obs_noise: float = 0.0, env_id: str | None = None) -> dict:
+def evaluate(
+    run_dir: str | os.PathLike, *, episodes: int = 10, seed: int = 0, obs_noise: float = 0.0, env_id: str | None = None
+) -> dict:
     """Evaluates the checkpoint of ``run_dir`` in its dataset's environment (or ``env_id``):
     ``episodes`` episodes, episode ``i`` reset with seed ``seed + i``, Gaussian noise of std
     ``obs_noise`` on the observations the policy sees. Returns the evaluation record:
@@ -110,8 +125,14 @@ class Policy:
     run's ``checkpoint.safetensors`` (normalised observations, two ReLU layers, ``tanh``, then
     scaled from ``[-1, 1]`` to ``[low, high]`` when the bounds are known)."""
 
-    def __init__(self, layers: list[tuple[np.ndarray, np.ndarray]], obs_mean: np.ndarray | None,
-                 obs_std: np.ndarray | None, low: np.ndarray | None = None, high: np.ndarray | None = None):
+    def __init__(
+        self,
+        layers: list[tuple[np.ndarray, np.ndarray]],
+        obs_mean: np.ndarray | None,
+        obs_std: np.ndarray | None,
+        low: np.ndarray | None = None,
+        high: np.ndarray | None = None,
+    ):
         self.layers = layers
         self.obs_mean, self.obs_std = obs_mean, obs_std
         self.low, self.high = low, high
@@ -165,6 +186,7 @@ def load_policy(run_dir: str | os.PathLike, *, action_space=None) -> Callable[[n
     if action_space is None:
         try:
             import gymnasium as gym
+
             record = json.loads((run_dir / "run.json").read_text())
             recipe = record.get("eval_env") or {}
             spec = recipe.get("spec")

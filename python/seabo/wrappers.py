@@ -23,8 +23,19 @@ import numpy as np
 
 from seabo._core import Annotator
 
-CONFIG_KEYS = ("alpha", "beta", "k", "mode", "metric", "divide_by_action_dim", "bias", "backend",
-               "hnsw_m", "hnsw_ef_construction", "hnsw_ef_search")
+CONFIG_KEYS = (
+    "alpha",
+    "beta",
+    "k",
+    "mode",
+    "metric",
+    "divide_by_action_dim",
+    "bias",
+    "backend",
+    "hnsw_m",
+    "hnsw_ef_construction",
+    "hnsw_ef_search",
+)
 
 #: The default of ``key_leaves``: every observation leaf but a top-level ``desired_goal``. A
 #: goal-conditioned dataset (Minari's D4RL pointmaze / antmaze, Gymnasium-Robotics ``GoalEnv``s)
@@ -47,8 +58,9 @@ def _leaves(space: gym.Space, path: tuple = ()):
         yield path, space
     else:
         where = f" at {'/'.join(path)!r}" if path else ""
-        raise ValueError(f"SEABO needs float Box observations (or Dict / Tuple spaces of them); the leaf{where} "
-                         f"is {space}")
+        raise ValueError(
+            f"SEABO needs float Box observations (or Dict / Tuple spaces of them); the leaf{where} is {space}"
+        )
 
 
 def leaf_names(space: gym.Space) -> list[str]:
@@ -76,7 +88,11 @@ def key_columns(space: gym.Space, key_leaves: Any = DEFAULT_KEY_LEAVES):
     names = ["/".join(p) for p, _ in leaves]
     if isinstance(key_leaves, str):
         key_leaves = key_leaves.strip()
-        choice = key_leaves if key_leaves in ("auto", "all", "") else [p.strip().strip("/") for p in key_leaves.split(",") if p.strip()]
+        choice = (
+            key_leaves
+            if key_leaves in ("auto", "all", "")
+            else [p.strip().strip("/") for p in key_leaves.split(",") if p.strip()]
+        )
     else:
         choice = [str(p).strip("/") for p in key_leaves]
     if choice in ("auto", ""):
@@ -85,7 +101,9 @@ def key_columns(space: gym.Space, key_leaves: Any = DEFAULT_KEY_LEAVES):
         chosen = [True] * len(leaves)
     else:
         if isinstance(space, gym.spaces.Box):
-            raise ValueError(f"key_leaves {choice} name parts of a Dict or Tuple observation, but the observations are a Box")
+            raise ValueError(
+                f"key_leaves {choice} name parts of a Dict or Tuple observation, but the observations are a Box"
+            )
         chosen = [False] * len(leaves)
         for want in choice:
             hits = [i for i, n in enumerate(names) if n == want or n.startswith(want + "/")]
@@ -117,8 +135,11 @@ class Expert(tuple):
         return super().__new__(cls, (np.asarray(observations), np.asarray(actions), np.asarray(next_observations)))
 
     def __eq__(self, other):
-        return isinstance(other, tuple) and len(other) == 3 and all(
-            np.shape(x) == np.shape(y) and np.array_equal(x, y) for x, y in zip(self, other))
+        return (
+            isinstance(other, tuple)
+            and len(other) == 3
+            and all(np.shape(x) == np.shape(y) and np.array_equal(x, y) for x, y in zip(self, other))
+        )
 
     def __ne__(self, other):
         return not self == other
@@ -161,7 +182,9 @@ def load_expert(expert: Any, episodes: int = 1):
             raise ValueError(f"expert dict lacks {e}; expected observations, actions, next_observations") from None
     if isinstance(expert, (tuple, list)):
         if len(expert) != 3:
-            raise ValueError(f"expert arrays must be (observations, actions, next_observations), got {len(expert)} items")
+            raise ValueError(
+                f"expert arrays must be (observations, actions, next_observations), got {len(expert)} items"
+            )
         return tuple(np.asarray(x) for x in expert)
     if isinstance(expert, (str, os.PathLike)):
         import minari
@@ -185,11 +208,14 @@ def load_expert(expert: Any, episodes: int = 1):
                     "path to a Minari dataset or as arrays (observations, actions, next_observations)."
                 ) from None
         return _from_minari(dataset, episodes, text)
-    raise ValueError(f"expert= must be a Minari dataset id or path, a dict or three arrays; got {type(expert).__name__}")
+    raise ValueError(
+        f"expert= must be a Minari dataset id or path, a dict or three arrays; got {type(expert).__name__}"
+    )
 
 
-def make_annotator(expert: Any, env: gym.Env | gym.vector.VectorEnv, episodes: int = 1,
-                   key_leaves: Any = DEFAULT_KEY_LEAVES, **config) -> Annotator:
+def make_annotator(
+    expert: Any, env: gym.Env | gym.vector.VectorEnv, episodes: int = 1, key_leaves: Any = DEFAULT_KEY_LEAVES, **config
+) -> Annotator:
     """An :class:`Annotator` over the expert, after checking its widths against the env's spaces.
     For Dict / Tuple observations the expert's observations are flattened and cut to the
     :func:`key_columns` of ``key_leaves``; :func:`observation_key` does the same to the env's."""
@@ -206,7 +232,9 @@ def _make_annotator(expert, env, episodes, key_leaves, **config):
     s, a, s2 = load_expert(expert, episodes)
     s, a, s2 = np.asarray(s), np.asarray(a), np.asarray(s2)
     if s.ndim != 2 or s.shape[1] != flat_dim:
-        what = obs_space.shape if isinstance(obs_space, gym.spaces.Box) else f"{obs_space} ({flat_dim} values flattened)"
+        what = (
+            obs_space.shape if isinstance(obs_space, gym.spaces.Box) else f"{obs_space} ({flat_dim} values flattened)"
+        )
         raise ValueError(f"expert observations have shape {s.shape} but the env's observations are {what}")
     if a.ndim != 2 or a.shape[1] != int(np.prod(act_space.shape)):
         raise ValueError(f"expert actions have shape {a.shape} but the env's actions are {act_space.shape}")
@@ -246,12 +274,16 @@ class SEABOReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
     The observations the env returns are unchanged (a Dict stays a Dict).
     """
 
-    def __init__(self, env: gym.Env, expert: Any, expert_episodes: int = 1, key_leaves: Any = DEFAULT_KEY_LEAVES, **config):
+    def __init__(
+        self, env: gym.Env, expert: Any, expert_episodes: int = 1, key_leaves: Any = DEFAULT_KEY_LEAVES, **config
+    ):
         if isinstance(expert, (tuple, list)) and not isinstance(expert, Expert) and len(expert) == 3:
             expert = Expert(*expert)
         if isinstance(key_leaves, list):
             key_leaves = ",".join(map(str, key_leaves))  # hashable and comparable in the env spec
-        gym.utils.RecordConstructorArgs.__init__(self, expert=expert, expert_episodes=expert_episodes, key_leaves=key_leaves, **config)
+        gym.utils.RecordConstructorArgs.__init__(
+            self, expert=expert, expert_episodes=expert_episodes, key_leaves=key_leaves, **config
+        )
         gym.Wrapper.__init__(self, env)
         self.annotator, self._space, self._cols = _make_annotator(expert, env, expert_episodes, key_leaves, **config)
         self._plain = isinstance(self._space, gym.spaces.Box) and self._cols is None
@@ -281,8 +313,14 @@ class SEABORewardVector(gym.vector.VectorWrapper):
     reward 0, as the env itself gives them; true rewards are in ``infos["env_reward"]``.
     """
 
-    def __init__(self, env: gym.vector.VectorEnv, expert: Any, expert_episodes: int = 1,
-                 key_leaves: Any = DEFAULT_KEY_LEAVES, **config):
+    def __init__(
+        self,
+        env: gym.vector.VectorEnv,
+        expert: Any,
+        expert_episodes: int = 1,
+        key_leaves: Any = DEFAULT_KEY_LEAVES,
+        **config,
+    ):
         super().__init__(env)
         self.annotator, self._space, self._cols = _make_annotator(expert, env, expert_episodes, key_leaves, **config)
         self._plain = isinstance(self._space, gym.spaces.Box) and self._cols is None
@@ -324,11 +362,19 @@ def make_env(base_id: str, expert: Any = None, expert_episodes: int = 1, default
     # the wrapper; a second pair inside would only cost two Python calls per step.
     base = dataclasses.replace(gym.spec(base_id), order_enforce=False, disable_env_checker=True)
     env = gym.make(base, **kwargs)
-    return SEABOReward(env, _expert_or_default(expert, default_expert), expert_episodes, key_leaves=key_leaves, **config)
+    return SEABOReward(
+        env, _expert_or_default(expert, default_expert), expert_episodes, key_leaves=key_leaves, **config
+    )
 
 
-def make_vec_env(num_envs: int, base_id: str, expert: Any = None, expert_episodes: int = 1,
-                 default_expert: str | None = None, **kwargs):
+def make_vec_env(
+    num_envs: int,
+    base_id: str,
+    expert: Any = None,
+    expert_episodes: int = 1,
+    default_expert: str | None = None,
+    **kwargs,
+):
     """Vector entry point of the registered ``SEABO-*`` environments (one kernel call per step)."""
     config = {k: kwargs.pop(k) for k in list(kwargs) if k in CONFIG_KEYS}
     key_leaves = kwargs.pop("key_leaves", DEFAULT_KEY_LEAVES)
@@ -337,4 +383,6 @@ def make_vec_env(num_envs: int, base_id: str, expert: Any = None, expert_episode
 
     ensure_registered(base_id)
     env = gym.make_vec(base_id, num_envs=num_envs, vectorization_mode="sync", **kwargs)
-    return SEABORewardVector(env, _expert_or_default(expert, default_expert), expert_episodes, key_leaves=key_leaves, **config)
+    return SEABORewardVector(
+        env, _expert_or_default(expert, default_expert), expert_episodes, key_leaves=key_leaves, **config
+    )

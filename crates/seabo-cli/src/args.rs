@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Result};
 use clap::Args;
-use seabo_core::{SearchBackend, KeyMode, Metric, SeaboConfig};
+use seabo_core::{KeyMode, Metric, SeaboConfig, SearchBackend};
 use seabo_data::{D4rlOptions, ExpertSelect, ExpertSpec, Progress};
 
 /// The SEABO reward config. A flag left out takes the value of the dataset environment's spec

@@ -144,7 +144,9 @@ mod tests {
         for arg in annotate.get_arguments() {
             let (Some(long), Some(help)) = (arg.get_long(), arg.get_help()) else { continue };
             let help = help.to_string();
-            let Some(documented) = help.rsplit_once("[default: ").map(|(_, d)| d.trim_end_matches(['.', ']'])) else { continue };
+            let Some(documented) = help.rsplit_once("[default: ").map(|(_, d)| d.trim_end_matches(['.', ']'])) else {
+                continue;
+            };
             let Some(value) = defaults.get(long) else { continue };
             let want = match value {
                 serde_json::Value::String(s) => s.clone(),

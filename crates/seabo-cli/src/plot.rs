@@ -23,12 +23,24 @@ fn span(v: &[f64]) -> (f64, f64) {
 
 /// A tick label with as many decimals as the axis span needs (the bundled font draws "." wide).
 fn tick(v: f64, span: f64) -> String {
-    let decimals = if span >= 20.0 { 0 } else if span >= 2.0 { 1 } else { 3 };
+    let decimals = if span >= 20.0 {
+        0
+    } else if span >= 2.0 {
+        1
+    } else {
+        3
+    };
     format!("{v:.decimals$}")
 }
 
 /// Draws `seabo_returns` (y) against `true_returns` (x) into a 900x700 PNG at `path`.
-pub fn returns_scatter(path: &Path, title: &str, true_returns: &[f64], seabo_returns: &[f64], spearman: f64) -> Result<()> {
+pub fn returns_scatter(
+    path: &Path,
+    title: &str,
+    true_returns: &[f64],
+    seabo_returns: &[f64],
+    spearman: f64,
+) -> Result<()> {
     register_font();
     if true_returns.is_empty() {
         return Err(anyhow!("nothing to plot: the dataset has no episodes"));

@@ -4,7 +4,7 @@
 
 use std::time::Instant;
 
-use seabo_core::{ExpertIndex, SearchBackend, SeaboConfig};
+use seabo_core::{ExpertIndex, SeaboConfig, SearchBackend};
 
 fn read(path: &str) -> Vec<f64> {
     let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{path}: {e}"));
@@ -24,8 +24,11 @@ fn main() {
         }
     }
     let (expert, queries, width) = (read(&pos[0]), read(&pos[1]), pos[2].parse::<usize>().unwrap());
-    let backends: Vec<SearchBackend> =
-        if pos.len() > 3 { pos[3..].iter().map(|b| b.parse().unwrap()).collect() } else { vec![SearchBackend::Brute, SearchBackend::Pca] };
+    let backends: Vec<SearchBackend> = if pos.len() > 3 {
+        pos[3..].iter().map(|b| b.parse().unwrap()).collect()
+    } else {
+        vec![SearchBackend::Brute, SearchBackend::Pca]
+    };
     println!("expert {} x {width}, queries {}", expert.len() / width, queries.len() / width);
     let mut reference: Option<Vec<f64>> = None;
     for backend in backends {
@@ -39,8 +42,12 @@ fn main() {
             d = index.distances(&queries).unwrap();
             best = best.min(t.elapsed().as_secs_f64());
         }
-        let err = reference.as_ref().map_or(0.0, |r| r.iter().zip(&d).map(|(a, b)| (a - b).abs() / a.max(1e-300)).fold(0.0, f64::max));
-        println!("{backend:>8}: build {build:.4} s, query best of {repeat} {best:.4} s, max rel diff vs first {err:.2e}");
+        let err = reference
+            .as_ref()
+            .map_or(0.0, |r| r.iter().zip(&d).map(|(a, b)| (a - b).abs() / a.max(1e-300)).fold(0.0, f64::max));
+        println!(
+            "{backend:>8}: build {build:.4} s, query best of {repeat} {best:.4} s, max rel diff vs first {err:.2e}"
+        );
         let singles = (queries.len() / width).min(200_000);
         let t = Instant::now();
         let mut sum = 0.0;

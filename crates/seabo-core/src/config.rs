@@ -142,7 +142,11 @@ impl SeaboConfig {
 
 impl std::fmt::Display for KeyMode {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self { KeyMode::Sas => "sas", KeyMode::Sa => "sa", KeyMode::Ss => "ss" })
+        f.write_str(match self {
+            KeyMode::Sas => "sas",
+            KeyMode::Sa => "sa",
+            KeyMode::Ss => "ss",
+        })
     }
 }
 
@@ -190,12 +194,22 @@ impl std::str::FromStr for SearchBackend {
 
 impl std::fmt::Display for Metric {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self { Metric::Euclidean => "euclidean", Metric::Manhattan => "manhattan", Metric::Cosine => "cosine" })
+        f.write_str(match self {
+            Metric::Euclidean => "euclidean",
+            Metric::Manhattan => "manhattan",
+            Metric::Cosine => "cosine",
+        })
     }
 }
 
 impl std::fmt::Display for SearchBackend {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self { SearchBackend::Auto => "auto", SearchBackend::Kdtree => "kdtree", SearchBackend::Brute => "brute", SearchBackend::Pca => "pca", SearchBackend::Hnsw => "hnsw" })
+        f.write_str(match self {
+            SearchBackend::Auto => "auto",
+            SearchBackend::Kdtree => "kdtree",
+            SearchBackend::Brute => "brute",
+            SearchBackend::Pca => "pca",
+            SearchBackend::Hnsw => "hnsw",
+        })
     }
 }

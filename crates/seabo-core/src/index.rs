@@ -3,7 +3,7 @@
 use rayon::prelude::*;
 
 use crate::backend::{self, Prepared, Search};
-use crate::config::{SearchBackend, KeyMode, SeaboConfig};
+use crate::config::{KeyMode, SeaboConfig, SearchBackend};
 use crate::error::{Result, SeaboError};
 use crate::keys::{build_keys, key_width, Transitions};
 
@@ -85,8 +85,7 @@ impl ExpertIndex {
         let chunk = |(c, out): (usize, &mut [f64])| -> Result<()> {
             let start = c * QUERY_CHUNK;
             let rows = &queries[start * w..(start + out.len()) * w];
-            let prepared = Prepared::new(rows, w, self.config.metric, "query keys")
-                .map_err(|e| e.offset_row(start))?;
+            let prepared = Prepared::new(rows, w, self.config.metric, "query keys").map_err(|e| e.offset_row(start))?;
             self.search.kth(&prepared, self.config.k, out);
             Ok(())
         };
@@ -122,7 +121,11 @@ impl ExpertIndex {
     pub fn rewards_for_transitions(&self, t: &Transitions<'_>) -> Result<Vec<f64>> {
         let width = key_width(self.config.mode, t.obs_dim, t.action_dim);
         if width != self.width {
-            return Err(SeaboError::WidthMismatch { what: "query transitions' keys", expected: self.width, found: width });
+            return Err(SeaboError::WidthMismatch {
+                what: "query transitions' keys",
+                expected: self.width,
+                found: width,
+            });
         }
         if t.action_dim != self.action_dim && self.config.mode != KeyMode::Ss {
             return Err(SeaboError::Shape(format!(

@@ -24,7 +24,7 @@ mod index;
 pub mod keys;
 
 pub use backend::MAX_KDTREE_WIDTH;
-pub use config::{SearchBackend, KeyMode, Metric, SeaboConfig};
+pub use config::{KeyMode, Metric, SeaboConfig, SearchBackend};
 pub use error::{Result, SeaboError};
 pub use index::ExpertIndex;
 pub use keys::{build_keys, key_width, Transitions};

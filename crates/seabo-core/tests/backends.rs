@@ -1,7 +1,7 @@
 //! Every backend agrees with a naive loop, for every mode, metric and k.
 
 use proptest::prelude::*;
-use seabo_core::{build_keys, SearchBackend, ExpertIndex, KeyMode, Metric, SeaboConfig, Transitions};
+use seabo_core::{build_keys, ExpertIndex, KeyMode, Metric, SeaboConfig, SearchBackend, Transitions};
 
 fn naive_kth(expert: &[f64], queries: &[f64], width: usize, metric: Metric, k: usize) -> Vec<f64> {
     queries
@@ -39,8 +39,20 @@ fn transitions(n: usize, obs_dim: usize, act_dim: usize) -> impl Strategy<Value 
 }
 
 fn check_all(obs_dim: usize, act_dim: usize, expert: &Data, query: &Data, k: usize) {
-    let et = Transitions { observations: &expert.0, actions: &expert.1, next_observations: &expert.2, obs_dim, action_dim: act_dim };
-    let qt = Transitions { observations: &query.0, actions: &query.1, next_observations: &query.2, obs_dim, action_dim: act_dim };
+    let et = Transitions {
+        observations: &expert.0,
+        actions: &expert.1,
+        next_observations: &expert.2,
+        obs_dim,
+        action_dim: act_dim,
+    };
+    let qt = Transitions {
+        observations: &query.0,
+        actions: &query.1,
+        next_observations: &query.2,
+        obs_dim,
+        action_dim: act_dim,
+    };
     for mode in MODES {
         let ek = build_keys(mode, &et).unwrap();
         let qk = build_keys(mode, &qt).unwrap();
@@ -103,7 +115,8 @@ fn exact_hits_ties_and_multiple_tiles() {
     let expert = (obs.clone(), act.clone(), nobs.clone());
     // queries: the last 300 expert rows themselves (distance 0) plus 300 fresh ones
     let m = 80;
-    let mut q = (obs[(n - m) * obs_dim..].to_vec(), act[(n - m) * act_dim..].to_vec(), nobs[(n - m) * obs_dim..].to_vec());
+    let mut q =
+        (obs[(n - m) * obs_dim..].to_vec(), act[(n - m) * act_dim..].to_vec(), nobs[(n - m) * obs_dim..].to_vec());
     q.0.extend((0..m * obs_dim).map(|_| next()));
     q.1.extend((0..m * act_dim).map(|_| next()));
     q.2.extend((0..m * obs_dim).map(|_| next()));
@@ -145,7 +158,11 @@ fn single_queries_and_large_batches_agree() {
             let one = index.distances(q).unwrap()[0];
             let want = naive_kth(&expert, q, width, Metric::Euclidean, 1)[0];
             assert!((one - want).abs() <= 1e-9 * (1.0 + want), "{backend} row {i}: single {one}, naive {want}");
-            assert!((batch[i] - want).abs() <= 1e-9 * (1.0 + want), "{backend} row {i}: batch {}, naive {want}", batch[i]);
+            assert!(
+                (batch[i] - want).abs() <= 1e-9 * (1.0 + want),
+                "{backend} row {i}: batch {}, naive {want}",
+                batch[i]
+            );
             let r = index.reward_one(q).unwrap();
             assert_eq!(r, index.rewards(q).unwrap()[0], "{backend} row {i}: reward_one");
         }
@@ -190,7 +207,12 @@ fn pca_screen_is_exact_on_trajectory_keys() {
         assert_eq!(index.backend(), SearchBackend::Pca);
         let batch = index.distances(&queries).unwrap();
         for i in 0..n {
-            assert!((batch[i] - want[i]).abs() <= 1e-12 * (1.0 + want[i]), "k={k} row {i}: pca {}, naive {}", batch[i], want[i]);
+            assert!(
+                (batch[i] - want[i]).abs() <= 1e-12 * (1.0 + want[i]),
+                "k={k} row {i}: pca {}, naive {}",
+                batch[i],
+                want[i]
+            );
         }
         for i in (0..n).step_by(37) {
             let one = index.distances(&queries[i * width..(i + 1) * width]).unwrap()[0];

@@ -1,6 +1,6 @@
 //! The config round-trips through TOML and JSON and squashes as the paper says.
 
-use seabo_core::{SearchBackend, KeyMode, Metric, SeaboConfig};
+use seabo_core::{KeyMode, Metric, SeaboConfig, SearchBackend};
 
 #[test]
 fn defaults_are_the_papers() {
@@ -17,7 +17,18 @@ fn defaults_are_the_papers() {
 
 #[test]
 fn round_trips_through_toml_and_json() {
-    let c = SeaboConfig { alpha: 2.0, beta: 0.25, k: 3, mode: KeyMode::Ss, metric: Metric::Cosine, divide_by_action_dim: false, bias: 1.0, backend: SearchBackend::Brute, hnsw_m: 8, ..SeaboConfig::default() };
+    let c = SeaboConfig {
+        alpha: 2.0,
+        beta: 0.25,
+        k: 3,
+        mode: KeyMode::Ss,
+        metric: Metric::Cosine,
+        divide_by_action_dim: false,
+        bias: 1.0,
+        backend: SearchBackend::Brute,
+        hnsw_m: 8,
+        ..SeaboConfig::default()
+    };
     let t = toml::to_string(&c).unwrap();
     assert!(t.contains("mode = \"ss\""), "{t}");
     assert_eq!(toml::from_str::<SeaboConfig>(&t).unwrap(), c);

@@ -25,7 +25,13 @@ fn width_mismatch() {
     let index = ExpertIndex::new(&expert(), 3, 1, SeaboConfig::default()).unwrap();
     let err = index.distances(&[1.0, 2.0, 3.0, 4.0]).unwrap_err();
     assert!(matches!(err, SeaboError::Shape(_)), "{err}");
-    let q = Transitions { observations: &[1.0, 2.0], actions: &[1.0], next_observations: &[1.0, 2.0], obs_dim: 2, action_dim: 1 };
+    let q = Transitions {
+        observations: &[1.0, 2.0],
+        actions: &[1.0],
+        next_observations: &[1.0, 2.0],
+        obs_dim: 2,
+        action_dim: 1,
+    };
     let err = index.rewards_for_transitions(&q).unwrap_err();
     assert_eq!(err, SeaboError::WidthMismatch { what: "query transitions' keys", expected: 3, found: 5 });
 }
@@ -60,7 +66,13 @@ fn bad_alpha_beta_k() {
 fn ragged_buffers() {
     let err = ExpertIndex::new(&[1.0; 7], 3, 1, SeaboConfig::default()).unwrap_err();
     assert!(matches!(err, SeaboError::Shape(_)));
-    let t = Transitions { observations: &[1.0; 4], actions: &[1.0; 3], next_observations: &[1.0; 4], obs_dim: 2, action_dim: 1 };
+    let t = Transitions {
+        observations: &[1.0; 4],
+        actions: &[1.0; 3],
+        next_observations: &[1.0; 4],
+        obs_dim: 2,
+        action_dim: 1,
+    };
     let err = ExpertIndex::from_transitions(&t, SeaboConfig::default()).unwrap_err();
     assert!(err.to_string().contains("2 observations but 3 actions"), "{err}");
 }
@@ -78,7 +90,13 @@ fn cosine_zero_vector() {
 #[test]
 fn state_only_mode_needs_no_actions() {
     let cfg = SeaboConfig { mode: KeyMode::Ss, ..SeaboConfig::default() };
-    let t = Transitions { observations: &[1.0, 2.0], actions: &[], next_observations: &[3.0, 4.0], obs_dim: 2, action_dim: 3 };
+    let t = Transitions {
+        observations: &[1.0, 2.0],
+        actions: &[],
+        next_observations: &[3.0, 4.0],
+        obs_dim: 2,
+        action_dim: 3,
+    };
     let index = ExpertIndex::from_transitions(&t, cfg).unwrap();
     assert_eq!(index.width(), 4);
     assert_eq!(index.rewards_for_transitions(&t).unwrap(), vec![1.0]);

@@ -87,7 +87,12 @@ pub struct AnnotateReport {
 }
 
 /// Loads the expert dataset (or reuses `source` for `--expert self`) and picks its episodes.
-pub fn choose_expert(source: &Dataset, spec: &ExpertSpec, d4rl: &D4rlOptions, progress: &Progress) -> Result<(Option<Dataset>, ExpertInfo)> {
+pub fn choose_expert(
+    source: &Dataset,
+    spec: &ExpertSpec,
+    d4rl: &D4rlOptions,
+    progress: &Progress,
+) -> Result<(Option<Dataset>, ExpertInfo)> {
     let other = match &spec.dataset {
         None => None,
         Some(arg) => Some(load_source(&store::resolve(arg)?, d4rl, progress)?),
@@ -96,7 +101,13 @@ pub fn choose_expert(source: &Dataset, spec: &ExpertSpec, d4rl: &D4rlOptions, pr
     let ids = expert::select(ds, &spec.select)?;
     let returns = ids.iter().map(|&i| ds.episodes[i].ret()).collect();
     let transitions = ids.iter().map(|&i| ds.episodes[i].steps()).sum();
-    let info = ExpertInfo { dataset_id: ds.id.clone(), from_self: other.is_none(), episode_ids: ids, episode_returns: returns, transitions };
+    let info = ExpertInfo {
+        dataset_id: ds.id.clone(),
+        from_self: other.is_none(),
+        episode_ids: ids,
+        episode_returns: returns,
+        transitions,
+    };
     Ok((other, info))
 }
 
@@ -110,7 +121,11 @@ pub fn key_columns(ds: &Dataset, leaves: &KeyLeaves) -> Result<KeyColumns> {
 }
 
 /// The transitions of `episodes` with observations cut to the key's columns.
-fn key_transitions<'a>(episodes: impl Iterator<Item = &'a crate::model::Episode>, obs_dim: usize, cols: &KeyColumns) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+fn key_transitions<'a>(
+    episodes: impl Iterator<Item = &'a crate::model::Episode>,
+    obs_dim: usize,
+    cols: &KeyColumns,
+) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
     let (s, a, s2) = transitions_of(episodes, obs_dim);
     if cols.columns.is_none() {
         return (s, a, s2);
@@ -119,7 +134,12 @@ fn key_transitions<'a>(episodes: impl Iterator<Item = &'a crate::model::Episode>
 }
 
 /// [`build_index_with`] the default key leaves ([`KeyLeaves::Auto`]; every column of a Box space).
-pub fn build_index(source: &Dataset, expert_ds: &Dataset, expert: &ExpertInfo, config: &SeaboConfig) -> Result<ExpertIndex> {
+pub fn build_index(
+    source: &Dataset,
+    expert_ds: &Dataset,
+    expert: &ExpertInfo,
+    config: &SeaboConfig,
+) -> Result<ExpertIndex> {
     build_index_with(source, expert_ds, expert, config, &key_columns(source, &KeyLeaves::Auto)?)
 }
 
@@ -131,7 +151,13 @@ pub fn episode_rewards(ds: &Dataset, index: &ExpertIndex, progress: &Progress) -
 /// Builds the SEABO index over the chosen expert episodes, checking widths against the dataset.
 /// The keys use the observation columns `cols` of the dataset (see [`key_columns`]); the
 /// rewards must then come from [`episode_rewards_with`] the same `cols`.
-pub fn build_index_with(source: &Dataset, expert_ds: &Dataset, expert: &ExpertInfo, config: &SeaboConfig, cols: &KeyColumns) -> Result<ExpertIndex> {
+pub fn build_index_with(
+    source: &Dataset,
+    expert_ds: &Dataset,
+    expert: &ExpertInfo,
+    config: &SeaboConfig,
+    cols: &KeyColumns,
+) -> Result<ExpertIndex> {
     if expert_ds.obs_dim() != source.obs_dim() {
         return Err(DataError::Incompatible(format!(
             "the expert {} has observations of width {} but the dataset {} has {}: they must come from the same environment",
@@ -162,13 +188,24 @@ pub fn build_index_with(source: &Dataset, expert_ds: &Dataset, expert: &ExpertIn
     let eps = expert.episode_ids.iter().map(|&i| &expert_ds.episodes[i]);
     let (s, a, s2) = key_transitions(eps, expert_ds.obs_dim(), cols);
     let w = cols.width(expert_ds.obs_dim());
-    let t = Transitions { observations: &s, actions: &a, next_observations: &s2, obs_dim: w, action_dim: expert_ds.action_dim() };
+    let t = Transitions {
+        observations: &s,
+        actions: &a,
+        next_observations: &s2,
+        obs_dim: w,
+        action_dim: expert_ds.action_dim(),
+    };
     Ok(ExpertIndex::from_transitions(&t, config.clone())?)
 }
 
 /// SEABO rewards of every episode of `ds`, in batches of about 64k transitions behind a
 /// progress bar, the keys' observations cut to `cols`.
-pub fn episode_rewards_with(ds: &Dataset, index: &ExpertIndex, cols: &KeyColumns, progress: &Progress) -> Result<Vec<Vec<f64>>> {
+pub fn episode_rewards_with(
+    ds: &Dataset,
+    index: &ExpertIndex,
+    cols: &KeyColumns,
+    progress: &Progress,
+) -> Result<Vec<Vec<f64>>> {
     const BATCH: usize = 1 << 16;
     let bar = progress.bar(ds.total_steps() as u64, "computing rewards");
     let mut out: Vec<Vec<f64>> = Vec::with_capacity(ds.episodes.len());
@@ -183,7 +220,13 @@ pub fn episode_rewards_with(ds: &Dataset, index: &ExpertIndex, cols: &KeyColumns
             end += 1;
         }
         let (s, a, s2) = key_transitions(ds.episodes[start..end].iter(), ds.obs_dim(), cols);
-        let t = Transitions { observations: &s, actions: &a, next_observations: &s2, obs_dim: w, action_dim: ds.action_dim() };
+        let t = Transitions {
+            observations: &s,
+            actions: &a,
+            next_observations: &s2,
+            obs_dim: w,
+            action_dim: ds.action_dim(),
+        };
         let r = if steps == 0 { Vec::new() } else { index.rewards_for_transitions(&t)? };
         let mut off = 0;
         for e in &ds.episodes[start..end] {
@@ -256,15 +299,21 @@ pub fn annotate(opts: &AnnotateOptions, progress: &Progress) -> Result<AnnotateR
         e.rewards.clone_from(r);
     }
     let desc = ds.metadata.get("description").and_then(Value::as_str).unwrap_or("").to_string();
-    let note = format!("Rewards relabelled by SEABO against {} episode(s) of {}.", expert.episode_ids.len(), expert.dataset_id);
-    ds.metadata.insert("description".into(), Value::from(if desc.is_empty() { note } else { format!("{desc} {note}") }));
+    let note = format!(
+        "Rewards relabelled by SEABO against {} episode(s) of {}.",
+        expert.episode_ids.len(),
+        expert.dataset_id
+    );
+    ds.metadata
+        .insert("description".into(), Value::from(if desc.is_empty() { note } else { format!("{desc} {note}") }));
     let prov = provenance(&ds.id, &expert, &opts.config, &cols.leaves);
     ds.metadata.insert("seabo".into(), prov);
     // one HDF5 file: copied, then only the rewards rewritten (every other byte stays); everything
     // else is written from memory: what was read is all there is (arrow infos of types seabo has
     // none for are held verbatim), so nothing is read twice
     let copy_from = if src_format == Some(format) { src_dir } else { None };
-    let path = write_dataset(&ds, &root, &opts.out_id, format, &WriteOptions { force: opts.force, copy_from }, progress)?;
+    let path =
+        write_dataset(&ds, &root, &opts.out_id, format, &WriteOptions { force: opts.force, copy_from }, progress)?;
     let steps = ds.total_steps();
 
     let flat: Vec<f64> = rewards.iter().flatten().copied().collect();
@@ -287,7 +336,15 @@ pub fn annotate(opts: &AnnotateOptions, progress: &Progress) -> Result<AnnotateR
 
 /// Converts any readable dataset to a Minari dataset in `format` (rewards untouched), with the
 /// same writer as [`annotate`].
-pub fn convert(dataset: &str, out_id: &str, format: Format, force: bool, root: Option<PathBuf>, d4rl: &D4rlOptions, progress: &Progress) -> Result<(PathBuf, Dataset)> {
+pub fn convert(
+    dataset: &str,
+    out_id: &str,
+    format: Format,
+    force: bool,
+    root: Option<PathBuf>,
+    d4rl: &D4rlOptions,
+    progress: &Progress,
+) -> Result<(PathBuf, Dataset)> {
     let root = root.unwrap_or_else(store::datasets_root);
     let target = target_dir(&root, out_id)?;
     if target.exists() && !force {

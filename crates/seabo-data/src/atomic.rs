@@ -105,12 +105,14 @@ impl Staging {
         if target.exists() && !force {
             return Err(DataError::Exists { id: id.to_string(), path: target.to_path_buf() });
         }
-        let parent = target.parent().ok_or_else(|| DataError::Invalid(format!("{} has no parent folder", target.display())))?;
+        let parent =
+            target.parent().ok_or_else(|| DataError::Invalid(format!("{} has no parent folder", target.display())))?;
         std::fs::create_dir_all(parent).io("cannot create the output folder", parent)?;
         remove_stale(parent);
         let name = target.file_name().unwrap_or_default().to_string_lossy().to_string();
         let pid = std::process::id();
-        let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.subsec_nanos()).unwrap_or(0);
+        let nanos =
+            std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.subsec_nanos()).unwrap_or(0);
         let tmp = parent.join(format!("{TMP_PREFIX}{name}-{pid}-{nanos}"));
         std::fs::create_dir(&tmp).io("cannot create a temporary folder in", parent)?;
         Ok(Self { tmp, target: target.to_path_buf(), id: id.to_string(), force, committed: false })
@@ -182,7 +184,8 @@ fn remove_stale(parent: &Path) {
         let mut parts = rest.rsplitn(3, '-');
         let _nanos = parts.next();
         let Some(pid) = parts.next().and_then(|p| p.parse::<u32>().ok()) else { continue };
-        if pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists() && Path::new("/proc/self").exists() {
+        if pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists() && Path::new("/proc/self").exists()
+        {
             let _ = std::fs::remove_dir_all(e.path());
         }
     }
@@ -208,7 +211,8 @@ mod tests {
         assert_eq!(calls.get(), 3, "once the probe said stop it is not asked again");
         assert!(check_cancel().is_ok(), "the probe is gone after the call");
         // the final check reaches a probe that skips the periodic ones
-        let r = with_cancel_probe(|final_check| final_check, || (check_cancel().is_ok(), check_cancel_final().is_err()));
+        let r =
+            with_cancel_probe(|final_check| final_check, || (check_cancel().is_ok(), check_cancel_final().is_err()));
         assert_eq!(r, (true, true));
         // a probe is per thread
         let other = with_cancel_probe(|_| true, || std::thread::spawn(|| check_cancel().is_ok()).join().unwrap());

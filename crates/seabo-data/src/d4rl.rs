@@ -29,9 +29,27 @@ struct KnownEnv {
 }
 
 const KNOWN: &[KnownEnv] = &[
-    KnownEnv { name: "Hopper", module: "hopper", max_steps: 1000, threshold: Some(3800.0), d4rl_ref: Some((-20.272305, 3234.3)) },
-    KnownEnv { name: "HalfCheetah", module: "half_cheetah", max_steps: 1000, threshold: Some(4800.0), d4rl_ref: Some((-280.178953, 12135.0)) },
-    KnownEnv { name: "Walker2d", module: "walker2d", max_steps: 1000, threshold: None, d4rl_ref: Some((1.629008, 4592.3)) },
+    KnownEnv {
+        name: "Hopper",
+        module: "hopper",
+        max_steps: 1000,
+        threshold: Some(3800.0),
+        d4rl_ref: Some((-20.272305, 3234.3)),
+    },
+    KnownEnv {
+        name: "HalfCheetah",
+        module: "half_cheetah",
+        max_steps: 1000,
+        threshold: Some(4800.0),
+        d4rl_ref: Some((-280.178953, 12135.0)),
+    },
+    KnownEnv {
+        name: "Walker2d",
+        module: "walker2d",
+        max_steps: 1000,
+        threshold: None,
+        d4rl_ref: Some((1.629008, 4592.3)),
+    },
     KnownEnv { name: "Ant", module: "ant", max_steps: 1000, threshold: Some(6000.0), d4rl_ref: Some((-325.6, 3879.7)) },
 ];
 
@@ -63,7 +81,12 @@ fn read_2d(file: &hdf5::File, path: &Path, name: &str) -> Result<(Vec<f64>, usiz
     let dtype = match ds.dtype().and_then(|t| t.to_descriptor()).h5(path)? {
         hdf5::types::TypeDescriptor::Float(hdf5::types::FloatSize::U8) => DType::F64,
         hdf5::types::TypeDescriptor::Float(_) => DType::F32,
-        other => return Err(DataError::Unsupported { what: format!("{name} in {}", path.display()), detail: format!("type {other:?}: only float arrays") }),
+        other => {
+            return Err(DataError::Unsupported {
+                what: format!("{name} in {}", path.display()),
+                detail: format!("type {other:?}: only float arrays"),
+            })
+        }
     };
     Ok((ds.read_raw::<f64>().h5(path)?, shape[0], shape[1], dtype))
 }
@@ -101,13 +124,17 @@ pub fn read(path: &Path, opts: &D4rlOptions) -> Result<Dataset> {
     if rewards.len() != n {
         return Err(corrupt(path, format!("{n} observations but {} rewards", rewards.len())));
     }
-    let terminals = read_1d_flags(&file, path, "terminals", n)?.ok_or_else(|| corrupt(path, "no \"terminals\" array"))?;
+    let terminals =
+        read_1d_flags(&file, path, "terminals", n)?.ok_or_else(|| corrupt(path, "no \"terminals\" array"))?;
     let timeouts = read_1d_flags(&file, path, "timeouts", n)?;
     let next = match file.dataset("next_observations") {
         Ok(_) => {
             let (v, nn, d, _) = read_2d(&file, path, "next_observations")?;
             if nn != n || d != obs_dim {
-                return Err(corrupt(path, format!("next_observations has shape ({nn}, {d}), expected ({n}, {obs_dim})")));
+                return Err(corrupt(
+                    path,
+                    format!("next_observations has shape ({nn}, {d}), expected ({n}, {obs_dim})"),
+                ));
             }
             Some(v)
         }
@@ -126,7 +153,16 @@ pub fn read(path: &Path, opts: &D4rlOptions) -> Result<Dataset> {
     let row = |v: &[f64], i: usize, d: usize| v[i * d..(i + 1) * d].to_vec();
 
     let mut episodes = Vec::new();
-    let mut cur = Episode { id: 0, observations: Vec::new(), actions: Vec::new(), rewards: Vec::new(), terminations: Vec::new(), truncations: Vec::new(), infos: Vec::new(), metadata: Map::new() };
+    let mut cur = Episode {
+        id: 0,
+        observations: Vec::new(),
+        actions: Vec::new(),
+        rewards: Vec::new(),
+        terminations: Vec::new(),
+        truncations: Vec::new(),
+        infos: Vec::new(),
+        metadata: Map::new(),
+    };
     let mut step = 0usize;
     let finish = |cur: &mut Episode, episodes: &mut Vec<Episode>, last_obs: Vec<f64>| {
         if cur.rewards.is_empty() {
@@ -134,7 +170,19 @@ pub fn read(path: &Path, opts: &D4rlOptions) -> Result<Dataset> {
             return;
         }
         cur.observations.extend(last_obs);
-        let mut e = std::mem::replace(cur, Episode { id: 0, observations: Vec::new(), actions: Vec::new(), rewards: Vec::new(), terminations: Vec::new(), truncations: Vec::new(), infos: Vec::new(), metadata: Map::new() });
+        let mut e = std::mem::replace(
+            cur,
+            Episode {
+                id: 0,
+                observations: Vec::new(),
+                actions: Vec::new(),
+                rewards: Vec::new(),
+                terminations: Vec::new(),
+                truncations: Vec::new(),
+                infos: Vec::new(),
+                metadata: Map::new(),
+            },
+        );
         e.id = episodes.len();
         e.metadata.insert("id".into(), Value::from(e.id));
         e.metadata.insert("total_steps".into(), Value::from(e.rewards.len()));

@@ -58,7 +58,11 @@ pub fn load_source(source: &Source, d4rl_opts: &D4rlOptions, progress: &Progress
                     return Err(DataError::Corrupt {
                         path: data_dir.clone(),
                         format: "Minari",
-                        detail: format!("metadata.json says {} episodes but the {} files hold {found}", h.total_episodes, format.name()),
+                        detail: format!(
+                            "metadata.json says {} episodes but the {} files hold {found}",
+                            h.total_episodes,
+                            format.name()
+                        ),
                     });
                 }
             }
@@ -66,7 +70,13 @@ pub fn load_source(source: &Source, d4rl_opts: &D4rlOptions, progress: &Progress
             for e in &episodes {
                 e.check(h.observation_space.dim(), h.action_space.dim())?;
             }
-            Ok(Dataset { id: id.clone(), metadata: h.metadata, observation_space: h.observation_space, action_space: h.action_space, episodes })
+            Ok(Dataset {
+                id: id.clone(),
+                metadata: h.metadata,
+                observation_space: h.observation_space,
+                action_space: h.action_space,
+                episodes,
+            })
         }
     }
 }
@@ -90,10 +100,18 @@ pub fn ensure_namespaces(root: &Path, out_id: &str) -> Result<()> {
     let mut dir = root.to_path_buf();
     for p in &parts[..parts.len().saturating_sub(1)] {
         dir = dir.join(p);
-        std::fs::create_dir_all(&dir).map_err(|source| DataError::Io { action: "cannot create", path: dir.clone(), source })?;
+        std::fs::create_dir_all(&dir).map_err(|source| DataError::Io {
+            action: "cannot create",
+            path: dir.clone(),
+            source,
+        })?;
         let f = dir.join("namespace_metadata.json");
         if !f.exists() {
-            std::fs::write(&f, "{}").map_err(|source| DataError::Io { action: "cannot write", path: f.clone(), source })?;
+            std::fs::write(&f, "{}").map_err(|source| DataError::Io {
+                action: "cannot write",
+                path: f.clone(),
+                source,
+            })?;
         }
     }
     Ok(())
@@ -101,7 +119,14 @@ pub fn ensure_namespaces(root: &Path, out_id: &str) -> Result<()> {
 
 /// Finishes the `metadata.json` of a dataset written into `data_dir`: id, format, counts, a
 /// `minari_version` the installed Minari accepts ([`store::minari_version_to_write`]), size.
-pub fn finish_metadata(data_dir: &Path, mut metadata: Map<String, Value>, out_id: &str, format: Format, episodes: usize, steps: usize) -> Result<()> {
+pub fn finish_metadata(
+    data_dir: &Path,
+    mut metadata: Map<String, Value>,
+    out_id: &str,
+    format: Format,
+    episodes: usize,
+    steps: usize,
+) -> Result<()> {
     metadata.insert("dataset_id".into(), Value::from(out_id));
     metadata.insert("data_format".into(), Value::from(format.name()));
     metadata.insert("total_episodes".into(), Value::from(episodes));
@@ -110,7 +135,8 @@ pub fn finish_metadata(data_dir: &Path, mut metadata: Map<String, Value>, out_id
     metadata.insert("minari_version".into(), Value::from(version));
     metadata.insert("dataset_size".into(), Value::from(0.0));
     let size = folder_size_mb(data_dir);
-    metadata.insert("dataset_size".into(), serde_json::Number::from_f64(size).map(Value::Number).unwrap_or(Value::Null));
+    metadata
+        .insert("dataset_size".into(), serde_json::Number::from_f64(size).map(Value::Number).unwrap_or(Value::Null));
     write_json_file(&data_dir.join("metadata.json"), &Value::Object(metadata))
 }
 
@@ -129,12 +155,23 @@ pub struct WriteOptions {
 /// the caller has completed) as a new Minari dataset `out_id` under `root` in `format`,
 /// atomically: every check that can fail runs before anything is written, the data goes to a
 /// hidden folder next to the target, and only a complete dataset is renamed into place.
-pub fn write_dataset(ds: &Dataset, root: &Path, out_id: &str, format: Format, opts: &WriteOptions, progress: &Progress) -> Result<PathBuf> {
+pub fn write_dataset(
+    ds: &Dataset,
+    root: &Path,
+    out_id: &str,
+    format: Format,
+    opts: &WriteOptions,
+    progress: &Progress,
+) -> Result<PathBuf> {
     let target = target_dir(root, out_id)?;
     check_infos_storable(&ds.episodes, format)?;
     let staging = Staging::new(&target, out_id, opts.force)?;
     let data_dir = staging.path().join("data");
-    std::fs::create_dir(&data_dir).map_err(|source| DataError::Io { action: "cannot create", path: data_dir.clone(), source })?;
+    std::fs::create_dir(&data_dir).map_err(|source| DataError::Io {
+        action: "cannot create",
+        path: data_dir.clone(),
+        source,
+    })?;
     let st = storage(format);
     let copied = match &opts.copy_from {
         Some(src) => {

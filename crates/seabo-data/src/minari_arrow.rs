@@ -10,10 +10,12 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use arrow_array::cast::AsArray;
-use arrow_array::types::{Float32Type, Float64Type, Int16Type, Int32Type, Int64Type, Int8Type, UInt16Type, UInt32Type, UInt64Type, UInt8Type};
+use arrow_array::types::{
+    Float32Type, Float64Type, Int16Type, Int32Type, Int64Type, Int8Type, UInt16Type, UInt32Type, UInt64Type, UInt8Type,
+};
 use arrow_array::{
-    Array, ArrayRef, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, Int16Array, Int32Array, Int64Array, Int8Array, RecordBatch, StringArray, StructArray, UInt16Array,
-    UInt32Array, UInt64Array, UInt8Array,
+    Array, ArrayRef, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, Int16Array, Int32Array, Int64Array,
+    Int8Array, RecordBatch, StringArray, StructArray, UInt16Array, UInt32Array, UInt64Array, UInt8Array,
 };
 use arrow_schema::{DataType, Field, FieldRef, Fields, Schema};
 use serde_json::{Map, Value};
@@ -21,7 +23,7 @@ use serde_json::{Map, Value};
 use crate::atomic::check_cancel;
 use crate::error::{ArrowContext, DataError, IoContext, Result};
 use crate::minari_hdf5::{gather, scatter};
-use crate::model::{check_infos_storable, BoxSpace, DType, Episode, Format, ForeignInfo, InfoData, InfoNode};
+use crate::model::{check_infos_storable, BoxSpace, DType, Episode, ForeignInfo, Format, InfoData, InfoNode};
 use crate::progress::Progress;
 use crate::space::{PathPart, Space, SpaceNode};
 use crate::store::{read_metadata, write_json_file};
@@ -64,7 +66,11 @@ impl FileKind {
 
 fn corrupt(path: &Path, detail: impl Into<String>) -> DataError {
     let parquet = path.extension().is_some_and(|e| e == "parquet");
-    DataError::Corrupt { path: path.to_path_buf(), format: if parquet { "Minari parquet" } else { "Minari arrow" }, detail: detail.into() }
+    DataError::Corrupt {
+        path: path.to_path_buf(),
+        format: if parquet { "Minari parquet" } else { "Minari arrow" },
+        detail: detail.into(),
+    }
 }
 
 fn corrupt_kind(path: &Path, kind: FileKind, detail: impl Into<String>) -> DataError {
@@ -98,7 +104,9 @@ fn read_batches(path: &Path, kind: FileKind) -> Result<(Arc<Schema>, Vec<RecordB
     let reader = arrow_ipc::reader::FileReader::try_new_buffered(f, None)
         .map_err(|e| corrupt(path, format!("not a readable Arrow IPC file ({e}); is it truncated?")))?;
     let schema = reader.schema();
-    let batches = reader.collect::<std::result::Result<Vec<_>, _>>().map_err(|e| corrupt(path, format!("cannot read a record batch ({e})")))?;
+    let batches = reader
+        .collect::<std::result::Result<Vec<_>, _>>()
+        .map_err(|e| corrupt(path, format!("cannot read a record batch ({e})")))?;
     Ok((schema, batches))
 }
 
@@ -118,26 +126,33 @@ fn floats(a: &dyn Array, path: &Path, what: &str) -> Result<Vec<f64>> {
 
 fn read_parquet(path: &Path) -> Result<(Arc<Schema>, Vec<RecordBatch>)> {
     let f = std::fs::File::open(path).io("cannot open", path)?;
-    let builder = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(f)
-        .map_err(|e| corrupt_kind(path, FileKind::Parquet, format!("not a readable Parquet file ({e}); is it truncated?")))?;
+    let builder = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(f).map_err(|e| {
+        corrupt_kind(path, FileKind::Parquet, format!("not a readable Parquet file ({e}); is it truncated?"))
+    })?;
     let schema = builder.schema().clone();
     let reader = builder.build().map_err(|e| corrupt_kind(path, FileKind::Parquet, format!("cannot read it ({e})")))?;
-    let batches = reader.collect::<std::result::Result<Vec<_>, _>>().map_err(|e| corrupt_kind(path, FileKind::Parquet, format!("cannot read a record batch ({e})")))?;
+    let batches = reader
+        .collect::<std::result::Result<Vec<_>, _>>()
+        .map_err(|e| corrupt_kind(path, FileKind::Parquet, format!("cannot read a record batch ({e})")))?;
     Ok((schema, batches))
 }
 
 fn box_column(a: &ArrayRef, path: &Path, what: &str, dim: usize) -> Result<Vec<f64>> {
     // a variable-length list column (a writer that did not keep the fixed size) with rows of `dim` values
     if let Some(list) = a.as_list_opt::<i32>() {
-        let values = list.values().slice(list.value_offsets()[0] as usize, *list.value_offsets().last().unwrap_or(&0) as usize - list.value_offsets()[0] as usize);
+        let values = list.values().slice(
+            list.value_offsets()[0] as usize,
+            *list.value_offsets().last().unwrap_or(&0) as usize - list.value_offsets()[0] as usize,
+        );
         if list.value_offsets().windows(2).any(|w| (w[1] - w[0]) as usize != dim) || list.null_count() > 0 {
             return Err(corrupt(path, format!("{what} rows do not all have {dim} values")));
         }
         return floats(values.as_ref(), path, what);
     }
-    let list = a
-        .as_fixed_size_list_opt()
-        .ok_or_else(|| DataError::Unsupported { what: format!("{what} column in {}", path.display()), detail: format!("of type {}: only Box spaces (fixed-size lists) are supported", a.data_type()) })?;
+    let list = a.as_fixed_size_list_opt().ok_or_else(|| DataError::Unsupported {
+        what: format!("{what} column in {}", path.display()),
+        detail: format!("of type {}: only Box spaces (fixed-size lists) are supported", a.data_type()),
+    })?;
     if list.value_length() as usize != dim {
         return Err(corrupt(path, format!("{what} rows have {} values, the space says {dim}", list.value_length())));
     }
@@ -153,7 +168,14 @@ fn bools(a: &ArrayRef, path: &Path, what: &str) -> Result<Vec<bool>> {
 }
 
 /// Reads episodes `ids` from a Minari arrow or parquet `data/` folder.
-pub fn read_episodes(data_dir: &Path, ids: &[usize], obs: &Space, act: &BoxSpace, kind: FileKind, progress: &Progress) -> Result<Vec<Episode>> {
+pub fn read_episodes(
+    data_dir: &Path,
+    ids: &[usize],
+    obs: &Space,
+    act: &BoxSpace,
+    kind: FileKind,
+    progress: &Progress,
+) -> Result<Vec<Episode>> {
     let bar = progress.bar(ids.len() as u64, "reading episodes");
     let mut out = Vec::with_capacity(ids.len());
     for &i in ids {
@@ -181,9 +203,15 @@ fn observations_column(a: &ArrayRef, path: &Path, space: &Space) -> Result<Vec<f
             let name = p.to_string();
             let st = cur.as_struct_opt().ok_or_else(|| DataError::Unsupported {
                 what: format!("observations column in {}", path.display()),
-                detail: format!("of type {} where the space has a Dict/Tuple (leaf {:?})", cur.data_type(), leaf.name()),
+                detail: format!(
+                    "of type {} where the space has a Dict/Tuple (leaf {:?})",
+                    cur.data_type(),
+                    leaf.name()
+                ),
             })?;
-            cur = st.column_by_name(&name).cloned().ok_or_else(|| corrupt(path, format!("the observations have no field {name:?} (leaf {:?})", leaf.name())))?;
+            cur = st.column_by_name(&name).cloned().ok_or_else(|| {
+                corrupt(path, format!("the observations have no field {name:?} (leaf {:?})", leaf.name()))
+            })?;
         }
         let v = box_column(&cur, path, &format!("observation leaf {:?}", leaf.name()), leaf.dim)?;
         scatter(&mut out, &v, &leaf, dim);
@@ -234,7 +262,10 @@ pub fn read_episode(data_dir: &Path, i: usize, obs: &Space, act_dim: usize, kind
         let (a, file) = &info_batches[0];
         e.infos = decode_infos(a, file)?;
     } else if info_batches.len() > 1 {
-        return Err(DataError::Unsupported { what: format!("episode {i}"), detail: "infos split over several record batches".into() });
+        return Err(DataError::Unsupported {
+            what: format!("episode {i}"),
+            detail: "infos split over several record batches".into(),
+        });
     }
     let meta_path = dir.join("metadata.json");
     if meta_path.exists() {
@@ -266,11 +297,17 @@ fn decode_node(field: &FieldRef, col: &ArrayRef) -> InfoNode {
             // Minari writes the per-step shape in the field metadata ("" for a 1-d numpy array)
             let shape = match field.metadata().get("shape") {
                 Some(s) if s.trim().is_empty() => Some(vec![rows]).filter(|_| w == 1),
-                Some(s) => s.split(',').map(|d| d.trim().parse::<usize>().ok()).collect::<Option<Vec<_>>>().map(|dims| [vec![rows], dims].concat()),
+                Some(s) => s
+                    .split(',')
+                    .map(|d| d.trim().parse::<usize>().ok())
+                    .collect::<Option<Vec<_>>>()
+                    .map(|dims| [vec![rows], dims].concat()),
                 None => Some(vec![rows, w]),
             };
             match shape {
-                Some(shape) if shape[1..].iter().product::<usize>() == w && values.null_count() == 0 => leaf(values.as_ref()).map(|data| InfoNode::Array { shape, data }),
+                Some(shape) if shape[1..].iter().product::<usize>() == w && values.null_count() == 0 => {
+                    leaf(values.as_ref()).map(|data| InfoNode::Array { shape, data })
+                }
                 _ => None,
             }
         }
@@ -292,9 +329,15 @@ fn leaf(a: &dyn Array) -> Option<InfoData> {
         DataType::UInt16 => InfoData::U16(a.as_primitive::<UInt16Type>().values().to_vec()),
         DataType::UInt8 => InfoData::U8(a.as_primitive::<UInt8Type>().values().to_vec()),
         DataType::Boolean => InfoData::Bool(a.as_boolean().iter().map(|x| x.unwrap_or(false)).collect()),
-        DataType::Utf8 => InfoData::Str(a.as_string::<i32>().iter().map(|x| x.unwrap_or_default().to_string()).collect()),
-        DataType::LargeUtf8 => InfoData::Str(a.as_string::<i64>().iter().map(|x| x.unwrap_or_default().to_string()).collect()),
-        DataType::Utf8View => InfoData::Str(a.as_string_view().iter().map(|x| x.unwrap_or_default().to_string()).collect()),
+        DataType::Utf8 => {
+            InfoData::Str(a.as_string::<i32>().iter().map(|x| x.unwrap_or_default().to_string()).collect())
+        }
+        DataType::LargeUtf8 => {
+            InfoData::Str(a.as_string::<i64>().iter().map(|x| x.unwrap_or_default().to_string()).collect())
+        }
+        DataType::Utf8View => {
+            InfoData::Str(a.as_string_view().iter().map(|x| x.unwrap_or_default().to_string()).collect())
+        }
         _ => return None,
     })
 }
@@ -339,7 +382,8 @@ fn encode_infos(infos: &[(String, InfoNode)], rows: usize, prefix: &str) -> Resu
                 let w: usize = shape[1..].iter().product();
                 let values = primitive(data);
                 let item = Arc::new(Field::new("item", values.data_type().clone(), true));
-                let list = FixedSizeListArray::try_new(item, w as i32, values, None).map_err(|e| DataError::Shape(format!("info {key:?}: {e}")))?;
+                let list = FixedSizeListArray::try_new(item, w as i32, values, None)
+                    .map_err(|e| DataError::Shape(format!("info {key:?}: {e}")))?;
                 let dims: Vec<String> = shape[1..].iter().map(|d| d.to_string()).collect();
                 let meta = HashMap::from([("shape".to_string(), dims.join(","))]);
                 fields.push(Field::new(name, list.data_type().clone(), true).with_metadata(meta));
@@ -350,14 +394,18 @@ fn encode_infos(infos: &[(String, InfoNode)], rows: usize, prefix: &str) -> Resu
                 arrays.push(array.clone());
             }
             InfoNode::Foreign(f @ ForeignInfo::Hdf5 { .. }) => {
-                return Err(DataError::Unsupported { what: format!("info {key:?}"), detail: format!("of {}: it cannot be stored in Arrow", f.describe()) })
+                return Err(DataError::Unsupported {
+                    what: format!("info {key:?}"),
+                    detail: format!("of {}: it cannot be stored in Arrow", f.describe()),
+                })
             }
         }
     }
     if fields.is_empty() {
         return Ok(StructArray::new_empty_fields(rows, None));
     }
-    StructArray::try_new(Fields::from(fields), arrays, None).map_err(|e| DataError::Shape(format!("infos {prefix:?}: {e}")))
+    StructArray::try_new(Fields::from(fields), arrays, None)
+        .map_err(|e| DataError::Shape(format!("infos {prefix:?}: {e}")))
 }
 
 fn box_array(data: &[f64], pad_rows: usize, space: &BoxSpace) -> Result<ArrayRef> {
@@ -371,7 +419,13 @@ fn observations_array(data: &[f64], space: &Space) -> Result<ArrayRef> {
         match node {
             SpaceNode::Box { shape, dtype } => {
                 let d: usize = shape.iter().product();
-                let leaf = crate::space::Leaf { path: Vec::new(), shape: shape.clone(), dtype: *dtype, offset: *offset, dim: d };
+                let leaf = crate::space::Leaf {
+                    path: Vec::new(),
+                    shape: shape.clone(),
+                    dtype: *dtype,
+                    offset: *offset,
+                    dim: d,
+                };
                 *offset += d;
                 leaf_array(&gather(flat, &leaf, dim), 0, d, *dtype)
             }
@@ -383,7 +437,10 @@ fn observations_array(data: &[f64], space: &Space) -> Result<ArrayRef> {
                     fields.push(Field::new(k, a.data_type().clone(), true));
                     arrays.push(a);
                 }
-                Ok(Arc::new(StructArray::try_new(Fields::from(fields), arrays, None).map_err(|e| DataError::Shape(e.to_string()))?))
+                Ok(Arc::new(
+                    StructArray::try_new(Fields::from(fields), arrays, None)
+                        .map_err(|e| DataError::Shape(e.to_string()))?,
+                ))
             }
             SpaceNode::Tuple(children) => {
                 let mut fields = Vec::new();
@@ -393,7 +450,10 @@ fn observations_array(data: &[f64], space: &Space) -> Result<ArrayRef> {
                     fields.push(Field::new(PathPart::Index(i).to_string(), a.data_type().clone(), true));
                     arrays.push(a);
                 }
-                Ok(Arc::new(StructArray::try_new(Fields::from(fields), arrays, None).map_err(|e| DataError::Shape(e.to_string()))?))
+                Ok(Arc::new(
+                    StructArray::try_new(Fields::from(fields), arrays, None)
+                        .map_err(|e| DataError::Shape(e.to_string()))?,
+                ))
             }
         }
     }
@@ -404,10 +464,14 @@ fn leaf_array(data: &[f64], pad_rows: usize, dim: usize, dtype: DType) -> Result
     let pad = std::iter::repeat_n(0.0, pad_rows * dim);
     let values: ArrayRef = match dtype {
         DType::F64 => Arc::new(Float64Array::from_iter_values(data.iter().copied().chain(pad))),
-        DType::F32 => Arc::new(Float32Array::from_iter_values(data.iter().map(|&x| x as f32).chain(pad.map(|x| x as f32)))),
+        DType::F32 => {
+            Arc::new(Float32Array::from_iter_values(data.iter().map(|&x| x as f32).chain(pad.map(|x| x as f32))))
+        }
     };
     let item = Arc::new(Field::new("item", values.data_type().clone(), true));
-    Ok(Arc::new(FixedSizeListArray::try_new(item, dim as i32, values, None).map_err(|e| DataError::Shape(e.to_string()))?))
+    Ok(Arc::new(
+        FixedSizeListArray::try_new(item, dim as i32, values, None).map_err(|e| DataError::Shape(e.to_string()))?,
+    ))
 }
 
 /// Writes one IPC file. Not fsynced, like the HDF5 writer and Minari itself: the atomic
@@ -419,7 +483,11 @@ fn write_ipc(path: &Path, batch: &RecordBatch) -> Result<()> {
     w.write(batch).arrow(path)?;
     w.finish().arrow(path)?;
     let inner = w.into_inner().arrow(path)?;
-    inner.into_inner().map_err(|e| DataError::Io { action: "cannot write", path: path.to_path_buf(), source: e.into_error() })?;
+    inner.into_inner().map_err(|e| DataError::Io {
+        action: "cannot write",
+        path: path.to_path_buf(),
+        source: e.into_error(),
+    })?;
     Ok(())
 }
 
@@ -431,16 +499,31 @@ fn write_parquet(path: &Path, batch: &RecordBatch) -> Result<()> {
     use parquet::file::properties::WriterProperties;
     let f = std::fs::File::create(path).io("cannot create", path)?;
     let props = WriterProperties::builder().set_compression(Compression::SNAPPY).build();
-    let pq = |e: parquet::errors::ParquetError| DataError::Corrupt { path: path.to_path_buf(), format: "Parquet", detail: format!("cannot write it: {e}") };
+    let pq = |e: parquet::errors::ParquetError| DataError::Corrupt {
+        path: path.to_path_buf(),
+        format: "Parquet",
+        detail: format!("cannot write it: {e}"),
+    };
     let mut w = ArrowWriter::try_new(std::io::BufWriter::new(f), batch.schema(), Some(props)).map_err(pq)?;
     w.write(batch).map_err(pq)?;
     let inner = w.into_inner().map_err(pq)?;
-    inner.into_inner().map_err(|e| DataError::Io { action: "cannot write", path: path.to_path_buf(), source: e.into_error() })?;
+    inner.into_inner().map_err(|e| DataError::Io {
+        action: "cannot write",
+        path: path.to_path_buf(),
+        source: e.into_error(),
+    })?;
     Ok(())
 }
 
 /// Writes `episodes` as a Minari arrow or parquet `data/` folder (without the dataset's `metadata.json`).
-pub fn write_episodes(data_dir: &Path, episodes: &[Episode], obs: &Space, act: &BoxSpace, kind: FileKind, progress: &Progress) -> Result<()> {
+pub fn write_episodes(
+    data_dir: &Path,
+    episodes: &[Episode],
+    obs: &Space,
+    act: &BoxSpace,
+    kind: FileKind,
+    progress: &Progress,
+) -> Result<()> {
     check_infos_storable(episodes, kind.format())?;
     let bar = progress.bar(episodes.len() as u64, "writing episodes");
     for (i, e) in episodes.iter().enumerate() {
@@ -451,15 +534,22 @@ pub fn write_episodes(data_dir: &Path, episodes: &[Episode], obs: &Space, act: &
             ("observations", observations_array(&e.observations, obs)?),
             ("actions", box_array(&e.actions, 1, act)?),
             ("rewards", Arc::new(Float64Array::from_iter_values(e.rewards.iter().copied().chain([0.0])))),
-            ("terminations", Arc::new(BooleanArray::from_iter(e.terminations.iter().map(|&b| Some(b)).chain([Some(false)])))),
-            ("truncations", Arc::new(BooleanArray::from_iter(e.truncations.iter().map(|&b| Some(b)).chain([Some(false)])))),
+            (
+                "terminations",
+                Arc::new(BooleanArray::from_iter(e.terminations.iter().map(|&b| Some(b)).chain([Some(false)]))),
+            ),
+            (
+                "truncations",
+                Arc::new(BooleanArray::from_iter(e.truncations.iter().map(|&b| Some(b)).chain([Some(false)]))),
+            ),
         ];
         if !e.infos.is_empty() {
             cols.push(("infos", Arc::new(encode_infos(&e.infos, e.steps() + 1, "")?)));
         }
         let fields: Vec<Field> = cols.iter().map(|(n, a)| Field::new(*n, a.data_type().clone(), true)).collect();
         let schema = Arc::new(Schema::new(fields));
-        let batch = RecordBatch::try_new(schema, cols.into_iter().map(|(_, a)| a).collect()).map_err(|err| DataError::Shape(format!("episode {}: {err}", e.id)))?;
+        let batch = RecordBatch::try_new(schema, cols.into_iter().map(|(_, a)| a).collect())
+            .map_err(|err| DataError::Shape(format!("episode {}: {err}", e.id)))?;
         match kind {
             FileKind::Ipc => write_ipc(&dir.join(kind.part_file()), &batch)?,
             FileKind::Parquet => write_parquet(&dir.join(kind.part_file()), &batch)?,

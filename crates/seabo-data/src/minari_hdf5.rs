@@ -8,7 +8,7 @@ use serde_json::{Map, Value};
 
 use crate::atomic::check_cancel;
 use crate::error::{DataError, H5Context, Result};
-use crate::model::{check_infos_storable, BoxSpace, DType, Episode, Format, ForeignInfo, InfoData, InfoNode};
+use crate::model::{check_infos_storable, BoxSpace, DType, Episode, ForeignInfo, Format, InfoData, InfoNode};
 use crate::progress::Progress;
 use crate::space::{Leaf, PathPart, Space};
 
@@ -71,11 +71,14 @@ fn read_f64(ds: &H5Dataset, path: &Path, rows: Option<usize>, width: usize) -> R
     let n = shape.first().copied().unwrap_or(0);
     let w: usize = shape.iter().skip(1).product();
     if shape.len() < 2 && width > 1 || w != width || rows.is_some_and(|r| r != n) {
-        return Err(corrupt(path, format!(
-            "{} has shape {shape:?}, expected ({}, {width})",
-            ds.name(),
-            rows.map(|r| r.to_string()).unwrap_or_else(|| "n".into())
-        )));
+        return Err(corrupt(
+            path,
+            format!(
+                "{} has shape {shape:?}, expected ({}, {width})",
+                ds.name(),
+                rows.map(|r| r.to_string()).unwrap_or_else(|| "n".into())
+            ),
+        ));
     }
     ds.read_raw::<f64>().map_err(|e| corrupt(path, format!("cannot read {} ({e})", ds.name())))
 }
@@ -107,8 +110,16 @@ fn read_observations(g: &Group, path: &Path, rows: usize, space: &Space) -> Resu
     let dim = space.dim();
     let mut out = vec![0.0; rows * dim];
     for leaf in space.leaves() {
-        let name = std::iter::once("observations".to_string()).chain(leaf.path.iter().map(h5_name)).collect::<Vec<_>>().join("/");
-        let ds = g.dataset(&name).map_err(|e| corrupt(path, format!("{}/{name} (observation leaf {:?}) is missing or unreadable ({e})", g.name(), leaf.name())))?;
+        let name = std::iter::once("observations".to_string())
+            .chain(leaf.path.iter().map(h5_name))
+            .collect::<Vec<_>>()
+            .join("/");
+        let ds = g.dataset(&name).map_err(|e| {
+            corrupt(
+                path,
+                format!("{}/{name} (observation leaf {:?}) is missing or unreadable ({e})", g.name(), leaf.name()),
+            )
+        })?;
         let v = read_f64(&ds, path, Some(rows), leaf.dim)?;
         scatter(&mut out, &v, &leaf, dim);
     }
@@ -136,9 +147,13 @@ pub fn read_episode(file: &File, path: &Path, i: usize, obs: &Space, act_dim: us
     let g = group(file, path, i)?;
     let rewards = dataset(&g, path, "rewards")?;
     if rewards.ndim() != 1 {
-        return Err(corrupt(path, format!("{} has shape {:?}, expected one value per step", rewards.name(), rewards.shape())));
+        return Err(corrupt(
+            path,
+            format!("{} has shape {:?}, expected one value per step", rewards.name(), rewards.shape()),
+        ));
     }
-    let rewards = rewards.read_raw::<f64>().map_err(|e| corrupt(path, format!("cannot read episode_{i}/rewards ({e})")))?;
+    let rewards =
+        rewards.read_raw::<f64>().map_err(|e| corrupt(path, format!("cannot read episode_{i}/rewards ({e})")))?;
     let n = rewards.len();
     let observations = read_observations(&g, path, n + 1, obs)?;
     let actions = read_f64(&dataset(&g, path, "actions")?, path, Some(n), act_dim)?;
@@ -220,7 +235,9 @@ fn read_attrs(loc: &Location, path: &Path) -> Result<Map<String, Value>> {
             (TypeDescriptor::Integer(_) | TypeDescriptor::Unsigned(_), false) => {
                 Value::from(a.read_raw::<i64>().h5(path)?)
             }
-            (TypeDescriptor::Float(_), false) => Value::Array(a.read_raw::<f64>().h5(path)?.into_iter().map(num).collect()),
+            (TypeDescriptor::Float(_), false) => {
+                Value::Array(a.read_raw::<f64>().h5(path)?.into_iter().map(num).collect())
+            }
             (TypeDescriptor::Boolean, false) => Value::from(a.read_raw::<bool>().h5(path)?),
             _ => continue, // opaque attribute types are kept by the copy path, skipped when converting
         };
@@ -243,7 +260,13 @@ fn read_attrs(loc: &Location, path: &Path) -> Result<Map<String, Value>> {
 }
 
 /// Writes a Minari hdf5 `main_data.hdf5` holding `episodes` into `data_dir`.
-pub fn write_episodes(data_dir: &Path, episodes: &[Episode], obs: &Space, act: &BoxSpace, progress: &Progress) -> Result<()> {
+pub fn write_episodes(
+    data_dir: &Path,
+    episodes: &[Episode],
+    obs: &Space,
+    act: &BoxSpace,
+    progress: &Progress,
+) -> Result<()> {
     check_infos_storable(episodes, Format::Hdf5)?;
     let path = data_dir.join(MAIN_FILE);
     let file = File::with_options()
@@ -300,7 +323,15 @@ fn write_box(g: &Group, path: &Path, name: &str, data: &[f64], rows: usize, spac
     write_array(g, path, name, data, rows, &space.shape, space.dtype)
 }
 
-fn write_array(g: &Group, path: &Path, name: &str, data: &[f64], rows: usize, leaf_shape: &[usize], dtype: DType) -> Result<()> {
+fn write_array(
+    g: &Group,
+    path: &Path,
+    name: &str,
+    data: &[f64],
+    rows: usize,
+    leaf_shape: &[usize],
+    dtype: DType,
+) -> Result<()> {
     let mut shape = vec![rows];
     shape.extend_from_slice(leaf_shape);
     match dtype {
@@ -351,7 +382,10 @@ fn write_info_group(g: &Group, path: &Path, infos: &[(String, InfoNode)], prefix
                             .iter()
                             .map(|x| x.parse::<VarLenUnicode>())
                             .collect::<std::result::Result<Vec<_>, _>>()
-                            .map_err(|e| DataError::Unsupported { what: format!("info {key:?}"), detail: format!("a string HDF5 cannot store ({e})") })?;
+                            .map_err(|e| DataError::Unsupported {
+                                what: format!("info {key:?}"),
+                                detail: format!("a string HDF5 cannot store ({e})"),
+                            })?;
                         w!(VarLenUnicode, v)
                     }
                 }
@@ -404,7 +438,12 @@ fn write_attrs(loc: &Location, path: &Path, meta: &Map<String, Value>, prefix: &
 
 /// Copies the source `main_data.hdf5` into `data_dir` and replaces every episode's rewards,
 /// leaving every other byte of data (observations, actions, flags, infos, attributes) as it was.
-pub fn copy_with_rewards(src_data_dir: &Path, data_dir: &Path, rewards: &[Vec<f64>], progress: &Progress) -> Result<()> {
+pub fn copy_with_rewards(
+    src_data_dir: &Path,
+    data_dir: &Path,
+    rewards: &[Vec<f64>],
+    progress: &Progress,
+) -> Result<()> {
     let src = src_data_dir.join(MAIN_FILE);
     let dst = data_dir.join(MAIN_FILE);
     open(&src)?; // a clear error for a corrupt source before copying

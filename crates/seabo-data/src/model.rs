@@ -53,9 +53,8 @@ impl BoxSpace {
     pub fn parse(serialized: &str, what: &str) -> Result<Self> {
         // Python's json writes bounds as bare Infinity/NaN, which strict JSON lacks; the bounds are not needed here
         let strict = serialized.replace("-Infinity", "null").replace("Infinity", "null").replace("NaN", "null");
-        let v: Value = serde_json::from_str(&strict).map_err(|e| DataError::Invalid(format!(
-            "the {what} in metadata.json is not valid JSON: {e}"
-        )))?;
+        let v: Value = serde_json::from_str(&strict)
+            .map_err(|e| DataError::Invalid(format!("the {what} in metadata.json is not valid JSON: {e}")))?;
         let ty = v.get("type").and_then(Value::as_str).unwrap_or("?");
         if ty != "Box" {
             return Err(DataError::Unsupported {
@@ -165,7 +164,11 @@ impl ForeignInfo {
     pub fn describe(&self) -> String {
         match self {
             ForeignInfo::Arrow { array, .. } => {
-                let nulls = if array.null_count() > 0 { format!(" with {} null value(s)", array.null_count()) } else { String::new() };
+                let nulls = if array.null_count() > 0 {
+                    format!(" with {} null value(s)", array.null_count())
+                } else {
+                    String::new()
+                };
                 format!("Arrow type {}{nulls}", array.data_type())
             }
             ForeignInfo::Hdf5 { shape, dtype } => format!("HDF5 type {dtype} of shape {shape:?}"),
@@ -192,7 +195,10 @@ pub fn check_infos_storable(episodes: &[Episode], format: Format) -> Result<()> 
         for (name, node) in nodes {
             let key = if prefix.is_empty() { name.clone() } else { format!("{prefix}/{name}") };
             let fail = |detail: String| {
-                Err(DataError::Unsupported { what: format!("info {key:?} (episode {episode})"), detail: format!("{detail} (nothing was written)") })
+                Err(DataError::Unsupported {
+                    what: format!("info {key:?} (episode {episode})"),
+                    detail: format!("{detail} (nothing was written)"),
+                })
             };
             match (node, format) {
                 (InfoNode::Group(children), _) => walk(children, &key, format, rows, episode)?,
@@ -347,7 +353,10 @@ impl Dataset {
     }
     fn spec_key(&self, key: &str) -> Option<Value> {
         match self.metadata.get(key)? {
-            Value::String(s) => serde_json::from_str(&s.replace("-Infinity", "null").replace("Infinity", "null").replace("NaN", "null")).ok(),
+            Value::String(s) => {
+                serde_json::from_str(&s.replace("-Infinity", "null").replace("Infinity", "null").replace("NaN", "null"))
+                    .ok()
+            }
             v @ Value::Object(_) => Some(v.clone()),
             _ => None,
         }
@@ -368,7 +377,10 @@ impl Dataset {
 
 /// Flattens episodes into `(s, a, s')` arrays, never pairing the last observation of one
 /// episode with the first of the next.
-pub fn transitions_of<'a>(episodes: impl Iterator<Item = &'a Episode>, obs_dim: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+pub fn transitions_of<'a>(
+    episodes: impl Iterator<Item = &'a Episode>,
+    obs_dim: usize,
+) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
     let (mut s, mut a, mut s2) = (Vec::new(), Vec::new(), Vec::new());
     for e in episodes {
         let n = e.steps();

@@ -75,7 +75,8 @@ pub struct Space {
 fn strict_json(serialized: &str, what: &str) -> Result<Value> {
     // Python's json writes bounds as bare Infinity/NaN, which strict JSON lacks; the bounds are not needed here
     let strict = serialized.replace("-Infinity", "null").replace("Infinity", "null").replace("NaN", "null");
-    serde_json::from_str(&strict).map_err(|e| DataError::Invalid(format!("the {what} in metadata.json is not valid JSON: {e}")))
+    serde_json::from_str(&strict)
+        .map_err(|e| DataError::Invalid(format!("the {what} in metadata.json is not valid JSON: {e}")))
 }
 
 fn parse_node(v: &Value, what: &str, path: &str) -> Result<SpaceNode> {
@@ -90,14 +91,23 @@ fn parse_node(v: &Value, what: &str, path: &str) -> Result<SpaceNode> {
                 .map(|a| a.iter().filter_map(Value::as_u64).map(|x| x as usize).collect())
                 .ok_or_else(|| DataError::Invalid(format!("the {what}{at} has no shape")))?;
             if shape.iter().product::<usize>() == 0 || (shape.is_empty() && path.is_empty()) {
-                return Err(DataError::Unsupported { what: format!("{what}{at}"), detail: format!("a Box of shape {shape:?}") });
+                return Err(DataError::Unsupported {
+                    what: format!("{what}{at}"),
+                    detail: format!("a Box of shape {shape:?}"),
+                });
             }
             Ok(SpaceNode::Box { shape, dtype })
         }
         "Dict" => {
-            let subs = v.get("subspaces").and_then(Value::as_object).ok_or_else(|| DataError::Invalid(format!("the Dict {what}{at} has no subspaces")))?;
+            let subs = v
+                .get("subspaces")
+                .and_then(Value::as_object)
+                .ok_or_else(|| DataError::Invalid(format!("the Dict {what}{at} has no subspaces")))?;
             if subs.is_empty() {
-                return Err(DataError::Unsupported { what: format!("{what}{at}"), detail: "an empty Dict space".into() });
+                return Err(DataError::Unsupported {
+                    what: format!("{what}{at}"),
+                    detail: "an empty Dict space".into(),
+                });
             }
             let mut children = Vec::with_capacity(subs.len());
             for (k, s) in subs {
@@ -109,9 +119,15 @@ fn parse_node(v: &Value, what: &str, path: &str) -> Result<SpaceNode> {
             Ok(SpaceNode::Dict(children))
         }
         "Tuple" => {
-            let subs = v.get("subspaces").and_then(Value::as_array).ok_or_else(|| DataError::Invalid(format!("the Tuple {what}{at} has no subspaces")))?;
+            let subs = v
+                .get("subspaces")
+                .and_then(Value::as_array)
+                .ok_or_else(|| DataError::Invalid(format!("the Tuple {what}{at} has no subspaces")))?;
             if subs.is_empty() {
-                return Err(DataError::Unsupported { what: format!("{what}{at}"), detail: "an empty Tuple space".into() });
+                return Err(DataError::Unsupported {
+                    what: format!("{what}{at}"),
+                    detail: "an empty Tuple space".into(),
+                });
             }
             subs.iter()
                 .enumerate()
@@ -202,7 +218,9 @@ impl SpaceNode {
                 }
                 json!({"type": "Dict", "subspaces": m})
             }
-            SpaceNode::Tuple(c) => json!({"type": "Tuple", "subspaces": c.iter().map(SpaceNode::to_json).collect::<Vec<_>>()}),
+            SpaceNode::Tuple(c) => {
+                json!({"type": "Tuple", "subspaces": c.iter().map(SpaceNode::to_json).collect::<Vec<_>>()})
+            }
         }
     }
 }
@@ -289,7 +307,9 @@ impl std::str::FromStr for KeyLeaves {
         match s.trim() {
             "auto" | "" => Ok(KeyLeaves::Auto),
             "all" => Ok(KeyLeaves::All),
-            list => Ok(KeyLeaves::Only(list.split(',').map(|p| p.trim().trim_matches('/').to_string()).filter(|p| !p.is_empty()).collect())),
+            list => Ok(KeyLeaves::Only(
+                list.split(',').map(|p| p.trim().trim_matches('/').to_string()).filter(|p| !p.is_empty()).collect(),
+            )),
         }
     }
 }
@@ -343,7 +363,10 @@ impl KeyLeaves {
         let listing = || names.iter().map(|n| format!("{n:?}")).collect::<Vec<_>>().join(", ");
         let chosen: Vec<bool> = match self {
             KeyLeaves::All => vec![true; leaves.len()],
-            KeyLeaves::Auto => leaves.iter().map(|l| l.path.first() != Some(&PathPart::Key("desired_goal".into())) || l.path.is_empty()).collect(),
+            KeyLeaves::Auto => leaves
+                .iter()
+                .map(|l| l.path.first() != Some(&PathPart::Key("desired_goal".into())) || l.path.is_empty())
+                .collect(),
             KeyLeaves::Only(want) => {
                 if space.is_box() {
                     return Err(DataError::Invalid(format!(
@@ -360,20 +383,27 @@ impl KeyLeaves {
                         }
                     }
                     if !hit {
-                        return Err(DataError::Invalid(format!("key leaf {w:?} is not in the observation space; its leaves are {}", listing())));
+                        return Err(DataError::Invalid(format!(
+                            "key leaf {w:?} is not in the observation space; its leaves are {}",
+                            listing()
+                        )));
                     }
                 }
                 chosen
             }
         };
         if !chosen.iter().any(|&c| c) {
-            return Err(DataError::Invalid(format!("the key leaves {self} leave no observation values in the key (the leaves are {})", listing())));
+            return Err(DataError::Invalid(format!(
+                "the key leaves {self} leave no observation values in the key (the leaves are {})",
+                listing()
+            )));
         }
         let picked: Vec<String> = names.iter().zip(&chosen).filter(|(_, &c)| c).map(|(n, _)| n.clone()).collect();
         if chosen.iter().all(|&c| c) {
             return Ok(KeyColumns { leaves: picked, columns: None });
         }
-        let columns = leaves.iter().zip(&chosen).filter(|(_, &c)| c).flat_map(|(l, _)| l.offset..l.offset + l.dim).collect();
+        let columns =
+            leaves.iter().zip(&chosen).filter(|(_, &c)| c).flat_map(|(l, _)| l.offset..l.offset + l.dim).collect();
         Ok(KeyColumns { leaves: picked, columns: Some(columns) })
     }
 }
@@ -391,7 +421,10 @@ mod tests {
         assert_eq!(names, ["achieved_goal", "desired_goal", "observation"]);
         assert_eq!(s.leaves()[2].offset, 4);
         assert_eq!(s.dim(), 8);
-        assert_eq!(s.describe(), "Dict(achieved_goal: Box[2] float64, desired_goal: Box[2] float64, observation: Box[4] float64)");
+        assert_eq!(
+            s.describe(),
+            "Dict(achieved_goal: Box[2] float64, desired_goal: Box[2] float64, observation: Box[4] float64)"
+        );
     }
 
     #[test]

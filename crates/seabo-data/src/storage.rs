@@ -26,17 +26,37 @@ pub trait Storage: Sync {
 
     /// Reads episodes `ids` whole (Minari's `get_episodes`), observations flattened in `obs`'s
     /// flatten order.
-    fn read_episodes(&self, data_dir: &Path, ids: &[usize], obs: &Space, act: &BoxSpace, progress: &Progress) -> Result<Vec<Episode>>;
+    fn read_episodes(
+        &self,
+        data_dir: &Path,
+        ids: &[usize],
+        obs: &Space,
+        act: &BoxSpace,
+        progress: &Progress,
+    ) -> Result<Vec<Episode>>;
 
     /// Writes `episodes` (ids renumbered from 0) into the empty folder `data_dir`, with each
     /// episode's metadata (Minari's `update_episodes`); every check that can fail runs before
     /// the first byte is written.
-    fn write_episodes(&self, data_dir: &Path, episodes: &[Episode], obs: &Space, act: &BoxSpace, progress: &Progress) -> Result<()>;
+    fn write_episodes(
+        &self,
+        data_dir: &Path,
+        episodes: &[Episode],
+        obs: &Space,
+        act: &BoxSpace,
+        progress: &Progress,
+    ) -> Result<()>;
 
     /// Writes a copy of the same-format dataset at `src_data_dir` into `data_dir` with only the
     /// rewards replaced, keeping every other byte, if this format can (`Ok(false)` otherwise,
     /// and then the caller writes from memory).
-    fn copy_with_rewards(&self, _src_data_dir: &Path, _data_dir: &Path, _rewards: &[Vec<f64>], _progress: &Progress) -> Result<bool> {
+    fn copy_with_rewards(
+        &self,
+        _src_data_dir: &Path,
+        _data_dir: &Path,
+        _rewards: &[Vec<f64>],
+        _progress: &Progress,
+    ) -> Result<bool> {
         Ok(false)
     }
 }
@@ -53,13 +73,33 @@ impl Storage for Hdf5Storage {
         let file = minari_hdf5::open(&path)?;
         minari_hdf5::count_episodes(&file, &path).map(Some)
     }
-    fn read_episodes(&self, data_dir: &Path, ids: &[usize], obs: &Space, act: &BoxSpace, progress: &Progress) -> Result<Vec<Episode>> {
+    fn read_episodes(
+        &self,
+        data_dir: &Path,
+        ids: &[usize],
+        obs: &Space,
+        act: &BoxSpace,
+        progress: &Progress,
+    ) -> Result<Vec<Episode>> {
         minari_hdf5::read_episodes(data_dir, ids, obs, act, progress)
     }
-    fn write_episodes(&self, data_dir: &Path, episodes: &[Episode], obs: &Space, act: &BoxSpace, progress: &Progress) -> Result<()> {
+    fn write_episodes(
+        &self,
+        data_dir: &Path,
+        episodes: &[Episode],
+        obs: &Space,
+        act: &BoxSpace,
+        progress: &Progress,
+    ) -> Result<()> {
         minari_hdf5::write_episodes(data_dir, episodes, obs, act, progress)
     }
-    fn copy_with_rewards(&self, src_data_dir: &Path, data_dir: &Path, rewards: &[Vec<f64>], progress: &Progress) -> Result<bool> {
+    fn copy_with_rewards(
+        &self,
+        src_data_dir: &Path,
+        data_dir: &Path,
+        rewards: &[Vec<f64>],
+        progress: &Progress,
+    ) -> Result<bool> {
         minari_hdf5::copy_with_rewards(src_data_dir, data_dir, rewards, progress).map(|()| true)
     }
 }
@@ -70,8 +110,14 @@ pub struct ArrowStorage;
 pub struct ParquetStorage;
 
 fn count_episode_folders(data_dir: &Path) -> Result<Option<usize>> {
-    let rd = std::fs::read_dir(data_dir).map_err(|source| DataError::Io { action: "cannot read", path: data_dir.to_path_buf(), source })?;
-    Ok(Some(rd.flatten().filter(|e| e.path().is_dir() && e.file_name().to_string_lossy().parse::<usize>().is_ok()).count()))
+    let rd = std::fs::read_dir(data_dir).map_err(|source| DataError::Io {
+        action: "cannot read",
+        path: data_dir.to_path_buf(),
+        source,
+    })?;
+    Ok(Some(
+        rd.flatten().filter(|e| e.path().is_dir() && e.file_name().to_string_lossy().parse::<usize>().is_ok()).count(),
+    ))
 }
 
 impl Storage for ArrowStorage {
@@ -81,10 +127,24 @@ impl Storage for ArrowStorage {
     fn count_episodes(&self, data_dir: &Path) -> Result<Option<usize>> {
         count_episode_folders(data_dir)
     }
-    fn read_episodes(&self, data_dir: &Path, ids: &[usize], obs: &Space, act: &BoxSpace, progress: &Progress) -> Result<Vec<Episode>> {
+    fn read_episodes(
+        &self,
+        data_dir: &Path,
+        ids: &[usize],
+        obs: &Space,
+        act: &BoxSpace,
+        progress: &Progress,
+    ) -> Result<Vec<Episode>> {
         minari_arrow::read_episodes(data_dir, ids, obs, act, FileKind::Ipc, progress)
     }
-    fn write_episodes(&self, data_dir: &Path, episodes: &[Episode], obs: &Space, act: &BoxSpace, progress: &Progress) -> Result<()> {
+    fn write_episodes(
+        &self,
+        data_dir: &Path,
+        episodes: &[Episode],
+        obs: &Space,
+        act: &BoxSpace,
+        progress: &Progress,
+    ) -> Result<()> {
         minari_arrow::write_episodes(data_dir, episodes, obs, act, FileKind::Ipc, progress)
     }
 }
@@ -96,20 +156,36 @@ impl Storage for ParquetStorage {
     fn count_episodes(&self, data_dir: &Path) -> Result<Option<usize>> {
         count_episode_folders(data_dir)
     }
-    fn read_episodes(&self, data_dir: &Path, ids: &[usize], obs: &Space, act: &BoxSpace, progress: &Progress) -> Result<Vec<Episode>> {
+    fn read_episodes(
+        &self,
+        data_dir: &Path,
+        ids: &[usize],
+        obs: &Space,
+        act: &BoxSpace,
+        progress: &Progress,
+    ) -> Result<Vec<Episode>> {
         minari_arrow::read_episodes(data_dir, ids, obs, act, FileKind::Parquet, progress)
     }
-    fn write_episodes(&self, data_dir: &Path, episodes: &[Episode], obs: &Space, act: &BoxSpace, progress: &Progress) -> Result<()> {
+    fn write_episodes(
+        &self,
+        data_dir: &Path,
+        episodes: &[Episode],
+        obs: &Space,
+        act: &BoxSpace,
+        progress: &Progress,
+    ) -> Result<()> {
         minari_arrow::write_episodes(data_dir, episodes, obs, act, FileKind::Parquet, progress)
     }
 }
 
 /// The registry: `data_format` name -> storage, in Minari's order.
-static REGISTRY: [(&str, &dyn Storage); 3] = [("arrow", &ArrowStorage), ("hdf5", &Hdf5Storage), ("parquet", &ParquetStorage)];
+static REGISTRY: [(&str, &dyn Storage); 3] =
+    [("arrow", &ArrowStorage), ("hdf5", &Hdf5Storage), ("parquet", &ParquetStorage)];
 
 /// The storage of a format (Minari's `get_minari_storage`).
 pub fn storage(format: Format) -> &'static dyn Storage {
-    let s = REGISTRY.iter().find(|(name, _)| *name == format.name()).map(|(_, s)| *s).expect("every Format has a storage");
+    let s =
+        REGISTRY.iter().find(|(name, _)| *name == format.name()).map(|(_, s)| *s).expect("every Format has a storage");
     debug_assert_eq!(s.format(), format, "storage type mismatch");
     s
 }

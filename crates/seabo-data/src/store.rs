@@ -66,7 +66,8 @@ pub fn check_id(id: &str) -> Result<bool> {
     if name.is_empty() || !name.chars().all(|c| word(c) || c == '-') {
         return Err(bad());
     }
-    let has_version = version_of(name).is_some_and(|_| name.rsplit_once("-v").is_some_and(|(stem, _)| !stem.is_empty()));
+    let has_version =
+        version_of(name).is_some_and(|_| name.rsplit_once("-v").is_some_and(|(stem, _)| !stem.is_empty()));
     Ok(has_version)
 }
 
@@ -192,11 +193,7 @@ fn resolve_path(p: &Path) -> Result<Source> {
 
 fn minari_source(data_dir: &Path) -> Result<Source> {
     let meta = read_metadata(data_dir)?;
-    let format: Format = meta
-        .get("data_format")
-        .and_then(Value::as_str)
-        .unwrap_or("hdf5")
-        .parse()?;
+    let format: Format = meta.get("data_format").and_then(Value::as_str).unwrap_or("hdf5").parse()?;
     let id = meta
         .get("dataset_id")
         .and_then(Value::as_str)

@@ -14,7 +14,15 @@ fn interruptions_stop_annotate_cleanly_and_do_not_stick() {
     let root = dir.path();
     for fmt in [Format::Hdf5, Format::Arrow] {
         let id = format!("tt/src-{fmt}-v0");
-        seabo_data::write_dataset(&synthetic(&id, &[30; 40], 3, 2, 1), root, &id, fmt, &seabo_data::WriteOptions::default(), &Progress::hidden()).unwrap();
+        seabo_data::write_dataset(
+            &synthetic(&id, &[30; 40], 3, 2, 1),
+            root,
+            &id,
+            fmt,
+            &seabo_data::WriteOptions::default(),
+            &Progress::hidden(),
+        )
+        .unwrap();
     }
     let before = entries(&root.join("tt"));
     let opts = |src: &str, out: &str| {
@@ -37,7 +45,11 @@ fn interruptions_stop_annotate_cleanly_and_do_not_stick() {
             );
             match r {
                 Err(DataError::Interrupted) => {
-                    assert_eq!(entries(&root.join("tt")), before, "{fmt}: nothing left after an interruption at check {k}");
+                    assert_eq!(
+                        entries(&root.join("tt")),
+                        before,
+                        "{fmt}: nothing left after an interruption at check {k}"
+                    );
                     k += 7;
                 }
                 Ok(_) => break,
@@ -46,7 +58,9 @@ fn interruptions_stop_annotate_cleanly_and_do_not_stick() {
         }
         assert!(k > 40, "{fmt}: the probe was consulted in every loop ({k} checks)");
         // and the run that got through is complete
-        let out = seabo_data::load(root.join("tt/out-v0").to_str().unwrap(), &D4rlOptions::default(), &Progress::hidden()).unwrap();
+        let out =
+            seabo_data::load(root.join("tt/out-v0").to_str().unwrap(), &D4rlOptions::default(), &Progress::hidden())
+                .unwrap();
         assert_eq!(out.episodes.len(), 40);
         std::fs::remove_dir_all(root.join("tt/out-v0")).unwrap();
     }

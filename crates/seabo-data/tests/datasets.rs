@@ -5,7 +5,9 @@ use std::path::{Path, PathBuf};
 
 use seabo_core::{ExpertIndex, KeyMode, SeaboConfig, Transitions};
 use seabo_data::model::transitions_of;
-use seabo_data::{annotate, BoxSpace, D4rlOptions, DType, DataError, Dataset, ExpertSelect, Format, InfoData, InfoNode, Progress};
+use seabo_data::{
+    annotate, BoxSpace, D4rlOptions, DType, DataError, Dataset, ExpertSelect, Format, InfoData, InfoNode, Progress,
+};
 
 mod common;
 use common::{annotate_options as opts, entries, synthetic};
@@ -67,7 +69,8 @@ fn infos_only_one_format_can_hold_are_kept_there_and_named_otherwise() {
     let mut ds = synthetic("tt/f-v0", &[4, 6], 3, 2, 11);
     for e in ds.episodes.iter_mut() {
         let rows = e.steps() + 1;
-        let array: arrow_array::ArrayRef = Arc::new(arrow_array::Int64Array::from_iter((0..rows as i64).map(|k| (k % 3 != 1).then_some(k))));
+        let array: arrow_array::ArrayRef =
+            Arc::new(arrow_array::Int64Array::from_iter((0..rows as i64).map(|k| (k % 3 != 1).then_some(k))));
         let field = Arc::new(arrow_schema::Field::new("maybe", array.data_type().clone(), true));
         let InfoNode::Group(robot) = &mut e.infos[2].1 else { panic!("robot is a group") };
         robot.push(("maybe".into(), InfoNode::Foreign(seabo_data::model::ForeignInfo::Arrow { field, array })));
@@ -77,7 +80,16 @@ fn infos_only_one_format_can_hold_are_kept_there_and_named_otherwise() {
     let back = load(dir.path(), "tt/fa-v0");
     same_except_rewards(&ds, &back);
     // hdf5 cannot: a clear error naming the key, nothing left behind
-    let e = seabo_data::write_dataset(&ds, dir.path(), "tt/fh-v0", Format::Hdf5, &seabo_data::WriteOptions::default(), &Progress::hidden()).unwrap_err().to_string();
+    let e = seabo_data::write_dataset(
+        &ds,
+        dir.path(),
+        "tt/fh-v0",
+        Format::Hdf5,
+        &seabo_data::WriteOptions::default(),
+        &Progress::hidden(),
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("\"robot/maybe\"") && e.contains("Int64") && e.contains("cannot be stored in HDF5"), "{e}");
     assert_eq!(entries(&dir.path().join("tt")), vec!["fa-v0", "namespace_metadata.json"]);
     // a scalar info (HDF5 allows it) has no place in an Arrow table
@@ -85,7 +97,16 @@ fn infos_only_one_format_can_hold_are_kept_there_and_named_otherwise() {
     ds.episodes[0].infos.push(("scale".into(), InfoNode::Array { shape: vec![], data: InfoData::F64(vec![2.5]) }));
     write(&ds, dir.path(), "tt/sh-v0", Format::Hdf5);
     assert_eq!(sorted(&load(dir.path(), "tt/sh-v0").episodes[0].infos), sorted(&ds.episodes[0].infos));
-    let e = seabo_data::write_dataset(&ds, dir.path(), "tt/sa-v0", Format::Arrow, &seabo_data::WriteOptions::default(), &Progress::hidden()).unwrap_err().to_string();
+    let e = seabo_data::write_dataset(
+        &ds,
+        dir.path(),
+        "tt/sa-v0",
+        Format::Arrow,
+        &seabo_data::WriteOptions::default(),
+        &Progress::hidden(),
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("\"scale\"") && e.contains("scalar"), "{e}");
     assert!(!dir.path().join("tt/sa-v0").exists());
 }
@@ -204,10 +225,12 @@ fn truncated_and_corrupt_hdf5_are_reported() {
     let file = p.join("data/main_data.hdf5");
     let bytes = std::fs::read(&file).unwrap();
     std::fs::write(&file, &bytes[..bytes.len() / 2]).unwrap();
-    let e = seabo_data::load(p.to_str().unwrap(), &D4rlOptions::default(), &Progress::hidden()).unwrap_err().to_string();
+    let e =
+        seabo_data::load(p.to_str().unwrap(), &D4rlOptions::default(), &Progress::hidden()).unwrap_err().to_string();
     assert!(e.contains("main_data.hdf5") && (e.contains("truncated") || e.contains("not a valid")), "{e}");
     std::fs::write(&file, b"not an hdf5 file at all").unwrap();
-    let e = seabo_data::load(p.to_str().unwrap(), &D4rlOptions::default(), &Progress::hidden()).unwrap_err().to_string();
+    let e =
+        seabo_data::load(p.to_str().unwrap(), &D4rlOptions::default(), &Progress::hidden()).unwrap_err().to_string();
     assert!(e.contains("not an HDF5 file"), "{e}");
     let o = opts(root, "tt/src-v0", None, "tt/o-v0");
     assert!(annotate(&o, &Progress::hidden()).is_err());
@@ -220,7 +243,9 @@ fn unsupported_spaces_are_named() {
     assert!(e.contains("Dict") && e.contains("only Box"), "{e}");
     let e = BoxSpace::parse(r#"{"type": "Discrete", "n": 4}"#, "action space").unwrap_err().to_string();
     assert!(e.contains("Discrete"), "{e}");
-    let e = BoxSpace::parse(r#"{"type": "Box", "dtype": "uint8", "shape": [84, 84, 3]}"#, "observation space").unwrap_err().to_string();
+    let e = BoxSpace::parse(r#"{"type": "Box", "dtype": "uint8", "shape": [84, 84, 3]}"#, "observation space")
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("uint8"), "{e}");
 }
 
@@ -232,7 +257,12 @@ fn shared() -> Option<PathBuf> {
 #[test]
 fn reads_the_shared_hopper_expert() {
     let Some(root) = shared() else { return eprintln!("skipped: no shared/minari") };
-    let ds = seabo_data::load(root.join("seabo-bench/hopper/expert-v0").to_str().unwrap(), &D4rlOptions::default(), &Progress::hidden()).unwrap();
+    let ds = seabo_data::load(
+        root.join("seabo-bench/hopper/expert-v0").to_str().unwrap(),
+        &D4rlOptions::default(),
+        &Progress::hidden(),
+    )
+    .unwrap();
     assert_eq!(ds.episodes.len(), 103);
     assert_eq!(ds.total_steps(), 100_756);
     assert_eq!((ds.obs_dim(), ds.action_dim()), (11, 3));

@@ -40,7 +40,16 @@ fn dict_observations_round_trip_in_every_format() {
         // and through another format again
         let id2 = format!("tt/d-{}-again-v0", fmt.name());
         let next = FORMATS[(FORMATS.iter().position(|f| *f == fmt).unwrap() + 1) % 3];
-        seabo_data::convert(dir.path().join(&id).to_str().unwrap(), &id2, next, false, Some(dir.path().to_path_buf()), &D4rlOptions::default(), &Progress::hidden()).unwrap();
+        seabo_data::convert(
+            dir.path().join(&id).to_str().unwrap(),
+            &id2,
+            next,
+            false,
+            Some(dir.path().to_path_buf()),
+            &D4rlOptions::default(),
+            &Progress::hidden(),
+        )
+        .unwrap();
         let again = load(dir.path(), &id2);
         assert_eq!(again.metadata["data_format"], next.name());
         assert_eq!(again.episodes[1].observations, ds.episodes[1].observations);
@@ -63,19 +72,32 @@ fn the_key_leaves_out_the_desired_goal_by_default() {
     write(&src, dir.path(), "tt/src-v0", Format::Parquet);
     write(&expert, dir.path(), "tt/exp-v0", Format::Hdf5);
     let keep: Vec<usize> = (0..2).chain(4..13).collect();
-    for (choice, cols) in [(KeyLeaves::Auto, keep), (KeyLeaves::All, (0..13).collect()), ("observation,extra/1".parse().unwrap(), vec![8, 9, 10, 11, 12])] {
+    for (choice, cols) in [
+        (KeyLeaves::Auto, keep),
+        (KeyLeaves::All, (0..13).collect()),
+        ("observation,extra/1".parse().unwrap(), vec![8, 9, 10, 11, 12]),
+    ] {
         let mut o = opts(dir.path(), "tt/src-v0", Some("tt/exp-v0"), "tt/out-v0");
         o.key_leaves = choice.clone();
         o.force = true;
         let report = annotate(&o, &Progress::hidden()).unwrap();
-        let pick = |v: &[f64]| -> Vec<f64> { v.chunks_exact(13).flat_map(|r| cols.iter().map(|&c| r[c]).collect::<Vec<_>>()).collect() };
+        let pick = |v: &[f64]| -> Vec<f64> {
+            v.chunks_exact(13).flat_map(|r| cols.iter().map(|&c| r[c]).collect::<Vec<_>>()).collect()
+        };
         let (s, a, s2) = transitions_of(std::iter::once(&expert.episodes[1]), 13);
         let (s, s2) = (pick(&s), pick(&s2));
-        let t = Transitions { observations: &s, actions: &a, next_observations: &s2, obs_dim: cols.len(), action_dim: 2 };
+        let t =
+            Transitions { observations: &s, actions: &a, next_observations: &s2, obs_dim: cols.len(), action_dim: 2 };
         let index = ExpertIndex::from_transitions(&t, SeaboConfig::default()).unwrap();
         let (qs, qa, qs2) = src.all_transitions();
         let (qs, qs2) = (pick(&qs), pick(&qs2));
-        let q = Transitions { observations: &qs, actions: &qa, next_observations: &qs2, obs_dim: cols.len(), action_dim: 2 };
+        let q = Transitions {
+            observations: &qs,
+            actions: &qa,
+            next_observations: &qs2,
+            obs_dim: cols.len(),
+            action_dim: 2,
+        };
         let want = index.rewards_for_transitions(&q).unwrap();
         let got = load(dir.path(), "tt/out-v0");
         let flat: Vec<f64> = got.episodes.iter().flat_map(|e| e.rewards.clone()).collect();
@@ -113,7 +135,8 @@ fn minari_rules_ids_empty_datasets_and_versions() {
     let root = dir.path();
     let ds = synthetic("tt/src-v0", &[5, 5], 3, 2, 1);
     for bad in ["tt/x.y-v0", "a/x-v0", "tt/x-v0.1"] {
-        let e = seabo_data::write_dataset(&ds, root, bad, Format::Hdf5, &WriteOptions::default(), &Progress::hidden()).unwrap_err();
+        let e = seabo_data::write_dataset(&ds, root, bad, Format::Hdf5, &WriteOptions::default(), &Progress::hidden())
+            .unwrap_err();
         assert!(matches!(e, DataError::BadId(_)), "{bad}: {e}");
     }
     // no episodes: an error, and nothing written

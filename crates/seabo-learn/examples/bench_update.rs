@@ -6,7 +6,7 @@
 use std::time::Instant;
 
 use rand::{Rng, SeedableRng};
-use seabo_learn::{ActorKind, GradientBackend, Batch, IqlAgent, IqlConfig};
+use seabo_learn::{ActorKind, Batch, GradientBackend, IqlAgent, IqlConfig};
 
 /// The allocator the `seabo` binary and the Python extension use.
 #[global_allocator]
@@ -58,7 +58,8 @@ fn main() {
 }
 
 fn rayon_threads() -> usize {
-    std::env::var("RAYON_NUM_THREADS").ok().and_then(|s| s.parse().ok()).unwrap_or_else(|| {
-        std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
-    })
+    std::env::var("RAYON_NUM_THREADS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))
 }

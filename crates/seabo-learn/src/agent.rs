@@ -9,15 +9,15 @@
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::{Rng, SeedableRng};
-use rayon::prelude::*;
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 
 use crate::config::{ActorKind, GradientBackend, IqlConfig};
+use crate::error::{LearnError, Result};
 use crate::fused;
 use crate::learner::{Learner, Stats};
-use crate::nets::{adam_fused, cosine_lr, flush_subnormals, Batch, NamedArray, ObsNorm};
-use crate::error::{LearnError, Result};
 use crate::losses::{awr_deterministic_loss, awr_gaussian_loss, awr_weights, critic_loss, expectile_loss};
+use crate::nets::{adam_fused, cosine_lr, flush_subnormals, Batch, NamedArray, ObsNorm};
 
 /// Index of each network in the stack.
 pub(crate) const Q1: usize = 0;
@@ -90,13 +90,7 @@ pub struct IqlAgent {
 impl IqlAgent {
     /// A freshly initialised agent (PyTorch's default `Linear` initialisation, seeded).
     /// `total_steps` is the length of the actor's cosine schedule.
-    pub fn new(
-        cfg: IqlConfig,
-        obs_dim: usize,
-        action_dim: usize,
-        total_steps: u64,
-        seed: u64,
-    ) -> Result<Self> {
+    pub fn new(cfg: IqlConfig, obs_dim: usize, action_dim: usize, total_steps: u64, seed: u64) -> Result<Self> {
         cfg.validate()?;
         if obs_dim == 0 || action_dim == 0 {
             return Err(LearnError::Config(format!(
@@ -303,8 +297,7 @@ impl IqlAgent {
         let v_next = mlp(&vparams, xn).narrow(2, 0, 1).reshape([b, 1]);
         let y = rewards + not_done * v_next.mul_scalar(self.cfg.discount);
 
-        let tracked: Vec<Tensor<3>> =
-            current.into_iter().map(|p| p.autodiff().require_grad()).collect();
+        let tracked: Vec<Tensor<3>> = current.into_iter().map(|p| p.autodiff().require_grad()).collect();
         let out = mlp(&tracked[..6], x);
         let pick = |k: usize| out.clone().narrow(0, k, 1).narrow(2, 0, 1).reshape([b, 1]);
         let (q1, q2, v) = (pick(Q1), pick(Q2), pick(VALUE));
@@ -317,10 +310,7 @@ impl IqlAgent {
         let actor_loss = match self.cfg.actor {
             ActorKind::Deterministic => awr_deterministic_loss(weights.clone(), mean, actions),
             ActorKind::Gaussian => {
-                let log_std = tracked[6]
-                    .clone()
-                    .reshape([1, a])
-                    .clamp(self.cfg.log_std_min, self.cfg.log_std_max);
+                let log_std = tracked[6].clone().reshape([1, a]).clamp(self.cfg.log_std_min, self.cfg.log_std_max);
                 awr_gaussian_loss(weights.clone(), mean, log_std, actions)
             }
         };
@@ -438,7 +428,11 @@ impl IqlAgent {
             }
         }
         if slices == STACK && g.len() > 6 {
-            out.push(NamedArray { name: format!("{prefix}actor.log_std"), shape: vec![self.action_dim], values: g[6].clone() });
+            out.push(NamedArray {
+                name: format!("{prefix}actor.log_std"),
+                shape: vec![self.action_dim],
+                values: g[6].clone(),
+            });
         }
     }
 
@@ -586,7 +580,8 @@ mod tests {
 
     fn agent(actor: ActorKind, backend: GradientBackend) -> IqlAgent {
         // A high temperature spreads the AWR weights, so clipped and unclipped rows both occur.
-        let cfg = IqlConfig { hidden_size: 24, actor, backend, temperature: 8.0, max_weight: 20.0, ..IqlConfig::default() };
+        let cfg =
+            IqlConfig { hidden_size: 24, actor, backend, temperature: 8.0, max_weight: 20.0, ..IqlConfig::default() };
         IqlAgent::new(cfg, 5, 2, 1000, 3).unwrap()
     }
 
@@ -630,7 +625,10 @@ mod tests {
                         assert_close(&format!("{what} gradient {i}"), g, w);
                     }
                     for (g, w) in got_stats.iter().zip(&want_stats) {
-                        assert!((g - w).abs() <= 1e-4 * (1.0 + w.abs()), "{what}: stats {got_stats:?} vs {want_stats:?}");
+                        assert!(
+                            (g - w).abs() <= 1e-4 * (1.0 + w.abs()),
+                            "{what}: stats {got_stats:?} vs {want_stats:?}"
+                        );
                     }
                     fused.workspace.grads = got;
                 }

@@ -14,7 +14,9 @@ use crate::error::{LearnError, Result};
 use crate::learner::{Learner, Stats};
 use crate::nets::{flush_subnormals, Batch, NamedArray, ObsNorm};
 use crate::td3bc::fused::{actor_gradients, ActorWorkspace};
-use crate::td3bc::{act_input, adam_polyak, burn_actor_gradients, check_adam, check_batch, state_norm, AdamJob, AdamRule, Mlp};
+use crate::td3bc::{
+    act_input, adam_polyak, burn_actor_gradients, check_adam, check_batch, state_norm, AdamJob, AdamRule, Mlp,
+};
 
 /// Behaviour cloning hyper-parameters: those of TD3+BC's actor (`sfujim/TD3_BC`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -139,11 +139,9 @@ pub fn load(path: &Path) -> Result<Checkpoint> {
         return Err(bad("a checkpoint of the format before 0.2 (checkpoint.iql), which this version does not read: train the run again".into()));
     }
     let (_, meta) = SafeTensors::read_metadata(&bytes).map_err(|e| bad(format!("not a safetensors file ({e})")))?;
-    let json = meta
-        .metadata()
-        .as_ref()
-        .and_then(|m| m.get(METADATA_KEY))
-        .ok_or_else(|| bad(format!("a safetensors file without seabo's `{METADATA_KEY}` metadata: not a seabo checkpoint")))?;
+    let json = meta.metadata().as_ref().and_then(|m| m.get(METADATA_KEY)).ok_or_else(|| {
+        bad(format!("a safetensors file without seabo's `{METADATA_KEY}` metadata: not a seabo checkpoint"))
+    })?;
     let header: CheckpointHeader = serde_json::from_str(json).map_err(|e| bad(format!("header: {e}")))?;
     if header.format != FORMAT {
         return Err(bad(format!("format `{}`, this version reads `{FORMAT}`", header.format)));

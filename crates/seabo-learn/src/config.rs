@@ -182,11 +182,7 @@ impl IqlConfig {
         if self.batch_size == 0 {
             return bad("batch_size must be at least 1".into());
         }
-        for (name, lr) in [
-            ("actor_lr", self.actor_lr),
-            ("critic_lr", self.critic_lr),
-            ("value_lr", self.value_lr),
-        ] {
+        for (name, lr) in [("actor_lr", self.actor_lr), ("critic_lr", self.critic_lr), ("value_lr", self.value_lr)] {
             if !(lr.is_finite() && lr >= 0.0) {
                 return bad(format!("{name} must be finite and >= 0, got {lr}"));
             }
@@ -249,7 +245,6 @@ impl Algo {
             _ => "iql",
         }
     }
-
 }
 
 impl std::str::FromStr for Algo {
@@ -356,7 +351,10 @@ impl TrainConfig {
             return Err(LearnError::Config("eval.lockstep must be at least 1".into()));
         }
         if !(self.eval.obs_noise.is_finite() && self.eval.obs_noise >= 0.0) {
-            return Err(LearnError::Config(format!("eval.obs_noise must be finite and >= 0, got {}", self.eval.obs_noise)));
+            return Err(LearnError::Config(format!(
+                "eval.obs_noise must be finite and >= 0, got {}",
+                self.eval.obs_noise
+            )));
         }
         match self.algo {
             Algo::Iql => self.iql.validate(),
@@ -396,8 +394,7 @@ impl TrainConfig {
 
     /// Parses a TOML document; fields it leaves out keep their defaults.
     pub fn from_toml_str(text: &str) -> Result<Self> {
-        let cfg: Self =
-            toml::from_str(text).map_err(|e| LearnError::Config(format!("TOML: {e}")))?;
+        let cfg: Self = toml::from_str(text).map_err(|e| LearnError::Config(format!("TOML: {e}")))?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -455,8 +452,7 @@ mod tests {
 
     #[test]
     fn toml_overrides_a_subset_and_roundtrips() {
-        let c = TrainConfig::from_toml_str("steps = 10\n[iql]\nexpectile = 0.9\nactor = \"gaussian\"\n")
-            .unwrap();
+        let c = TrainConfig::from_toml_str("steps = 10\n[iql]\nexpectile = 0.9\nactor = \"gaussian\"\n").unwrap();
         assert_eq!(c.steps, 10);
         assert_eq!(c.iql.expectile, 0.9);
         assert_eq!(c.iql.actor, ActorKind::Gaussian);

@@ -164,11 +164,7 @@ impl OfflineDataset {
 
 /// Rewards after `scaling`. Locomotion scaling divides by the spread of episode returns and
 /// fails when all episodes have the same return.
-pub fn scale_rewards(
-    rewards: &[f64],
-    dataset: &OfflineDataset,
-    scaling: RewardScaling,
-) -> Result<Vec<f64>> {
+pub fn scale_rewards(rewards: &[f64], dataset: &OfflineDataset, scaling: RewardScaling) -> Result<Vec<f64>> {
     match scaling {
         RewardScaling::None => Ok(rewards.to_vec()),
         RewardScaling::Antmaze => Ok(rewards.iter().map(|r| r - 1.0).collect()),

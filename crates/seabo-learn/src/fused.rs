@@ -9,8 +9,8 @@
 use rayon::prelude::*;
 
 use crate::agent::{ACTOR, Q1, Q2, STACK, VALUE};
-use crate::nets::{backward, flush_subnormals, forward, Acts, Batch, Mat, MlpDims, Scratch};
 use crate::config::{ActorKind, IqlConfig};
+use crate::nets::{backward, flush_subnormals, forward, Acts, Batch, Mat, MlpDims, Scratch};
 
 /// Widths of the stacked networks.
 #[derive(Clone, Copy, Debug)]
@@ -31,11 +31,19 @@ impl Dims {
     }
     /// Input width of stacked network `k`: critics see `[s, a]`, the others `s`.
     fn input_of(&self, k: usize) -> usize {
-        if k == Q1 || k == Q2 { self.input() } else { self.obs }
+        if k == Q1 || k == Q2 {
+            self.input()
+        } else {
+            self.obs
+        }
     }
     /// Output width of stacked network `k`.
     fn output_of(&self, k: usize) -> usize {
-        if k == ACTOR { self.act } else { 1 }
+        if k == ACTOR {
+            self.act
+        } else {
+            1
+        }
     }
 }
 
@@ -186,9 +194,10 @@ pub(crate) fn gradients(
     per_net.into_par_iter().zip(ws.scratch.par_iter_mut()).enumerate().for_each(|(k, (g, s))| {
         let g: [&mut [f32]; 6] = g.try_into().expect("six parameter tensors per network");
         let input = x.left(d.input_of(k));
-        flush_subnormals(|| backward(d.mlp(), net(params, k, STACK), input, &acts[ONLINE[k]], &douts[k], d.output_of(k), g, s));
+        flush_subnormals(|| {
+            backward(d.mlp(), net(params, k, STACK), input, &acts[ONLINE[k]], &douts[k], d.output_of(k), g, s)
+        });
     });
     let n = b as f64;
     [critic / n, value / n, actor / n, q_sum / n, v_sum / n, w_sum / n]
 }
-

@@ -14,11 +14,7 @@ use crate::eval::{Evaluator, Policy};
 use crate::run::EnvRecipe;
 
 fn py_err(py: Python<'_>, context: &str, e: PyErr) -> LearnError {
-    let tb = e
-        .traceback(py)
-        .and_then(|t| t.format().ok())
-        .map(|t| format!("\n{t}"))
-        .unwrap_or_default();
+    let tb = e.traceback(py).and_then(|t| t.format().ok()).map(|t| format!("\n{t}")).unwrap_or_default();
     LearnError::Eval(format!("{context}: {e}{tb}"))
 }
 
@@ -105,9 +101,9 @@ fn make_env<'py>(py: Python<'py>, recipe: &EnvRecipe) -> Result<Bound<'py, PyAny
         EnvRecipe::Spec(json) => (Some(json.as_str()), None),
         EnvRecipe::Id(id) => (None, Some(id.as_str())),
     };
-    m.getattr("make").and_then(|f| f.call1((spec, id))).map_err(|e| {
-        LearnError::Eval(format!("Gymnasium cannot make environment `{}`: {e}", recipe.id()))
-    })
+    m.getattr("make")
+        .and_then(|f| f.call1((spec, id)))
+        .map_err(|e| LearnError::Eval(format!("Gymnasium cannot make environment `{}`: {e}", recipe.id())))
 }
 
 /// Runs episodes of a Gymnasium environment with a Rust policy, several in lockstep.
@@ -145,13 +141,14 @@ impl GymEvaluator {
             }
             if !is_box(&ospace) {
                 let _ = env.call_method0("close");
-                return Err(LearnError::Eval(format!(
-                    "`{env_id}` has observations {}, not a Box",
-                    describe(&ospace)
-                )));
+                return Err(LearnError::Eval(format!("`{env_id}` has observations {}, not a Box", describe(&ospace))));
             }
             let flat = |s: &Bound<'_, PyAny>, attr: &str| -> PyResult<Vec<f64>> {
-                s.getattr(attr)?.call_method1("astype", ("float64",))?.call_method0("ravel")?.call_method0("tolist")?.extract()
+                s.getattr(attr)?
+                    .call_method1("astype", ("float64",))?
+                    .call_method0("ravel")?
+                    .call_method0("tolist")?
+                    .extract()
             };
             let low = flat(&aspace, "low").map_err(|e| py_err(py, "action_space.low", e))?;
             let high = flat(&aspace, "high").map_err(|e| py_err(py, "action_space.high", e))?;
@@ -252,7 +249,10 @@ impl Evaluator for GymEvaluator {
                         })
                         .collect();
                     let arr = np
-                        .call_method1("asarray", (PyList::new(py, &act).map_err(|e| py_err(py, "action", e))?, "float32"))
+                        .call_method1(
+                            "asarray",
+                            (PyList::new(py, &act).map_err(|e| py_err(py, "action", e))?, "float32"),
+                        )
                         .map_err(|e| py_err(py, "action", e))?;
                     let out = envs[i].call_method1("step", (arr,)).map_err(|e| py_err(py, "env.step", e))?;
                     let (o, r, term, trunc): (Bound<'_, PyAny>, f64, bool, bool) = (
@@ -266,7 +266,9 @@ impl Evaluator for GymEvaluator {
                     // Goal-reaching envs (Gymnasium-Robotics mazes, Adroit) report success in info.
                     if let Ok(info) = out.get_item(4) {
                         for key in ["success", "is_success"] {
-                            if let Ok(Some(v)) = info.call_method1("get", (key,)).and_then(|v| v.extract::<Option<f64>>()) {
+                            if let Ok(Some(v)) =
+                                info.call_method1("get", (key,)).and_then(|v| v.extract::<Option<f64>>())
+                            {
                                 success[ep] = Some(success[ep].unwrap_or(false) || v > 0.5);
                             }
                         }
@@ -286,7 +288,8 @@ impl Evaluator for GymEvaluator {
             for env in &envs {
                 let _ = env.call_method0("close");
             }
-            self.successes = success.iter().any(Option::is_some).then(|| success.iter().map(|s| s.unwrap_or(false)).collect());
+            self.successes =
+                success.iter().any(Option::is_some).then(|| success.iter().map(|s| s.unwrap_or(false)).collect());
             Ok(returns)
         })
     }
@@ -330,17 +333,11 @@ pub fn plot_learning_curve(run_dir: &Path, title: &str) -> Result<Option<PathBuf
     let png = run_dir.join("learning_curve.png");
     Python::attach(|py| -> Result<Option<PathBuf>> {
         let code = CString::new(PLOT_CODE).expect("no NUL");
-        let m = PyModule::from_code(py, &code, c"seabo_plot.py", c"seabo_plot")
-            .map_err(|e| py_err(py, "plot code", e))?;
+        let m =
+            PyModule::from_code(py, &code, c"seabo_plot.py", c"seabo_plot").map_err(|e| py_err(py, "plot code", e))?;
         let drew: bool = m
             .getattr("plot")
-            .and_then(|f| {
-                f.call1((
-                    metrics.to_string_lossy().into_owned(),
-                    png.to_string_lossy().into_owned(),
-                    title,
-                ))
-            })
+            .and_then(|f| f.call1((metrics.to_string_lossy().into_owned(), png.to_string_lossy().into_owned(), title)))
             .and_then(|r| r.extract())
             .map_err(|e| py_err(py, "plotting the learning curve (is matplotlib installed?)", e))?;
         Ok(drew.then_some(png))
@@ -414,6 +411,8 @@ impl crate::train::ScalarLogger for PyLogger {
         })
     }
     fn close(&mut self) -> Result<()> {
-        Python::attach(|py| self.inner.bind(py).call_method0("close").map(|_| ()).map_err(|e| py_err(py, "closing the logs", e)))
+        Python::attach(|py| {
+            self.inner.bind(py).call_method0("close").map(|_| ()).map_err(|e| py_err(py, "closing the logs", e))
+        })
     }
 }

@@ -8,31 +8,31 @@
 //! run directory out.
 
 pub mod agent;
+pub mod bc;
 pub mod config;
 pub mod dataset;
 pub mod error;
 mod fused;
-pub mod losses;
 pub mod learner;
+pub mod losses;
 pub mod nets;
-pub mod td3bc;
-pub mod bc;
 pub mod overlay;
 pub mod presets;
 pub mod run;
+pub mod td3bc;
 
 pub use agent::{IqlAgent, UpdateStats};
-pub use nets::{Batch, NamedArray, ObsNorm};
 pub use config::{ActorKind, Algo, EvalConfig, GradientBackend, IqlConfig, RewardConfig, RewardScaling, TrainConfig};
 pub use dataset::{scale_rewards, OfflineDataset};
 pub use error::{LearnError, Result};
+pub use nets::{Batch, NamedArray, ObsNorm};
 pub mod checkpoint;
 pub mod eval;
 pub mod train;
 
 pub use eval::{Evaluator, Policy};
-pub use train::{evaluate_run, new_learner, train, EvalRecord, TrainOptions, TrainSummary};
 pub use learner::{Learner, Stats};
-pub use run::{run, RunHooks, RunRecord, RunReport, RunRequest, RunSpec, Rewards};
+pub use run::{run, Rewards, RunHooks, RunRecord, RunReport, RunRequest, RunSpec};
+pub use train::{evaluate_run, new_learner, train, EvalRecord, TrainOptions, TrainSummary};
 #[cfg(feature = "python")]
 pub mod gym;

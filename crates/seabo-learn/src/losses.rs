@@ -33,12 +33,7 @@ pub fn awr_deterministic_loss(weights: Tensor<2>, mean: Tensor<2>, actions: Tens
 
 /// Gaussian AWR loss: `-mean_i(w_i · Σ_j log N(a_ij; μ_ij, exp(log_std_j)))`.
 /// `log_std` is `[1, action_dim]`, already clipped.
-pub fn awr_gaussian_loss(
-    weights: Tensor<2>,
-    mean: Tensor<2>,
-    log_std: Tensor<2>,
-    actions: Tensor<2>,
-) -> Tensor<1> {
+pub fn awr_gaussian_loss(weights: Tensor<2>, mean: Tensor<2>, log_std: Tensor<2>, actions: Tensor<2>) -> Tensor<1> {
     let half_log_2pi = 0.5 * (2.0 * std::f64::consts::PI).ln();
     let inv_std = log_std.clone().neg().exp();
     let z = (actions - mean) * inv_std;
@@ -72,8 +67,8 @@ pub fn adam_step<const D: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use burn::tensor::{Device, TensorData};
     use crate::nets::{adam_fused, cosine_lr};
+    use burn::tensor::{Device, TensorData};
 
     fn t2(rows: &[&[f32]]) -> Tensor<2> {
         let c = rows[0].len();
@@ -132,12 +127,10 @@ mod tests {
         let a = t2(&[&[0.0, 1.0], &[1.0, 1.0]]);
         close(scalar(awr_deterministic_loss(w.clone(), mean.clone(), a.clone())), (2.0 * 1.25 + 2.0) / 2.0);
         let log_std = t2(&[&[0.0, (2.0f32).ln()]]);
-        let lp = |x: f64, mu: f64, s: f64| {
-            -0.5 * ((x - mu) / s).powi(2) - s.ln() - 0.5 * (2.0 * std::f64::consts::PI).ln()
-        };
-        let want = -(2.0 * (lp(0.0, 0.5, 1.0) + lp(1.0, 0.0, 2.0))
-            + 1.0 * (lp(1.0, 0.0, 1.0) + lp(1.0, 0.0, 2.0)))
-            / 2.0;
+        let lp =
+            |x: f64, mu: f64, s: f64| -0.5 * ((x - mu) / s).powi(2) - s.ln() - 0.5 * (2.0 * std::f64::consts::PI).ln();
+        let want =
+            -(2.0 * (lp(0.0, 0.5, 1.0) + lp(1.0, 0.0, 2.0)) + 1.0 * (lp(1.0, 0.0, 1.0) + lp(1.0, 0.0, 2.0))) / 2.0;
         close(scalar(awr_gaussian_loss(w, mean, log_std, a)), want);
     }
 
@@ -161,7 +154,8 @@ mod tests {
         let dev = Device::flex();
         let n = 6;
         let p0: Vec<f32> = (0..n).map(|i| 0.3 * i as f32 - 0.7).collect();
-        let grads: Vec<Vec<f32>> = (0..3).map(|s| (0..n).map(|i| ((i * 7 + s * 3) % 5) as f32 - 2.2).collect()).collect();
+        let grads: Vec<Vec<f32>> =
+            (0..3).map(|s| (0..n).map(|i| ((i * 7 + s * 3) % 5) as f32 - 2.2).collect()).collect();
         let lrs = [0.1, 0.01];
         let mk = |v: &[f32]| Tensor::<1>::from_data(TensorData::new(v.to_vec(), [v.len()]), &dev);
         let lr_t = mk(&[0.1, 0.1, 0.1, 0.01, 0.01, 0.01]);

@@ -155,11 +155,25 @@ pub(crate) fn matmul(dst: &mut [f32], dst_rs: usize, lhs: Mat, rhs: Mat, accumul
     // slice, and `dst` is borrowed mutably, so it aliases neither input.
     unsafe {
         gemm::gemm(
-            m, n, k,
-            dst.as_mut_ptr(), 1, dst_rs as isize, accumulate,
-            lhs.data.as_ptr(), lhs.cs as isize, lhs.rs as isize,
-            rhs.data.as_ptr(), rhs.cs as isize, rhs.rs as isize,
-            1.0, 1.0, false, false, false, gemm::Parallelism::None,
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            dst_rs as isize,
+            accumulate,
+            lhs.data.as_ptr(),
+            lhs.cs as isize,
+            lhs.rs as isize,
+            rhs.data.as_ptr(),
+            rhs.cs as isize,
+            rhs.rs as isize,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
         );
     }
 }
@@ -219,7 +233,16 @@ pub(crate) struct Scratch {
 /// Backward of one network from `dout` (`rows x out_cols`, the loss's gradient with respect to
 /// the output), writing the parameter gradients into `g` (same layout as the parameters; the
 /// padding that does not reach the output is never written).
-pub(crate) fn backward(d: MlpDims, p: [&[f32]; 6], x: Mat, acts: &Acts, dout: &[f32], out_cols: usize, g: [&mut [f32]; 6], s: &mut Scratch) {
+pub(crate) fn backward(
+    d: MlpDims,
+    p: [&[f32]; 6],
+    x: Mat,
+    acts: &Acts,
+    dout: &[f32],
+    out_cols: usize,
+    g: [&mut [f32]; 6],
+    s: &mut Scratch,
+) {
     let (b, h) = (x.rows, d.hidden);
     let [g_w0, g_b0, g_w1, g_b1, g_w2, g_b2] = g;
     let dout = Mat::row_major(dout, b, out_cols);

@@ -170,7 +170,8 @@ pub fn merge(
     seabo_rewards: bool,
 ) -> Result<(TrainConfig, SeaboConfig)> {
     let mut doc = document(train, seabo);
-    let mut ordered: Vec<&Setting> = settings.iter().filter(|s| option(&s.key).is_some_and(|o| o.name == "algo")).collect();
+    let mut ordered: Vec<&Setting> =
+        settings.iter().filter(|s| option(&s.key).is_some_and(|o| o.name == "algo")).collect();
     ordered.extend(settings.iter().filter(|s| !option(&s.key).is_some_and(|o| o.name == "algo")));
     for s in ordered {
         let (paths, value, label) = match option(&s.key) {

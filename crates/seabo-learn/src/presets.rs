@@ -30,10 +30,7 @@ fn parse(name: &str, text: &str) -> Result<PresetFile> {
 
 /// `(name, description)` of every preset.
 pub fn list() -> Vec<(&'static str, String)> {
-    PRESETS
-        .iter()
-        .map(|(n, t)| (*n, parse(n, t).map(|p| p.description).unwrap_or_else(|e| e.to_string())))
-        .collect()
+    PRESETS.iter().map(|(n, t)| (*n, parse(n, t).map(|p| p.description).unwrap_or_else(|e| e.to_string()))).collect()
 }
 
 /// `base` with preset `name` merged over it.

@@ -205,9 +205,7 @@ fn env_seabo_config(dataset: &DatasetRef) -> Result<Option<SeaboConfig>> {
     let env_id = match dataset.env_id.clone() {
         Some(id) => Some(id),
         None => match seabo_data::resolve(&dataset.source)? {
-            seabo_data::Source::Minari { data_dir, .. } => {
-                env_id_of(&seabo_data::store::read_metadata(&data_dir)?)
-            }
+            seabo_data::Source::Minari { data_dir, .. } => env_id_of(&seabo_data::store::read_metadata(&data_dir)?),
             seabo_data::Source::D4rl { .. } => None,
         },
     };
@@ -474,12 +472,8 @@ pub fn run(req: &RunRequest, resume: bool, hooks: &RunHooks) -> Result<RunReport
     };
     record.save()?;
     let wall_before = record.wall_time_s;
-    let options = TrainOptions {
-        resume,
-        progress: hooks.progress,
-        stop_after: hooks.stop_after,
-        should_stop: hooks.should_stop,
-    };
+    let options =
+        TrainOptions { resume, progress: hooks.progress, stop_after: hooks.stop_after, should_stop: hooks.should_stop };
     let mut logger = make_logger(req)?;
     let result = crate::train::train(
         &loaded.data,
@@ -593,10 +587,12 @@ pub fn evaluate(
     let record = RunRecord::load(run_dir)?;
     let env = match env_id {
         Some(id) => EnvRecipe::Id(id.to_string()),
-        None => record.eval_env.clone().ok_or_else(|| {
-            LearnError::Eval("the run's dataset names no environment: pass env_id (--env-id)".into())
-        })?,
+        None => record
+            .eval_env
+            .clone()
+            .ok_or_else(|| LearnError::Eval("the run's dataset names no environment: pass env_id (--env-id)".into()))?,
     };
-    let mut ev = crate::gym::GymEvaluator::new(&env, record.obs_dim, record.action_dim, lockstep.unwrap_or(episodes.max(1)))?;
+    let mut ev =
+        crate::gym::GymEvaluator::new(&env, record.obs_dim, record.action_dim, lockstep.unwrap_or(episodes.max(1)))?;
     crate::train::evaluate_run(run_dir, &mut ev, episodes, seed, obs_noise)
 }

@@ -365,7 +365,8 @@ pub fn train(
                 let line = EvalLine { kind: "eval", record: &rec };
                 write_line(serde_json::to_string(&line).map_err(|e| LearnError::Format(e.to_string()))?)?;
                 if let Some(l) = logger.as_deref_mut() {
-                    let mut v = vec![("return_mean".to_string(), rec.return_mean), ("return_std".to_string(), rec.return_std)];
+                    let mut v =
+                        vec![("return_mean".to_string(), rec.return_mean), ("return_std".to_string(), rec.return_std)];
                     if let (Some(m), Some(s)) = (rec.normalized_mean, rec.normalized_std) {
                         v.extend([("normalized_mean".to_string(), m), ("normalized_std".to_string(), s)]);
                     }
@@ -381,8 +382,7 @@ pub fn train(
                 last_eval = Some(rec);
             }
         }
-        let ckpt_now = (cfg.checkpoint_every > 0 && done % cfg.checkpoint_every == 0)
-            || done == cfg.steps;
+        let ckpt_now = (cfg.checkpoint_every > 0 && done % cfg.checkpoint_every == 0) || done == cfg.steps;
         let stop = options.should_stop.is_some_and(|f| f());
         if ckpt_now || stop {
             let norm = learner.obs_norm().stats.clone();
@@ -453,5 +453,12 @@ pub fn evaluate_run(
 ) -> Result<EvalRecord> {
     let c = checkpoint::load(&checkpoint::path_in(run_dir)?)?;
     let learner = c.learner()?;
-    evaluate_learner(learner.as_ref(), evaluator, episodes, seed, obs_noise, (c.header.ref_min_score, c.header.ref_max_score))
+    evaluate_learner(
+        learner.as_ref(),
+        evaluator,
+        episodes,
+        seed,
+        obs_noise,
+        (c.header.ref_min_score, c.header.ref_max_score),
+    )
 }

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use seabo_learn::overlay::{parse_value, Setting};
 use seabo_learn::run::{self, DatasetRef, RunHooks, RunRecord, RunSpec, RunStatus};
-use seabo_learn::{Rewards, RewardScaling};
+use seabo_learn::{RewardScaling, Rewards};
 
 fn shared(id: &str) -> Option<String> {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/minari").join(id);
@@ -30,7 +30,8 @@ fn quiet() -> RunHooks {
 
 #[test]
 fn seabo_run_records_itself_and_resumes_to_the_same_end() {
-    let (Some(medium), Some(expert)) = (shared("seabo-bench/hopper/medium-v0"), shared("seabo-bench/hopper/expert-v0")) else {
+    let (Some(medium), Some(expert)) = (shared("seabo-bench/hopper/medium-v0"), shared("seabo-bench/hopper/expert-v0"))
+    else {
         eprintln!("skipped: no ../shared/minari");
         return;
     };
@@ -51,7 +52,9 @@ fn seabo_run_records_itself_and_resumes_to_the_same_end() {
         ..RunSpec::default()
     };
     let req = spec("a").resolve().unwrap();
-    let Rewards::Seabo { config, .. } = &req.rewards else { panic!("an expert gives SEABO rewards: {:?}", req.rewards) };
+    let Rewards::Seabo { config, .. } = &req.rewards else {
+        panic!("an expert gives SEABO rewards: {:?}", req.rewards)
+    };
     assert_eq!(config.beta, 1.5);
     assert_eq!(req.config.reward_scaling(true), RewardScaling::None);
     let a = run::run(&req, false, &quiet()).unwrap();
@@ -103,19 +106,34 @@ fn specs_are_checked_before_anything_is_written() {
     assert_eq!(bc.label(), "BC");
     let iql = base.resolve().unwrap();
     assert_eq!(iql.config.reward_scaling(false), RewardScaling::Locomotion);
-    let anymaze = RunSpec { preset: Some("antmaze".into()), settings: settings(&[("expectile", "0.8")]), ..base }.resolve().unwrap();
-    assert_eq!((anymaze.config.iql.expectile, anymaze.config.iql.temperature), (0.8, 10.0), "flags win over the preset");
+    let anymaze = RunSpec { preset: Some("antmaze".into()), settings: settings(&[("expectile", "0.8")]), ..base }
+        .resolve()
+        .unwrap();
+    assert_eq!(
+        (anymaze.config.iql.expectile, anymaze.config.iql.temperature),
+        (0.8, 10.0),
+        "flags win over the preset"
+    );
 }
 
 #[test]
 fn td3bc_and_bc_run_through_the_same_pipeline() {
-    let (Some(medium), Some(expert)) = (shared("seabo-bench/hopper/medium-v0"), shared("seabo-bench/hopper/expert-v0")) else { return };
+    let (Some(medium), Some(expert)) = (shared("seabo-bench/hopper/medium-v0"), shared("seabo-bench/hopper/expert-v0"))
+    else {
+        return;
+    };
     let tmp = tempdir("td3bc");
     let spec = |dir: &str, algo: &str, expert: Option<String>| RunSpec {
         dataset: DatasetRef { source: medium.clone(), ..DatasetRef::default() },
         run_dir: tmp.join(dir),
         expert,
-        settings: settings(&[("algo", algo), ("steps", "20"), ("hidden_size", "16"), ("batch_size", "32"), ("log_every", "10")]),
+        settings: settings(&[
+            ("algo", algo),
+            ("steps", "20"),
+            ("hidden_size", "16"),
+            ("batch_size", "32"),
+            ("log_every", "10"),
+        ]),
         no_eval: true,
         ..RunSpec::default()
     };

@@ -62,7 +62,9 @@ fn ckpt(run: &std::path::Path) -> checkpoint::Checkpoint {
 /// The IQL agent of a run's checkpoint.
 fn iql_agent(run: &std::path::Path) -> IqlAgent {
     let c = ckpt(run);
-    let mut agent = IqlAgent::new(c.header.config.iql.clone(), c.header.obs_dim, c.header.action_dim, c.header.config.steps, 0).unwrap();
+    let mut agent =
+        IqlAgent::new(c.header.config.iql.clone(), c.header.obs_dim, c.header.action_dim, c.header.config.steps, 0)
+            .unwrap();
     agent.import(&c.arrays, c.header.step).unwrap();
     agent
 }
@@ -180,9 +182,8 @@ fn bad_inputs_give_clear_errors() {
     let d = bandit(64, 6);
     let mut broken = d.clone();
     broken.rewards.pop();
-    let e = train(&broken, &broken.rewards, small(5, 3.0), &tmp.join("v"), None, None, &quiet())
-        .unwrap_err()
-        .to_string();
+    let e =
+        train(&broken, &broken.rewards, small(5, 3.0), &tmp.join("v"), None, None, &quiet()).unwrap_err().to_string();
     assert!(e.contains("invalid dataset"), "{e}");
     let e = train(&d, &d.rewards[1..], small(5, 3.0), &tmp.join("w"), None, None, &quiet()).unwrap_err().to_string();
     assert!(e.contains("63 rewards for 64 transitions"), "{e}");

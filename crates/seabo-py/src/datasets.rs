@@ -7,7 +7,9 @@ use std::path::PathBuf;
 use std::rc::Rc;
 use std::time::{Duration, Instant};
 
-use pyo3::exceptions::{PyFileExistsError, PyFileNotFoundError, PyKeyboardInterrupt, PyNotImplementedError, PyValueError};
+use pyo3::exceptions::{
+    PyFileExistsError, PyFileNotFoundError, PyKeyboardInterrupt, PyNotImplementedError, PyValueError,
+};
 use pyo3::prelude::*;
 use seabo_core::SeaboConfig;
 use seabo_data::{AnnotateOptions, D4rlOptions, DataError, ExpertSelect, ExpertSpec, Format, KeyLeaves, Progress};

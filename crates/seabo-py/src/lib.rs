@@ -116,7 +116,17 @@ struct HnswArgs {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn make_config(alpha: f64, beta: f64, k: usize, mode: &str, metric: &str, divide_by_action_dim: bool, bias: f64, backend: &str, hnsw: HnswArgs) -> PyResult<SeaboConfig> {
+fn make_config(
+    alpha: f64,
+    beta: f64,
+    k: usize,
+    mode: &str,
+    metric: &str,
+    divide_by_action_dim: bool,
+    bias: f64,
+    backend: &str,
+    hnsw: HnswArgs,
+) -> PyResult<SeaboConfig> {
     let d = SeaboConfig::default();
     let config = SeaboConfig {
         alpha,
@@ -136,7 +146,14 @@ fn make_config(alpha: f64, beta: f64, k: usize, mode: &str, metric: &str, divide
 }
 
 /// Builds key rows from (observations, actions, next_observations) per `mode`.
-fn keys_of(mode: KeyMode, obs: &Matrix, act: Option<&Matrix>, next: &Matrix, action_dim: Option<usize>, who: &str) -> PyResult<(Vec<f64>, usize, usize)> {
+fn keys_of(
+    mode: KeyMode,
+    obs: &Matrix,
+    act: Option<&Matrix>,
+    next: &Matrix,
+    action_dim: Option<usize>,
+    who: &str,
+) -> PyResult<(Vec<f64>, usize, usize)> {
     if obs.rows() != next.rows() || act.is_some_and(|a| a.rows() != obs.rows()) {
         return Err(PyValueError::new_err(format!(
             "{who}: arrays disagree on the number of transitions: {} observations, {} actions, {} next_observations",
@@ -274,7 +291,12 @@ impl Annotator {
     /// SEABO reward of one transition given as 1-D arrays: the per-step call of the Gymnasium
     /// wrappers (no batch to build, float64/float32 numpy arrays read in place).
     #[pyo3(signature = (observation, action, next_observation))]
-    fn reward(&self, observation: &Bound<'_, PyAny>, action: Option<&Bound<'_, PyAny>>, next_observation: &Bound<'_, PyAny>) -> PyResult<f64> {
+    fn reward(
+        &self,
+        observation: &Bound<'_, PyAny>,
+        action: Option<&Bound<'_, PyAny>>,
+        next_observation: &Bound<'_, PyAny>,
+    ) -> PyResult<f64> {
         let mode = self.index.config().mode;
         if let (KeyMode::Sas, Some(a)) = (mode, action) {
             if !a.is_none() {
@@ -285,7 +307,9 @@ impl Annotator {
                 let na = append_vector(a, "action", &mut key)?;
                 let ns2 = append_vector(next_observation, "next_observation", &mut key)?;
                 if ns != ns2 {
-                    return Err(PyValueError::new_err(format!("observation has {ns} entries but next_observation has {ns2}")));
+                    return Err(PyValueError::new_err(format!(
+                        "observation has {ns} entries but next_observation has {ns2}"
+                    )));
                 }
                 self.check_query_widths(key_width(mode, ns, na), na)?;
                 return self.index.reward_one(&key).map_err(value_error);
@@ -325,7 +349,11 @@ impl Annotator {
     fn rewards_from_keys<'py>(&self, py: Python<'py>, keys: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let m = Matrix::new(keys, "keys")?;
         if m.cols() != self.index.width() {
-            return Err(value_error(SeaboError::WidthMismatch { what: "keys", expected: self.index.width(), found: m.cols() }));
+            return Err(value_error(SeaboError::WidthMismatch {
+                what: "keys",
+                expected: self.index.width(),
+                found: m.cols(),
+            }));
         }
         let keys = m.slice();
         let out = py.detach(|| self.index.rewards(keys)).map_err(value_error)?;
@@ -426,12 +454,18 @@ impl Annotator {
         Ok(PyArray1::from_vec(py, out))
     }
 
-    fn query_keys(&self, obs: &Bound<'_, PyAny>, act: Option<&Bound<'_, PyAny>>, next: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+    fn query_keys(
+        &self,
+        obs: &Bound<'_, PyAny>,
+        act: Option<&Bound<'_, PyAny>>,
+        next: &Bound<'_, PyAny>,
+    ) -> PyResult<Vec<f64>> {
         let obs = Matrix::new(obs, "observations")?;
         let act = optional_matrix(act, "actions")?;
         let next = Matrix::new(next, "next_observations")?;
         let mode = self.index.config().mode;
-        let (keys, width, action_dim) = keys_of(mode, &obs, act.as_ref(), &next, Some(self.index.action_dim()), "queries")?;
+        let (keys, width, action_dim) =
+            keys_of(mode, &obs, act.as_ref(), &next, Some(self.index.action_dim()), "queries")?;
         self.check_query_widths(width, action_dim)?;
         Ok(keys)
     }
@@ -439,7 +473,11 @@ impl Annotator {
     /// Errors when queries' keys or actions are not as wide as the expert's.
     fn check_query_widths(&self, width: usize, action_dim: usize) -> PyResult<()> {
         if width != self.index.width() {
-            return Err(value_error(SeaboError::WidthMismatch { what: "queries' keys", expected: self.index.width(), found: width }));
+            return Err(value_error(SeaboError::WidthMismatch {
+                what: "queries' keys",
+                expected: self.index.width(),
+                found: width,
+            }));
         }
         if self.index.config().mode != KeyMode::Ss && action_dim != self.index.action_dim() {
             return Err(PyValueError::new_err(format!(
@@ -453,7 +491,12 @@ impl Annotator {
 
 /// Rebuilds a pickled [`Annotator`].
 #[pyfunction]
-fn _annotator_from_state(py: Python<'_>, keys: &Bound<'_, PyAny>, action_dim: usize, config: &Bound<'_, PyDict>) -> PyResult<Annotator> {
+fn _annotator_from_state(
+    py: Python<'_>,
+    keys: &Bound<'_, PyAny>,
+    action_dim: usize,
+    config: &Bound<'_, PyDict>,
+) -> PyResult<Annotator> {
     let get = |k: &str| -> PyResult<Bound<'_, PyAny>> {
         config.get_item(k)?.ok_or_else(|| PyValueError::new_err(format!("pickled Annotator lacks {k}")))
     };

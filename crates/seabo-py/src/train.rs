@@ -29,7 +29,12 @@ fn to_json(v: &Bound<'_, PyAny>) -> PyResult<serde_json::Value> {
 /// The run spec of `seabo.train`'s keywords: the spec's own fields by name, every other
 /// keyword a run option ([`seabo_learn::overlay::OPTIONS`]), and `set={path: value}` for any
 /// config path.
-fn spec_of(dataset: String, out: PathBuf, expert: Option<String>, options: Option<&Bound<'_, PyDict>>) -> PyResult<RunSpec> {
+fn spec_of(
+    dataset: String,
+    out: PathBuf,
+    expert: Option<String>,
+    options: Option<&Bound<'_, PyDict>>,
+) -> PyResult<RunSpec> {
     let mut spec = RunSpec {
         dataset: DatasetRef { source: dataset, env_id: None, max_episode_steps: None },
         run_dir: out,
@@ -51,7 +56,8 @@ fn spec_of(dataset: String, out: PathBuf, expert: Option<String>, options: Optio
             "config" => spec.config_file = Some(v.extract()?),
             "no_eval" => spec.no_eval = v.extract()?,
             "set" => {
-                let d = v.cast::<PyDict>().map_err(|_| PyValueError::new_err("set= takes a dict {config path: value}"))?;
+                let d =
+                    v.cast::<PyDict>().map_err(|_| PyValueError::new_err("set= takes a dict {config path: value}"))?;
                 for (p, pv) in d.iter() {
                     spec.settings.push(Setting { key: p.extract()?, value: to_json(&pv)? });
                 }
@@ -88,7 +94,9 @@ fn _train(
     let (req, resuming) = match resume {
         Some(dir) => {
             if dataset.is_some() || out.is_some() || expert.is_some() || options.is_some_and(|o| !o.is_empty()) {
-                return Err(PyValueError::new_err("resume= continues a run as it was started: pass no other arguments"));
+                return Err(PyValueError::new_err(
+                    "resume= continues a run as it was started: pass no other arguments",
+                ));
             }
             let mut req = RunRecord::load(&dir).map_err(learn_error)?.request;
             req.run_dir = dir;
@@ -117,11 +125,17 @@ fn _train(
     serde_json::to_string(&report).map_err(|e| PyValueError::new_err(e.to_string()))
 }
 
-
 /// Evaluates a run's checkpoint in its dataset's environment; returns the record as JSON.
 #[pyfunction]
 #[pyo3(signature = (run_dir, episodes=10, seed=0, obs_noise=0.0, env_id=None))]
-fn _evaluate(py: Python<'_>, run_dir: PathBuf, episodes: usize, seed: u64, obs_noise: f64, env_id: Option<String>) -> PyResult<String> {
+fn _evaluate(
+    py: Python<'_>,
+    run_dir: PathBuf,
+    episodes: usize,
+    seed: u64,
+    obs_noise: f64,
+    env_id: Option<String>,
+) -> PyResult<String> {
     let rec = crate::datasets::interruptible(py, || {
         seabo_data::atomic::reset_cancel();
         seabo_learn::run::evaluate(&run_dir, episodes, seed, obs_noise, None, env_id.as_deref())

@@ -48,7 +48,11 @@ pub fn run(a: &Args) -> Result<()> {
     };
     if a.expert.expert.is_none() && !(a.output.json || a.output.quiet) {
         let env = env.as_ref().expect("a default expert comes from an env spec");
-        eprintln!("expert: {} (the default of {}; pass --expert to choose another)", expert.expert.as_deref().unwrap_or(""), env.id);
+        eprintln!(
+            "expert: {} (the default of {}; pass --expert to choose another)",
+            expert.expert.as_deref().unwrap_or(""),
+            env.id
+        );
     }
     let opts = AnnotateOptions {
         dataset: a.dataset.clone(),
@@ -61,12 +65,19 @@ pub fn run(a: &Args) -> Result<()> {
         d4rl: a.d4rl.options(),
         key_leaves: a.reward.key_leaves.clone(),
     };
-    let report = seabo_data::annotate(&opts, &a.output.progress())
-        .with_context(|| format!("cannot annotate {}", a.dataset))?;
+    let report =
+        seabo_data::annotate(&opts, &a.output.progress()).with_context(|| format!("cannot annotate {}", a.dataset))?;
     if a.output.json {
         println!("{}", serde_json::to_string(&report)?);
     } else {
-        println!("wrote {} ({}, {} episodes, {} steps) to {}", report.out_id, report.format, report.episodes, report.steps, report.path.display());
+        println!(
+            "wrote {} ({}, {} episodes, {} steps) to {}",
+            report.out_id,
+            report.format,
+            report.episodes,
+            report.steps,
+            report.path.display()
+        );
         println!(
             "expert: {} episode(s) {:?} of {} ({} transitions, returns {:?})",
             report.expert.episode_ids.len(),
@@ -85,8 +96,13 @@ pub fn run(a: &Args) -> Result<()> {
         }
         println!(
             "reward per step: mean {:.4} std {:.4} min {:.4} max {:.4}; per episode: mean {:.2} min {:.2} max {:.2}",
-            report.reward.mean, report.reward.std, report.reward.min, report.reward.max,
-            report.episode_return.mean, report.episode_return.min, report.episode_return.max
+            report.reward.mean,
+            report.reward.std,
+            report.reward.min,
+            report.reward.max,
+            report.episode_return.mean,
+            report.episode_return.min,
+            report.episode_return.max
         );
         println!("done in {:.2} s", report.seconds);
     }

@@ -35,8 +35,16 @@ pub fn run(a: &Args) -> Result<()> {
         _ => Format::Hdf5,
     });
     let t0 = std::time::Instant::now();
-    let (path, ds) = seabo_data::convert(&a.dataset, &a.out, format, a.force, a.root.root.clone(), &a.d4rl.options(), &a.output.progress())
-        .with_context(|| format!("cannot convert {}", a.dataset))?;
+    let (path, ds) = seabo_data::convert(
+        &a.dataset,
+        &a.out,
+        format,
+        a.force,
+        a.root.root.clone(),
+        &a.d4rl.options(),
+        &a.output.progress(),
+    )
+    .with_context(|| format!("cannot convert {}", a.dataset))?;
     let secs = t0.elapsed().as_secs_f64();
     if a.output.json {
         let v = serde_json::json!({
@@ -45,7 +53,15 @@ pub fn run(a: &Args) -> Result<()> {
         });
         println!("{v}");
     } else {
-        println!("wrote {} ({}, {} episodes, {} steps) to {} in {:.2} s", a.out, format, ds.episodes.len(), ds.total_steps(), path.display(), secs);
+        println!(
+            "wrote {} ({}, {} episodes, {} steps) to {} in {:.2} s",
+            a.out,
+            format,
+            ds.episodes.len(),
+            ds.total_steps(),
+            path.display(),
+            secs
+        );
     }
     Ok(())
 }

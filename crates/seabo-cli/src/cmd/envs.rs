@@ -31,7 +31,14 @@ pub fn run(a: &Args) -> Result<()> {
         }
         println!(
             "{:<26} {:<24} {:<34} mode {} k {} alpha {} beta {} metric {}{}{}",
-            s.id, s.base_id, expert, c.mode, c.k, c.alpha, c.beta, c.metric,
+            s.id,
+            s.base_id,
+            expert,
+            c.mode,
+            c.k,
+            c.alpha,
+            c.beta,
+            c.metric,
             if c.divide_by_action_dim { "" } else { " no-action-dim" },
             if c.bias != 0.0 { format!(" bias {}", c.bias) } else { String::new() }
         );

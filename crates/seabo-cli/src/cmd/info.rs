@@ -39,7 +39,12 @@ pub fn run(a: &Args) -> Result<()> {
     let terminated = ds.episodes.iter().filter(|e| e.terminations.last().copied().unwrap_or(false)).count();
     let truncated = ds.episodes.iter().filter(|e| e.truncations.last().copied().unwrap_or(false)).count();
     let best = returns.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map(|(i, _)| i);
-    let env_id = ds.metadata.get("env_spec").and_then(Value::as_str).and_then(|s| serde_json::from_str::<Value>(s).ok()).and_then(|v| v.get("id").and_then(Value::as_str).map(str::to_string));
+    let env_id = ds
+        .metadata
+        .get("env_spec")
+        .and_then(Value::as_str)
+        .and_then(|s| serde_json::from_str::<Value>(s).ok())
+        .and_then(|v| v.get("id").and_then(Value::as_str).map(str::to_string));
     let mut out = json!({
         "dataset_id": ds.id,
         "format": ds.metadata.get("data_format"),
@@ -105,28 +110,61 @@ pub fn run(a: &Args) -> Result<()> {
         println!("obs       {}  (flattened: {} values)", ds.observation_space.describe(), ds.obs_dim());
         for l in ds.observation_space.leaves() {
             let in_key = if cols.leaves.contains(&l.name()) { "in the SEABO key" } else { "not in the key" };
-            println!("  {:<24} Box{:?} {}  columns {}..{}  {in_key}", l.name(), l.shape, l.dtype.name(), l.offset, l.offset + l.dim);
+            println!(
+                "  {:<24} Box{:?} {}  columns {}..{}  {in_key}",
+                l.name(),
+                l.shape,
+                l.dtype.name(),
+                l.offset,
+                l.offset + l.dim
+            );
         }
     }
     println!("actions   Box{:?} {}", ds.action_space.shape, ds.action_space.dtype.name());
     let l = &out["episode_length"];
     println!("length    mean {:.1}  min {:.0}  max {:.0}", f(l, "mean"), f(l, "min"), f(l, "max"));
     let r = &out["episode_return"];
-    println!("return    mean {:.2}  std {:.2}  min {:.2}  max {:.2}  (best episode {})", f(r, "mean"), f(r, "std"), f(r, "min"), f(r, "max"), best.map(|b| b.to_string()).unwrap_or("-".into()));
+    println!(
+        "return    mean {:.2}  std {:.2}  min {:.2}  max {:.2}  (best episode {})",
+        f(r, "mean"),
+        f(r, "std"),
+        f(r, "min"),
+        f(r, "max"),
+        best.map(|b| b.to_string()).unwrap_or("-".into())
+    );
     if let (Some(lo), Some(hi)) = (out["ref_min_score"].as_f64(), out["ref_max_score"].as_f64()) {
-        println!("ref score min {lo:.2}  max {hi:.2}  (normalized mean return {:.1})", 100.0 * (f(r, "mean") - lo) / (hi - lo));
+        println!(
+            "ref score min {lo:.2}  max {hi:.2}  (normalized mean return {:.1})",
+            100.0 * (f(r, "mean") - lo) / (hi - lo)
+        );
     }
     if let Some(p) = out["seabo"].as_object() {
-        println!("seabo     relabelled from {} (expert {} episodes {})", p["source_dataset_id"], p["expert_dataset_id"], p["expert_episode_ids"]);
+        println!(
+            "seabo     relabelled from {} (expert {} episodes {})",
+            p["source_dataset_id"], p["expert_dataset_id"], p["expert_episode_ids"]
+        );
     }
     if let Some(s) = out.get("seabo_rewards") {
         let e = &s["expert"];
-        println!("SEABO     expert {} episodes {} ({} transitions)", e["dataset_id"], e["episode_ids"], e["transitions"]);
+        println!(
+            "SEABO     expert {} episodes {} ({} transitions)",
+            e["dataset_id"], e["episode_ids"], e["transitions"]
+        );
         let rr = &s["reward"];
-        println!("  reward  mean {:.4}  std {:.4}  min {:.4}  max {:.4}", f(rr, "mean"), f(rr, "std"), f(rr, "min"), f(rr, "max"));
+        println!(
+            "  reward  mean {:.4}  std {:.4}  min {:.4}  max {:.4}",
+            f(rr, "mean"),
+            f(rr, "std"),
+            f(rr, "min"),
+            f(rr, "max")
+        );
         let er = &s["episode_return"];
         println!("  return  mean {:.2}  min {:.2}  max {:.2}", f(er, "mean"), f(er, "min"), f(er, "max"));
-        println!("  agreement with the true rewards: Pearson per step {:.3}, Spearman per episode {:.3}", f(s, "pearson_per_step"), f(s, "spearman_per_episode"));
+        println!(
+            "  agreement with the true rewards: Pearson per step {:.3}, Spearman per episode {:.3}",
+            f(s, "pearson_per_step"),
+            f(s, "spearman_per_episode")
+        );
         if let Some(p) = out["plot"].as_str() {
             println!("plot      {p}");
         }

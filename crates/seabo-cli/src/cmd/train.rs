@@ -74,12 +74,15 @@ pub struct ConfigFlags {
 impl Args for ConfigFlags {
     fn augment_args(mut cmd: Command) -> Command {
         for o in OPTIONS {
-            let mut arg = Arg::new(o.name).long(o.name.replace('_', "-")).help(overlay::help_text(o)).help_heading("Run options");
+            let mut arg =
+                Arg::new(o.name).long(o.name.replace('_', "-")).help(overlay::help_text(o)).help_heading("Run options");
             arg = match o.kind {
                 OptionKind::Value => arg.value_name("VALUE").allow_hyphen_values(true),
-                OptionKind::Switch | OptionKind::NegatedSwitch => {
-                    arg.value_name("BOOL").num_args(0..=1).default_missing_value("true").value_parser(clap::value_parser!(bool))
-                }
+                OptionKind::Switch | OptionKind::NegatedSwitch => arg
+                    .value_name("BOOL")
+                    .num_args(0..=1)
+                    .default_missing_value("true")
+                    .value_parser(clap::value_parser!(bool)),
             };
             if o.name == "gradient_backend" {
                 arg = arg.alias("iql-backend");
@@ -152,7 +155,6 @@ pub struct EvalArgs {
     #[command(flatten)]
     pub output: OutputArgs,
 }
-
 
 /// The run spec of `seabo train`'s flags.
 pub fn spec(a: &TrainArgs) -> RunSpec {

@@ -43,7 +43,17 @@ pub(crate) struct Brute {
 impl Brute {
     pub(crate) fn new(expert: Prepared<'static>) -> Self {
         let (width, len, metric) = (expert.width, expert.len(), expert.metric);
-        let mut b = Brute { metric, width, len, center: vec![], e32: vec![], e2: vec![], max_norm: 0.0, columns: vec![], expert };
+        let mut b = Brute {
+            metric,
+            width,
+            len,
+            center: vec![],
+            e32: vec![],
+            e2: vec![],
+            max_norm: 0.0,
+            columns: vec![],
+            expert,
+        };
         match b.expert.space() {
             Space::SquaredL2 => {
                 let mut center = vec![0.0; width];
@@ -105,7 +115,10 @@ impl Brute {
             let first = b * ROW_BLOCK;
             for r in 0..rows {
                 let dst = &mut q32[r * w..(r + 1) * w];
-                dst.iter_mut().zip(queries.row(first + r)).zip(&self.center).for_each(|((d, x), c)| *d = (x - c) as f32);
+                dst.iter_mut()
+                    .zip(queries.row(first + r))
+                    .zip(&self.center)
+                    .for_each(|((d, x), c)| *d = (x - c) as f32);
                 q2[r] = dst.iter().map(|&x| (x as f64) * (x as f64)).sum();
                 bounds[r] = self.error_bound(q2[r].sqrt());
                 approx_k[r].clear();
@@ -118,11 +131,25 @@ impl Brute {
                 // the given strides, and the buffers do not alias.
                 unsafe {
                     gemm::gemm(
-                        rows, tile, w,
-                        gram.as_mut_ptr(), 1, tile as isize, false,
-                        q32.as_ptr(), 1, w as isize,
-                        self.e32.as_ptr().add(tile_start * w), w as isize, 1,
-                        0.0, -2.0, false, false, false, gemm::Parallelism::None,
+                        rows,
+                        tile,
+                        w,
+                        gram.as_mut_ptr(),
+                        1,
+                        tile as isize,
+                        false,
+                        q32.as_ptr(),
+                        1,
+                        w as isize,
+                        self.e32.as_ptr().add(tile_start * w),
+                        w as isize,
+                        1,
+                        0.0,
+                        -2.0,
+                        false,
+                        false,
+                        false,
+                        gemm::Parallelism::None,
                     );
                 }
                 let e2 = &self.e2[tile_start..tile_start + tile];

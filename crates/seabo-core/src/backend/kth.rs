@@ -24,7 +24,11 @@ impl KSmallest {
     /// The current k-th smallest value, or +inf while fewer than k were pushed.
     #[inline]
     pub(crate) fn bound(&self) -> f64 {
-        if self.vals.len() < self.k { f64::INFINITY } else { self.vals[self.k - 1] }
+        if self.vals.len() < self.k {
+            f64::INFINITY
+        } else {
+            self.vals[self.k - 1]
+        }
     }
 
     #[inline]

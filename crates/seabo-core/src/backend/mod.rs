@@ -14,7 +14,7 @@ mod pca;
 
 use std::borrow::Cow;
 
-use crate::config::{Metric, SearchBackend, SeaboConfig};
+use crate::config::{Metric, SeaboConfig, SearchBackend};
 use crate::error::{Result, SeaboError};
 
 pub use kdtree::MAX_KDTREE_WIDTH;
@@ -120,7 +120,11 @@ pub(crate) fn choose(requested: SearchBackend, metric: Metric, width: usize, exp
             if width > MAX_KDTREE_WIDTH && space(metric) == Space::L1 {
                 SearchBackend::Brute
             } else if space(metric) == Space::L1 || width <= 8 || expert_len >= PCA_MAX_AUTO {
-                if width > MAX_KDTREE_WIDTH { SearchBackend::Brute } else { SearchBackend::Kdtree }
+                if width > MAX_KDTREE_WIDTH {
+                    SearchBackend::Brute
+                } else {
+                    SearchBackend::Kdtree
+                }
             } else if expert_len >= 32 {
                 SearchBackend::Pca
             } else {
@@ -139,7 +143,11 @@ pub(crate) fn build(config: &SeaboConfig, expert: Prepared<'_>) -> Result<(Searc
     let chosen = choose(requested, metric, expert.width, expert.len());
     match chosen {
         SearchBackend::Hnsw => {
-            let params = hnsw::Params { m: config.hnsw_m, ef_construction: config.hnsw_ef_construction, ef_search: config.hnsw_ef_search };
+            let params = hnsw::Params {
+                m: config.hnsw_m,
+                ef_construction: config.hnsw_ef_construction,
+                ef_search: config.hnsw_ef_search,
+            };
             Ok((chosen, Box::new(hnsw::Hnsw::new(expert.into_owned(), params)?)))
         }
         SearchBackend::Kdtree => Ok((chosen, kdtree::build(&expert)?)),
@@ -147,7 +155,9 @@ pub(crate) fn build(config: &SeaboConfig, expert: Prepared<'_>) -> Result<(Searc
             if expert.space() != Space::SquaredL2 {
                 return Err(SeaboError::BackendUnavailable {
                     backend: "pca",
-                    reason: format!("its bound holds for euclidean and cosine distances, not {metric}; use \"brute\" or \"kdtree\""),
+                    reason: format!(
+                        "its bound holds for euclidean and cosine distances, not {metric}; use \"brute\" or \"kdtree\""
+                    ),
                 });
             }
             let pca = pca::Pca::new(&expert);
@@ -156,7 +166,9 @@ pub(crate) fn build(config: &SeaboConfig, expert: Prepared<'_>) -> Result<(Searc
             }
             Ok((chosen, Box::new(pca)))
         }
-        SearchBackend::Brute | SearchBackend::Auto => Ok((SearchBackend::Brute, Box::new(brute::Brute::new(expert.into_owned())))),
+        SearchBackend::Brute | SearchBackend::Auto => {
+            Ok((SearchBackend::Brute, Box::new(brute::Brute::new(expert.into_owned()))))
+        }
     }
 }
 
@@ -171,7 +183,10 @@ mod tests {
             for width in 1..=130 {
                 for len in [1, 31, 32, 1000, PCA_MAX_AUTO - 1, PCA_MAX_AUTO, 10_000_000] {
                     let b = choose(SearchBackend::Auto, metric, width, len);
-                    assert!(matches!(b, SearchBackend::Kdtree | SearchBackend::Brute | SearchBackend::Pca), "{b} for {metric} {width} {len}");
+                    assert!(
+                        matches!(b, SearchBackend::Kdtree | SearchBackend::Brute | SearchBackend::Pca),
+                        "{b} for {metric} {width} {len}"
+                    );
                 }
             }
         }

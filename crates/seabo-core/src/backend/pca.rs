@@ -107,9 +107,11 @@ impl Pca {
         let mut order: Vec<usize> = (0..width).collect();
         order.sort_by(|&a, &b| values[b].total_cmp(&values[a]));
         let kept = AXES.min(width);
-        let mut axes: Vec<Vec<f64>> = order[..kept].iter().map(|&j| (0..width).map(|l| vectors[l * width + j]).collect()).collect();
+        let mut axes: Vec<Vec<f64>> =
+            order[..kept].iter().map(|&j| (0..width).map(|l| vectors[l * width + j]).collect()).collect();
         orthonormalise(&mut axes);
-        let explained = if total > 0.0 { order[..kept].iter().map(|&j| values[j].max(0.0)).sum::<f64>() / total } else { 1.0 };
+        let explained =
+            if total > 0.0 { order[..kept].iter().map(|&j| values[j].max(0.0)).sum::<f64>() / total } else { 1.0 };
         let mut axes_t = vec![0.0; width * AXES];
         for (a, axis) in axes.iter().enumerate() {
             for l in 0..width {
@@ -165,7 +167,8 @@ impl Pca {
             }
             fill.push((end - start) as u8);
         }
-        (pca.groups, pca.padded_groups, pca.boxes, pca.points, pca.keys, pca.fill) = (groups, padded, boxes, points, keys, fill);
+        (pca.groups, pca.padded_groups, pca.boxes, pca.points, pca.keys, pca.fill) =
+            (groups, padded, boxes, points, keys, fill);
         pca
     }
 
@@ -226,7 +229,11 @@ impl Pca {
         // computed exact distances are within (w + 2) u64 relative of the true ones
         let t = best * (1.0 + (self.width as f64 + 2.0) * f64::EPSILON) + margin;
         let t32 = t as f32;
-        if (t32 as f64) < t { t32.next_up() } else { t32 }
+        if (t32 as f64) < t {
+            t32.next_up()
+        } else {
+            t32
+        }
     }
 }
 
@@ -424,7 +431,8 @@ mod x86 {
         let mut best = KSmallest::new(if k == 1 { 0 } else { k });
         // k = 1: the previous query's nearest key (consecutive queries of a trajectory share
         // it often), a first guess that only speeds the search up
-        let mut warm = Some(pca.hint.load(std::sync::atomic::Ordering::Relaxed)).filter(|&h| h < pca.groups * GROUP && (h % GROUP) < pca.fill[h / GROUP] as usize);
+        let mut warm = Some(pca.hint.load(std::sync::atomic::Ordering::Relaxed))
+            .filter(|&h| h < pca.groups * GROUP && (h % GROUP) < pca.fill[h / GROUP] as usize);
         for (i, o) in out.iter_mut().enumerate() {
             let q = queries.row(i);
             best.reset(k);
@@ -476,7 +484,15 @@ mod x86 {
     /// the `warm` key) sets the threshold; then every group and key within it is checked.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn nearest(pca: &Pca, q: &[f64], p: &[__m256; DIMS], lbs: &[f32], first: usize, margin: f64, warm: Option<usize>) -> (f64, usize) {
+    unsafe fn nearest(
+        pca: &Pca,
+        q: &[f64],
+        p: &[__m256; DIMS],
+        lbs: &[f32],
+        first: usize,
+        margin: f64,
+        warm: Option<usize>,
+    ) -> (f64, usize) {
         let (a0, a1) = key_bounds(pca, first, p);
         let mut v = [0f32; GROUP];
         _mm256_storeu_ps(v.as_mut_ptr(), a0);
@@ -590,7 +606,15 @@ mod x86 {
     /// those within the threshold `t`, which it lowers as the k-th best distance falls.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn visit(pca: &Pca, g: usize, q: &[f64], p: &[__m256; DIMS], margin: f64, best: &mut KSmallest, t: &mut f32) {
+    unsafe fn visit(
+        pca: &Pca,
+        g: usize,
+        q: &[f64],
+        p: &[__m256; DIMS],
+        margin: f64,
+        best: &mut KSmallest,
+        t: &mut f32,
+    ) {
         let (a0, a1) = key_bounds(pca, g, p);
         let mut mask = below(a0, a1, *t);
         while mask != 0 {
@@ -646,7 +670,10 @@ pub(crate) fn symmetric_eigen(m: &[f64], n: usize) -> (Vec<f64>, Vec<f64>) {
     (0..n).for_each(|i| v[i * n + i] = 1.0);
     let scale: f64 = a.iter().map(|x| x * x).sum::<f64>();
     for _sweep in 0..64 {
-        let off: f64 = (0..n).flat_map(|i| (0..n).filter(move |&j| j != i).map(move |j| (i, j))).map(|(i, j)| a[i * n + j].powi(2)).sum();
+        let off: f64 = (0..n)
+            .flat_map(|i| (0..n).filter(move |&j| j != i).map(move |j| (i, j)))
+            .map(|(i, j)| a[i * n + j].powi(2))
+            .sum();
         if off <= 1e-30 * scale || off == 0.0 {
             break;
         }
@@ -710,7 +737,8 @@ mod tests {
     #[test]
     fn avx2_and_portable_kernels_agree() {
         let width = 25;
-        let rows: Vec<f64> = (0..1500 * width).map(|i| ((i as f64) * 0.0131).sin() * 3.0 + ((i % width) as f64 * 0.7).cos()).collect();
+        let rows: Vec<f64> =
+            (0..1500 * width).map(|i| ((i as f64) * 0.0131).sin() * 3.0 + ((i % width) as f64 * 0.7).cos()).collect();
         let (expert, queries) = rows.split_at(500 * width);
         let prepared = Prepared::new(expert, width, Metric::Euclidean, "expert").unwrap();
         let mut pca = Pca::new(&prepared);

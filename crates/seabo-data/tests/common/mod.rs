@@ -4,7 +4,9 @@
 use std::path::Path;
 
 use seabo_core::SeaboConfig;
-use seabo_data::{AnnotateOptions, BoxSpace, D4rlOptions, DType, Dataset, Episode, ExpertSelect, ExpertSpec, InfoData, InfoNode};
+use seabo_data::{
+    AnnotateOptions, BoxSpace, D4rlOptions, DType, Dataset, Episode, ExpertSelect, ExpertSpec, InfoData, InfoNode,
+};
 use serde_json::{Map, Value};
 
 /// Annotate options for datasets under `root`: the best expert episode of `expert` (or of the
@@ -12,7 +14,10 @@ use serde_json::{Map, Value};
 pub fn annotate_options(root: &Path, dataset: &str, expert: Option<&str>, out: &str) -> AnnotateOptions {
     AnnotateOptions {
         dataset: root.join(dataset).to_string_lossy().into(),
-        expert: ExpertSpec { dataset: expert.map(|e| root.join(e).to_string_lossy().into()), select: ExpertSelect::Best(1) },
+        expert: ExpertSpec {
+            dataset: expert.map(|e| root.join(e).to_string_lossy().into()),
+            select: ExpertSelect::Best(1),
+        },
         out_id: out.into(),
         config: SeaboConfig::default(),
         format: None,
@@ -49,16 +54,55 @@ pub fn synthetic(id: &str, lens: &[usize], od: usize, ad: usize, seed: u64) -> D
                 terminations: (0..n).map(|k| k + 1 == n && i % 2 == 0).collect(),
                 truncations: (0..n).map(|k| k + 1 == n && i % 2 == 1).collect(),
                 infos: vec![
-                    ("x".into(), InfoNode::Array { shape: vec![n + 1, 2], data: InfoData::F64((0..(n + 1) * 2).map(|v| v as f64).collect()) }),
-                    ("step".into(), InfoNode::Array { shape: vec![n + 1], data: InfoData::I64((0..n as i64 + 1).collect()) }),
+                    (
+                        "x".into(),
+                        InfoNode::Array {
+                            shape: vec![n + 1, 2],
+                            data: InfoData::F64((0..(n + 1) * 2).map(|v| v as f64).collect()),
+                        },
+                    ),
+                    (
+                        "step".into(),
+                        InfoNode::Array { shape: vec![n + 1], data: InfoData::I64((0..n as i64 + 1).collect()) },
+                    ),
                     (
                         "robot".into(),
                         InfoNode::Group(vec![
-                            ("mode".into(), InfoNode::Array { shape: vec![n + 1], data: InfoData::Str((0..=n).map(|k| format!("mode {k} ü")).collect()) }),
-                            ("pixels".into(), InfoNode::Array { shape: vec![n + 1, 2, 2], data: InfoData::U8((0..(n + 1) * 4).map(|v| (v * 37 % 256) as u8).collect()) }),
-                            ("joint".into(), InfoNode::Array { shape: vec![n + 1], data: InfoData::I16((0..=n).map(|k| k as i16 - 3).collect()) }),
-                            ("sensors".into(), InfoNode::Group(vec![("ok".into(), InfoNode::Array { shape: vec![n + 1, 1], data: InfoData::Bool((0..=n).map(|k| k % 2 == 0).collect()) })])),
-                            ("count".into(), InfoNode::Array { shape: vec![n + 1], data: InfoData::U32((0..=n as u32).collect()) }),
+                            (
+                                "mode".into(),
+                                InfoNode::Array {
+                                    shape: vec![n + 1],
+                                    data: InfoData::Str((0..=n).map(|k| format!("mode {k} ü")).collect()),
+                                },
+                            ),
+                            (
+                                "pixels".into(),
+                                InfoNode::Array {
+                                    shape: vec![n + 1, 2, 2],
+                                    data: InfoData::U8((0..(n + 1) * 4).map(|v| (v * 37 % 256) as u8).collect()),
+                                },
+                            ),
+                            (
+                                "joint".into(),
+                                InfoNode::Array {
+                                    shape: vec![n + 1],
+                                    data: InfoData::I16((0..=n).map(|k| k as i16 - 3).collect()),
+                                },
+                            ),
+                            (
+                                "sensors".into(),
+                                InfoNode::Group(vec![(
+                                    "ok".into(),
+                                    InfoNode::Array {
+                                        shape: vec![n + 1, 1],
+                                        data: InfoData::Bool((0..=n).map(|k| k % 2 == 0).collect()),
+                                    },
+                                )]),
+                            ),
+                            (
+                                "count".into(),
+                                InfoNode::Array { shape: vec![n + 1], data: InfoData::U32((0..=n as u32).collect()) },
+                            ),
                         ]),
                     ),
                 ],
@@ -68,7 +112,11 @@ pub fn synthetic(id: &str, lens: &[usize], od: usize, ad: usize, seed: u64) -> D
         .collect();
     let observation_space = seabo_data::Space::unbounded(od, DType::F64);
     let action_space = BoxSpace::parse(
-        &format!("{{\"type\": \"Box\", \"dtype\": \"float32\", \"shape\": [{ad}], \"low\": [{}], \"high\": [{}]}}", vec!["-1.0"; ad].join(", "), vec!["1.0"; ad].join(", ")),
+        &format!(
+            "{{\"type\": \"Box\", \"dtype\": \"float32\", \"shape\": [{ad}], \"low\": [{}], \"high\": [{}]}}",
+            vec!["-1.0"; ad].join(", "),
+            vec!["1.0"; ad].join(", ")
+        ),
         "action space",
     )
     .unwrap();
@@ -85,7 +133,8 @@ pub fn synthetic(id: &str, lens: &[usize], od: usize, ad: usize, seed: u64) -> D
 }
 
 pub fn entries(p: &Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(p).unwrap().flatten().map(|e| e.file_name().to_string_lossy().into()).collect();
+    let mut v: Vec<String> =
+        std::fs::read_dir(p).unwrap().flatten().map(|e| e.file_name().to_string_lossy().into()).collect();
     v.sort();
     v
 }

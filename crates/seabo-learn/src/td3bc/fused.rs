@@ -149,7 +149,12 @@ pub(crate) fn critic_gradients(
                 }
                 let xn = Mat::row_major(&ch.xn, m, w);
                 let xa = Mat::row_major(&ch.xa, m, w);
-                for (net, x, acts) in [(&targets[Q1], xn, &mut *t1), (&targets[Q2], xn, &mut *t2), (&nets[Q1], xa, &mut *c1), (&nets[Q2], xa, &mut *c2)] {
+                for (net, x, acts) in [
+                    (&targets[Q1], xn, &mut *t1),
+                    (&targets[Q2], xn, &mut *t2),
+                    (&nets[Q1], xa, &mut *c1),
+                    (&nets[Q2], xa, &mut *c2),
+                ] {
                     forward(net.dims(), net.view(), x, 1, acts);
                 }
                 let [dq1, dq2] = &mut ch.dq;
@@ -190,7 +195,12 @@ fn add_into(g: &mut Mlp, x: &Mlp) {
 /// The actor's gradient at `actor` (into `ws.grads`) and `[actor loss, bc loss, λ]`: TD3+BC's
 /// loss `-λ mean Q1(s, π(s)) + mean (π(s) - a)²` with `critic = Some((Q1, α))`, behaviour
 /// cloning's `mean (π(s) - a)²` (and `λ = 0`) with `None`.
-pub(crate) fn actor_gradients(actor: &Mlp, critic: Option<(&Mlp, f64)>, batch: &Batch, ws: &mut ActorWorkspace) -> [f64; 3] {
+pub(crate) fn actor_gradients(
+    actor: &Mlp,
+    critic: Option<(&Mlp, f64)>,
+    batch: &Batch,
+    ws: &mut ActorWorkspace,
+) -> [f64; 3] {
     let (b, o, a) = (batch.size, actor.input, actor.output);
     let rows = ws.chunk_rows.max(1);
     let n = b.div_ceil(rows);

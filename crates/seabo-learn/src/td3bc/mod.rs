@@ -264,7 +264,11 @@ impl Mlp {
                 }
             }
             out.push(NamedArray { name: format!("{name}.{l}.weight"), shape: vec![o, i], values });
-            out.push(NamedArray { name: format!("{name}.{l}.bias"), shape: vec![o], values: self.t[2 * l + 1].clone() });
+            out.push(NamedArray {
+                name: format!("{name}.{l}.bias"),
+                shape: vec![o],
+                values: self.t[2 * l + 1].clone(),
+            });
         }
     }
 
@@ -404,14 +408,8 @@ pub(crate) fn target_noise(seed: u64, step: u64, n: usize, sigma: f64, clip: f64
 
 /// A network's tensors on `dev`: `[w0 [in, h], b0 [1, h], w1, b1, w2 [h, out], b2 [1, out]]`.
 pub(crate) fn burn_net(m: &Mlp, dev: &Device) -> [Tensor<2>; 6] {
-    let shapes = [
-        [m.input, m.hidden],
-        [1, m.hidden],
-        [m.hidden, m.hidden],
-        [1, m.hidden],
-        [m.hidden, m.output],
-        [1, m.output],
-    ];
+    let shapes =
+        [[m.input, m.hidden], [1, m.hidden], [m.hidden, m.hidden], [1, m.hidden], [m.hidden, m.output], [1, m.output]];
     std::array::from_fn(|i| Tensor::from_data(TensorData::new(m.t[i].clone(), shapes[i]), dev))
 }
 
@@ -657,7 +655,8 @@ impl Learner for Td3BcAgent {
     fn update(&mut self, batch: &Batch) -> Result<Stats> {
         check_batch(batch, self.obs_dim, self.action_dim)?;
         let t = self.step + 1;
-        let noise = target_noise(self.seed, t, batch.size * self.action_dim, self.cfg.policy_noise, self.cfg.noise_clip);
+        let noise =
+            target_noise(self.seed, t, batch.size * self.action_dim, self.cfg.policy_noise, self.cfg.noise_clip);
         let [critic_loss, q_mean] = flush_subnormals(|| self.critic_gradients(batch, &noise))?;
         let actor_step = t % self.cfg.policy_delay == 0;
         let rule = self.rule();

@@ -124,7 +124,10 @@ fn fused_gradients_match_burn_autodiff() {
                     }
                 }
                 for (g, w) in got_stats.iter().zip(&want_stats) {
-                    assert!((g - w).abs() <= 1e-4 * (1.0 + w.abs()), "{what}: critic stats {got_stats:?} vs {want_stats:?}");
+                    assert!(
+                        (g - w).abs() <= 1e-4 * (1.0 + w.abs()),
+                        "{what}: critic stats {got_stats:?} vs {want_stats:?}"
+                    );
                 }
             }
 
@@ -138,7 +141,10 @@ fn fused_gradients_match_burn_autodiff() {
                     assert_close(&format!("{what} actor gradient {i}"), g, w);
                 }
                 for (g, w) in got_stats.iter().zip(&want_stats) {
-                    assert!((g - w).abs() <= 1e-4 * (1.0 + w.abs()), "{what}: actor stats {got_stats:?} vs {want_stats:?}");
+                    assert!(
+                        (g - w).abs() <= 1e-4 * (1.0 + w.abs()),
+                        "{what}: actor stats {got_stats:?} vs {want_stats:?}"
+                    );
                 }
             }
         }
@@ -251,7 +257,11 @@ fn export_is_pytorch_layout() {
             x = (0..out)
                 .map(|i| {
                     let z = b.values[i] as f64 + (0..inp).map(|j| w.values[i * inp + j] as f64 * x[j]).sum::<f64>();
-                    if l < 2 { z.max(0.0) } else { z.tanh() }
+                    if l < 2 {
+                        z.max(0.0)
+                    } else {
+                        z.tanh()
+                    }
                 })
                 .collect();
         }
