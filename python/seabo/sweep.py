@@ -562,7 +562,8 @@ def sweep(
     t0 = time.time()
     bar = _Progress(points, todo, sweep_dir, enabled=progress)
     inflight: dict[Any, dict] = {}
-    queue = list(todo)
+    # seed-major: a sweep stopped part-way has whole seeds of every dataset x method finished
+    queue = sorted(todo, key=lambda p: p["seed"])
     try:
         if own_ray:
             import logging
