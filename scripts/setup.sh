@@ -36,6 +36,7 @@ echo "==> installing Python dependencies"
 .venv/bin/python -m pip install -q "cmake>=3.26" pyarrow safetensors
 # TensorBoard logging (tensorboardX writes, tensorboard's own reader checks it in the tests).
 .venv/bin/python -m pip install -q "tensorboardX>=2.6" tensorboard
+.venv/bin/python -m pip install -q "gymnasium-robotics>=1.2"  # seabo[robotics]: SEABO-PointMaze/AntMaze/Adroit, tests/test_robotics.py (~3 s, 51 MB)
 
 echo "==> building the seabo extension (release)"
 VIRTUAL_ENV="$PWD/.venv" PATH="$PWD/.venv/bin:$PATH" .venv/bin/maturin develop --release -q

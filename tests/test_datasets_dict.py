@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -16,101 +17,10 @@ minari = pytest.importorskip("minari")
 pytest.importorskip("pyarrow")
 from scipy.spatial import cKDTree  # noqa: E402
 
+from _goalpoint import ENV_ID, GoalPoint, _stack, record  # noqa: E402
 from _seabo_cli import run, run_json  # noqa: E402
 
 FORMATS = ("hdf5", "arrow", "parquet")
-
-
-class GoalPoint(gym.Env):
-    """A point that moves on a plane towards a goal: Dict observations like Gymnasium-Robotics'
-    mazes (observation, achieved_goal, desired_goal; inserted unsorted), plus a nested Tuple."""
-
-    def __init__(self, nested: bool = False):
-        box = lambda n: gym.spaces.Box(-10.0, 10.0, shape=(n,), dtype=np.float64)  # noqa: E731
-        spaces = {"observation": box(4), "desired_goal": box(2), "achieved_goal": box(2)}
-        if nested:
-            spaces["extra"] = gym.spaces.Tuple(
-                (gym.spaces.Box(-1.0, 1.0, shape=(2, 2), dtype=np.float32), gym.spaces.Dict({"z": box(1)}))
-            )
-        self.observation_space = gym.spaces.Dict(spaces)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-        self.nested = nested
-
-    def _obs(self):
-        o = {
-            "observation": np.concatenate([self.pos, self.vel]),
-            "achieved_goal": self.pos.copy(),
-            "desired_goal": self.goal.copy(),
-        }
-        if self.nested:
-            o["extra"] = (np.full((2, 2), self.t / 100, dtype=np.float32), {"z": np.array([float(self.t)])})
-        return o
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self.pos = self.np_random.uniform(-1, 1, 2)
-        self.vel = np.zeros(2)
-        self.goal = self.np_random.uniform(-3, 3, 2)
-        self.t = 0
-        return self._obs(), {"dist": float(np.linalg.norm(self.pos - self.goal))}
-
-    def step(self, action):
-        self.vel = 0.5 * self.vel + 0.1 * np.asarray(action, dtype=np.float64)
-        self.pos = self.pos + self.vel
-        self.t += 1
-        done = bool(np.linalg.norm(self.pos - self.goal) < 0.3)
-        return self._obs(), float(done), done, self.t >= 12, {"dist": float(np.linalg.norm(self.pos - self.goal))}
-
-
-def _stack(xs):
-    """A list of (nested) observations -> the same structure of arrays, as Minari stores them."""
-    if isinstance(xs[0], dict):
-        return {k: _stack([x[k] for x in xs]) for k in xs[0]}
-    if isinstance(xs[0], tuple):
-        return tuple(_stack([x[i] for x in xs]) for i in range(len(xs[0])))
-    return np.stack(xs)
-
-
-def record(root, dataset_id, fmt, episodes=6, nested=False, seed=0):
-    """A Minari dataset of GoalPoint episodes, written by Minari itself
-    (``create_dataset_from_buffers``; its DataCollector needs jax for Dict spaces) in `fmt`."""
-    from minari.data_collector import EpisodeBuffer
-
-    os.environ["MINARI_DATASETS_PATH"] = str(root)
-    env = GoalPoint(nested)
-    rng = np.random.default_rng(seed)
-    buffers = []
-    for i in range(episodes):
-        obs, info = env.reset(seed=seed * 100 + i)
-        o, acts, rews, terms, truncs, dists = [obs], [], [], [], [], [info["dist"]]
-        done = False
-        while not done:
-            # half the episodes head for the goal, half wander
-            a = obs["desired_goal"] - obs["achieved_goal"] if i % 2 == 0 else rng.uniform(-1, 1, 2)
-            a = np.clip(a, -1, 1).astype(np.float32)
-            obs, r, term, trunc, info = env.step(a)
-            (
-                o.append(obs),
-                acts.append(a),
-                rews.append(r),
-                terms.append(term),
-                truncs.append(trunc),
-                dists.append(info["dist"]),
-            )
-            done = term or trunc
-        buffers.append(
-            EpisodeBuffer(
-                id=i,
-                seed=seed * 100 + i,
-                observations=_stack(o),
-                actions=np.stack(acts),
-                rewards=rews,
-                terminations=terms,
-                truncations=truncs,
-                infos={"dist": [float(x) for x in dists]},
-            )
-        )
-    return minari.create_dataset_from_buffers(dataset_id, buffers, env=env, algorithm_name="scripted", data_format=fmt)
 
 
 def flat(space, ep_obs):
@@ -269,18 +179,20 @@ def test_dict_env_wrappers_key_like_the_datasets(tmp_path):
         SEABOReward(GoalPoint(), expert=path, key_leaves=["goal"])
 
 
-def test_robotics_envs_say_what_to_install():
+def test_robotics_envs_say_what_to_install(monkeypatch):
+    """Without gymnasium-robotics (hidden here when it is installed) the robotics SEABO-* envs
+    say what to install."""
     pytest.importorskip("seabo")
-    try:
-        import gymnasium_robotics  # noqa: F401
-
-        pytest.skip("gymnasium-robotics is installed")
-    except ImportError:
-        pass
     import seabo  # noqa: F401  (registers the SEABO-* ids)
 
-    for env_id in ["SEABO-AntMaze-UMaze", "SEABO-PointMaze-Medium", "SEABO-Adroit-Door"]:
-        assert env_id + ("-v4" if "Ant" in env_id else "-v3" if "Point" in env_id else "-v1") in gym.registry
+    monkeypatch.setitem(sys.modules, "gymnasium_robotics", None)  # `import gymnasium_robotics` fails
+    for env_id, base in [
+        ("SEABO-AntMaze-UMaze-v4", "AntMaze_UMaze-v4"),
+        ("SEABO-PointMaze-Medium-v3", "PointMaze_Medium-v3"),
+        ("SEABO-Adroit-Door-v1", "AdroitHandDoor-v1"),
+    ]:
+        assert env_id in gym.registry
+        monkeypatch.delitem(gym.registry, base, raising=False)  # as if gymnasium-robotics never registered it
         with pytest.raises(ModuleNotFoundError, match=r"seabo\[robotics\]"):
             gym.make(env_id, expert=(np.zeros((2, 8)), np.zeros((2, 2)), np.zeros((2, 8))))
 
@@ -288,13 +200,11 @@ def test_robotics_envs_say_what_to_install():
 def test_the_dataset_env_is_rebuilt_from_its_env_spec_kwargs(tmp_path):
     import seabo.datasets as sd
 
-    if "seabo-test/GoalPoint-v0" not in gym.registry:
-        gym.register("seabo-test/GoalPoint-v0", entry_point=f"{__name__}:GoalPoint", max_episode_steps=12)
     root = tmp_path / "minari"
     os.environ["MINARI_DATASETS_PATH"] = str(root)
     from minari.data_collector import EpisodeBuffer
 
-    env = gym.make("seabo-test/GoalPoint-v0", nested=True)  # not the default kwargs
+    env = gym.make(ENV_ID, nested=True)  # not the default kwargs
     obs, _ = env.reset(seed=0)
     obs2, r, term, trunc, _ = env.step(env.action_space.sample())
     buf = EpisodeBuffer(
