@@ -17,7 +17,7 @@ use crate::error::{LearnError, Result};
 use crate::fused;
 use crate::learner::{Learner, Stats};
 use crate::losses::{awr_deterministic_loss, awr_gaussian_loss, awr_weights, critic_loss, expectile_loss};
-use crate::nets::{adam_fused, cosine_lr, flush_subnormals, Batch, NamedArray, ObsNorm};
+use crate::nets::{adam_fused, cosine_lr, flush_subnormals, Batch, Dropout, NamedArray, ObsNorm};
 
 /// Index of each network in the stack.
 pub(crate) const Q1: usize = 0;
@@ -72,6 +72,8 @@ pub struct IqlAgent {
     action_dim: usize,
     total_steps: u64,
     step: u64,
+    /// Seed of the initialisation and of the actor's dropout masks.
+    seed: u64,
     device: Device,
     /// Shapes of `params`: `[w0, b0, w1, b1, w2, b2]` stacked over the four networks
     /// (`[4, in, out]`, `[4, 1, out]`), plus `log_std` `[1, 1, A]` for a Gaussian actor.
@@ -89,7 +91,9 @@ pub struct IqlAgent {
 
 impl IqlAgent {
     /// A freshly initialised agent (PyTorch's default `Linear` initialisation, seeded).
-    /// `total_steps` is the length of the actor's cosine schedule.
+    /// `total_steps` is the length of the actor's cosine schedule. `seed` also keys the actor's
+    /// dropout masks, so a resumed run must be built with the seed of the original before
+    /// [`Learner::import`].
     pub fn new(cfg: IqlConfig, obs_dim: usize, action_dim: usize, total_steps: u64, seed: u64) -> Result<Self> {
         cfg.validate()?;
         if obs_dim == 0 || action_dim == 0 {
@@ -139,6 +143,7 @@ impl IqlAgent {
             action_dim,
             total_steps: total_steps.max(1),
             step: 0,
+            seed,
             device,
             shapes,
             params,
@@ -174,6 +179,17 @@ impl IqlAgent {
     /// Length of the cosine schedule.
     pub fn total_steps(&self) -> u64 {
         self.total_steps
+    }
+
+    /// The actor's dropout masks for the update after `self.step` steps, `rows` batch rows
+    /// (none when `actor_dropout` is 0). Drawn from a ChaCha8 stream keyed by the seed and the
+    /// step, so they need no state of their own: a resumed run draws an uninterrupted one's.
+    fn actor_dropout(&self, rows: usize) -> Option<Dropout> {
+        (self.cfg.actor_dropout > 0.0).then(|| {
+            let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ 0xd209_0a7c_7e11_0003);
+            rng.set_stream(self.step);
+            Dropout::draw(self.cfg.actor_dropout, rows, self.cfg.hidden_size, &mut rng)
+        })
     }
 
     /// The first `slices` networks of stacked parameter `i`, as a tensor.
@@ -258,19 +274,24 @@ impl IqlAgent {
     /// The gradients of the summed losses (laid out as the parameters) and the statistics
     /// `[critic loss, value loss, actor loss, mean Q1, mean V, mean weight]`.
     fn gradients(&mut self, batch: &Batch) -> Result<(Vec<Vec<f32>>, [f64; 6])> {
+        let dropout = self.actor_dropout(batch.size);
         match self.cfg.backend {
             GradientBackend::Fused => {
                 let dims = fused::Dims { obs: self.obs_dim, act: self.action_dim, hidden: self.cfg.hidden_size };
-                let stats = fused::gradients(dims, &self.cfg, &self.params, &self.target, batch, &mut self.workspace);
+                let (p, t) = (&self.params, &self.target);
+                let stats = fused::gradients(dims, &self.cfg, p, t, batch, dropout.as_ref(), &mut self.workspace);
                 Ok((std::mem::take(&mut self.workspace.grads), stats))
             }
-            GradientBackend::Burn | GradientBackend::Wgpu | GradientBackend::Cuda => self.burn_gradients(batch),
+            GradientBackend::Burn | GradientBackend::Wgpu | GradientBackend::Cuda => {
+                self.burn_gradients(batch, dropout.as_ref())
+            }
         }
     }
 
-    /// [`IqlAgent::gradients`] by burn's autodiff: one forward of the four stacked networks,
-    /// one backward over the sum of their (independent) losses.
-    fn burn_gradients(&self, batch: &Batch) -> Result<(Vec<Vec<f32>>, [f64; 6])> {
+    /// [`IqlAgent::gradients`] by burn's autodiff: one forward of the four stacked networks
+    /// (`dropout` on the actor's hidden layers), one backward over the sum of their
+    /// (independent) losses.
+    fn burn_gradients(&self, batch: &Batch, dropout: Option<&Dropout>) -> Result<(Vec<Vec<f32>>, [f64; 6])> {
         let b = batch.size;
         let a = self.action_dim;
         let dev = &self.device;
@@ -298,7 +319,16 @@ impl IqlAgent {
         let y = rewards + not_done * v_next.mul_scalar(self.cfg.discount);
 
         let tracked: Vec<Tensor<3>> = current.into_iter().map(|p| p.autodiff().require_grad()).collect();
-        let out = mlp(&tracked[..6], x);
+        // The actor's masks in its slice of the stack, ones in the others'.
+        let h = self.cfg.hidden_size;
+        let masks = dropout.map(|m| {
+            [&m.h1, &m.h2].map(|mask| {
+                let mut v = vec![1f32; STACK * b * h];
+                v[ACTOR * b * h..].copy_from_slice(mask);
+                Tensor::<3>::from_data(TensorData::new(v, [STACK, b, h]), dev)
+            })
+        });
+        let out = mlp_dropout(&tracked[..6], x, masks);
         let pick = |k: usize| out.clone().narrow(0, k, 1).narrow(2, 0, 1).reshape([b, 1]);
         let (q1, q2, v) = (pick(Q1), pick(Q2), pick(VALUE));
         let mean = out.narrow(0, ACTOR, 1).reshape([b, a]).tanh();
@@ -557,8 +587,18 @@ impl Learner for IqlAgent {
 }
 
 fn mlp(p: &[Tensor<3>], x: Tensor<3>) -> Tensor<3> {
-    let h = relu(x.matmul(p[0].clone()) + p[1].clone());
-    let h = relu(h.matmul(p[2].clone()) + p[3].clone());
+    mlp_dropout(p, x, None)
+}
+
+/// [`mlp`] with each hidden layer's ReLU output multiplied by its mask (inverted dropout).
+fn mlp_dropout(p: &[Tensor<3>], x: Tensor<3>, masks: Option<[Tensor<3>; 2]>) -> Tensor<3> {
+    let [m1, m2] = masks.map_or([None, None], |m| m.map(Some));
+    let drop = |h: Tensor<3>, m: Option<Tensor<3>>| match m {
+        Some(m) => h * m,
+        None => h,
+    };
+    let h = drop(relu(x.matmul(p[0].clone()) + p[1].clone()), m1);
+    let h = drop(relu(h.matmul(p[2].clone()) + p[3].clone()), m2);
     h.matmul(p[4].clone()) + p[5].clone()
 }
 
@@ -579,9 +619,20 @@ mod tests {
     }
 
     fn agent(actor: ActorKind, backend: GradientBackend) -> IqlAgent {
+        agent_with_dropout(actor, backend, 0.0)
+    }
+
+    fn agent_with_dropout(actor: ActorKind, backend: GradientBackend, actor_dropout: f64) -> IqlAgent {
         // A high temperature spreads the AWR weights, so clipped and unclipped rows both occur.
-        let cfg =
-            IqlConfig { hidden_size: 24, actor, backend, temperature: 8.0, max_weight: 20.0, ..IqlConfig::default() };
+        let cfg = IqlConfig {
+            hidden_size: 24,
+            actor,
+            backend,
+            temperature: 8.0,
+            max_weight: 20.0,
+            actor_dropout,
+            ..IqlConfig::default()
+        };
         IqlAgent::new(cfg, 5, 2, 1000, 3).unwrap()
     }
 
@@ -606,19 +657,28 @@ mod tests {
         v
     }
 
-    /// The hand-written gradients equal burn's autodiff of the same losses, on every device.
+    /// The hand-written gradients equal burn's autodiff of the same losses, on every device,
+    /// with and without the actor's dropout (both draw the same masks).
     #[test]
     fn fused_gradients_match_burn_autodiff() {
         for backend in burn_backends() {
-            for actor in [ActorKind::Deterministic, ActorKind::Gaussian] {
-                let mut fused = agent(actor, GradientBackend::Fused);
-                let burn = agent(actor, backend);
+            for (actor, dropout) in [
+                (ActorKind::Deterministic, 0.0),
+                (ActorKind::Gaussian, 0.0),
+                (ActorKind::Deterministic, 0.3),
+                (ActorKind::Gaussian, 0.3),
+            ] {
+                let mut fused = agent_with_dropout(actor, GradientBackend::Fused, dropout);
+                let burn = agent_with_dropout(actor, backend, dropout);
                 let mut rng = ChaCha8Rng::seed_from_u64(9);
                 for size in [1, 17, 64] {
                     let batch = random_batch(&mut rng, size, 5, 2);
-                    let (want, want_stats) = burn.burn_gradients(&batch).unwrap();
+                    let masks = burn.actor_dropout(size);
+                    assert_eq!(masks, fused.actor_dropout(size), "both backends draw the same masks");
+                    assert_eq!(masks.is_some(), dropout > 0.0);
+                    let (want, want_stats) = burn.burn_gradients(&batch, masks.as_ref()).unwrap();
                     let (got, got_stats) = fused.gradients(&batch).unwrap();
-                    let what = format!("{backend:?} {actor:?} batch {size}");
+                    let what = format!("{backend:?} {actor:?} dropout {dropout} batch {size}");
                     assert_eq!(got.len(), want.len());
                     for (i, (g, w)) in got.iter().zip(&want).enumerate() {
                         assert!(w.iter().any(|&x| x != 0.0), "{what}: burn gradient {i} is all zero");
@@ -657,6 +717,38 @@ mod tests {
         for (f, b) in fused.target.iter().zip(&burn.target) {
             assert!(f.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-4));
         }
+    }
+
+    /// Dropout changes the actor's gradients only; its masks drop about `rate` of the units,
+    /// are a function of the seed and the step, and differ from step to step.
+    #[test]
+    fn actor_dropout_masks_the_actor_only() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let batch = random_batch(&mut rng, 64, 5, 2);
+        let mut plain = agent(ActorKind::Deterministic, GradientBackend::Fused);
+        let mut dropped = agent_with_dropout(ActorKind::Deterministic, GradientBackend::Fused, 0.25);
+        let m = dropped.actor_dropout(64).unwrap();
+        let kept = 1.0 / 0.75f32;
+        for mask in [&m.h1, &m.h2] {
+            assert_eq!(mask.len(), 64 * 24);
+            assert!(mask.iter().all(|&x| x == 0.0 || x == kept));
+            let rate = mask.iter().filter(|&&x| x == 0.0).count() as f64 / mask.len() as f64;
+            assert!((rate - 0.25).abs() < 0.04, "dropped {rate}");
+        }
+        assert_ne!(m.h1, m.h2);
+        let (g_plain, _) = plain.gradients(&batch).unwrap();
+        let (g_drop, _) = dropped.gradients(&batch).unwrap();
+        for (i, (p, d)) in g_plain.iter().zip(&g_drop).enumerate() {
+            let n = p.len() / STACK;
+            assert_eq!(p[..ACTOR * n], d[..ACTOR * n], "parameter {i}: the critics' and value's gradients");
+            assert_ne!(p[ACTOR * n..], d[ACTOR * n..], "parameter {i}: the actor's gradients");
+        }
+        dropped.update(&batch).unwrap();
+        assert_ne!(dropped.actor_dropout(64).unwrap(), m, "step 1 draws other masks");
+        let mut again = agent_with_dropout(ActorKind::Deterministic, GradientBackend::Fused, 0.25);
+        again.update(&batch).unwrap();
+        assert_eq!(again.actor_dropout(64), dropped.actor_dropout(64), "same seed and step, same masks");
+        assert_eq!(again.params, dropped.params);
     }
 
     fn fused_initial(i: usize) -> Vec<f32> {

@@ -124,6 +124,11 @@ pub struct IqlConfig {
     pub log_std_min: f64,
     /// Upper clip of the Gaussian actor's log-std.
     pub log_std_max: f64,
+    /// Dropout rate on the actor's two hidden layers during training (inverted dropout: kept
+    /// units scaled by `1 / (1 - rate)`; the masks of step `t` are drawn from the run's seed
+    /// and `t`); evaluation never drops. 0 turns it off. The IQL authors used 0.1 for Adroit
+    /// and Kitchen.
+    pub actor_dropout: f64,
     /// Implementation of the gradients.
     pub backend: GradientBackend,
     /// Normalise observations with the dataset's mean and standard deviation (std floored at
@@ -151,6 +156,7 @@ impl Default for IqlConfig {
             actor: ActorKind::Deterministic,
             log_std_min: -5.0,
             log_std_max: 2.0,
+            actor_dropout: 0.0,
             backend: GradientBackend::Fused,
             normalize_states: false,
         }
@@ -195,6 +201,9 @@ impl IqlConfig {
         }
         if !(self.log_std_min < self.log_std_max) {
             return bad("log_std_min must be below log_std_max".into());
+        }
+        if !(0.0..1.0).contains(&self.actor_dropout) {
+            return bad(format!("actor_dropout must be in [0, 1), got {}", self.actor_dropout));
         }
         // A GPU backend missing from this build fails here, before a run writes anything.
         self.backend.device()?;
@@ -443,6 +452,7 @@ mod tests {
         assert_eq!(c.iql.batch_size, 256);
         assert_eq!(c.iql.discount, 0.99);
         assert_eq!(c.iql.tau, 0.005);
+        assert_eq!(c.iql.actor_dropout, 0.0);
         assert_eq!(c.algo, Algo::Iql);
         assert_eq!(c.reward_scaling(false), RewardScaling::Locomotion);
         assert_eq!(c.reward_scaling(true), RewardScaling::None);
@@ -465,6 +475,8 @@ mod tests {
     fn bad_values_are_named() {
         let e = TrainConfig::from_toml_str("[iql]\nexpectile = 1.5\n").unwrap_err().to_string();
         assert!(e.contains("expectile"), "{e}");
+        let e = TrainConfig::from_toml_str("[iql]\nactor_dropout = 1.0\n").unwrap_err().to_string();
+        assert!(e.contains("actor_dropout must be in [0, 1), got 1"), "{e}");
         let e = TrainConfig::from_toml_str("stepz = 3\n").unwrap_err().to_string();
         assert!(e.contains("stepz"), "{e}");
     }

@@ -10,7 +10,7 @@ use rayon::prelude::*;
 
 use crate::agent::{ACTOR, Q1, Q2, STACK, VALUE};
 use crate::config::{ActorKind, IqlConfig};
-use crate::nets::{backward, flush_subnormals, forward, Acts, Batch, Mat, MlpDims, Scratch};
+use crate::nets::{backward_dropout, flush_subnormals, forward_dropout, Acts, Batch, Dropout, Mat, MlpDims, Scratch};
 
 /// Widths of the stacked networks.
 #[derive(Clone, Copy, Debug)]
@@ -83,13 +83,15 @@ const FORWARDS: [(bool, usize, bool); 7] = [
 const ONLINE: [usize; STACK] = [3, 4, 5, 6];
 
 /// The gradients of the IQL losses at `params` (into `ws.grads`) and the statistics
-/// `[critic loss, value loss, actor loss, mean Q1, mean V, mean weight]`.
+/// `[critic loss, value loss, actor loss, mean Q1, mean V, mean weight]`, with
+/// `actor_dropout` on the online actor's hidden layers.
 pub(crate) fn gradients(
     d: Dims,
     cfg: &IqlConfig,
     params: &[Vec<f32>],
     target: &[Vec<f32>],
     batch: &Batch,
+    actor_dropout: Option<&Dropout>,
     ws: &mut Workspace,
 ) -> [f64; 6] {
     let (b, o, a) = (batch.size, d.obs, d.act);
@@ -106,7 +108,8 @@ pub(crate) fn gradients(
     ws.acts.par_iter_mut().zip(FORWARDS.par_iter()).for_each(|(acts, &(online, k, on_next))| {
         let p = if online { net(params, k, STACK) } else { net(target, k, 2) };
         let input = if on_next { next } else { x.left(d.input_of(k)) };
-        flush_subnormals(|| forward(d.mlp(), p, input, d.output_of(k), acts));
+        let dropout = if online && k == ACTOR { actor_dropout } else { None };
+        flush_subnormals(|| forward_dropout(d.mlp(), p, input, d.output_of(k), acts, dropout));
     });
 
     // Losses and their gradients with respect to the outputs, row by row.
@@ -194,8 +197,10 @@ pub(crate) fn gradients(
     per_net.into_par_iter().zip(ws.scratch.par_iter_mut()).enumerate().for_each(|(k, (g, s))| {
         let g: [&mut [f32]; 6] = g.try_into().expect("six parameter tensors per network");
         let input = x.left(d.input_of(k));
+        let dropout = if k == ACTOR { actor_dropout } else { None };
         flush_subnormals(|| {
-            backward(d.mlp(), net(params, k, STACK), input, &acts[ONLINE[k]], &douts[k], d.output_of(k), g, s)
+            let p = net(params, k, STACK);
+            backward_dropout(d.mlp(), p, input, &acts[ONLINE[k]], &douts[k], d.output_of(k), g, s, dropout)
         });
     });
     let n = b as f64;

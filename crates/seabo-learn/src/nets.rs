@@ -195,15 +195,62 @@ pub(crate) fn relu(x: &mut [f32]) {
     x.iter_mut().for_each(|v| *v = v.max(0.0));
 }
 
+/// Inverted dropout on both hidden layers of one forward pass: every entry of `h1` and `h2`
+/// (`rows x hidden`, row-major) is 0 (dropped) or `1 / (1 - rate)` (kept), and multiplies the
+/// ReLU output it sits on.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub(crate) struct Dropout {
+    /// The value of a kept entry, `1 / (1 - rate)`.
+    pub scale: f32,
+    /// Mask of the first hidden layer.
+    pub h1: Vec<f32>,
+    /// Mask of the second hidden layer.
+    pub h2: Vec<f32>,
+}
+
+impl Dropout {
+    /// Masks of `rows x hidden` from `rng`: each entry dropped with probability `rate`.
+    pub fn draw(rate: f64, rows: usize, hidden: usize, rng: &mut impl rand::RngCore) -> Self {
+        // Kept when a uniform u32 is at least `rate * 2^32`.
+        let threshold = (rate * 4_294_967_296.0).round() as u64;
+        let scale = (1.0 / (1.0 - rate)) as f32;
+        let mut mask = || -> Vec<f32> {
+            (0..rows * hidden).map(|_| if u64::from(rng.next_u32()) >= threshold { scale } else { 0.0 }).collect()
+        };
+        let h1 = mask();
+        Self { scale, h1, h2: mask() }
+    }
+}
+
 /// Forward of one network on `x` (`rows x input_of(k)`), keeping its activations.
 pub(crate) fn forward(d: MlpDims, p: [&[f32]; 6], x: Mat, out_cols: usize, acts: &mut Acts) {
+    forward_dropout(d, p, x, out_cols, acts, None)
+}
+
+/// [`forward`] with `dropout` on the hidden activations (which `acts` keep after the mask).
+pub(crate) fn forward_dropout(
+    d: MlpDims,
+    p: [&[f32]; 6],
+    x: Mat,
+    out_cols: usize,
+    acts: &mut Acts,
+    dropout: Option<&Dropout>,
+) {
     let (b, h) = (x.rows, d.hidden);
+    let apply = |acts: &mut [f32], mask: Option<&Vec<f32>>| {
+        if let Some(m) = mask {
+            assert_eq!(m.len(), acts.len(), "dropout mask of the wrong size");
+            acts.iter_mut().zip(m).for_each(|(a, m)| *a *= m);
+        }
+    };
     fill_rows(&mut acts.h1, b, p[1]);
     matmul(&mut acts.h1, h, x, Mat::row_major(p[0], d.input, h).top(x.cols), true);
     relu(&mut acts.h1);
+    apply(&mut acts.h1, dropout.map(|m| &m.h1));
     fill_rows(&mut acts.h2, b, p[3]);
     matmul(&mut acts.h2, h, Mat::row_major(&acts.h1, b, h), Mat::row_major(p[2], h, h), true);
     relu(&mut acts.h2);
+    apply(&mut acts.h2, dropout.map(|m| &m.h2));
     fill_rows(&mut acts.out, b, &p[5][..out_cols]);
     let w2 = Mat::row_major(p[4], h, d.output).left(out_cols);
     matmul(&mut acts.out, out_cols, Mat::row_major(&acts.h2, b, h), w2, true);
@@ -219,8 +266,14 @@ pub(crate) fn col_sums(x: &[f32], dst: &mut [f32]) {
 
 /// `g ⊙ 1(h > 0)`: the ReLU's backward, in place on `g`.
 pub(crate) fn relu_backward(g: &mut [f32], h: &[f32]) {
+    relu_backward_scaled(g, h, 1.0);
+}
+
+/// `g ⊙ scale · 1(h > 0)`: the backward of a ReLU and an inverted-dropout mask whose kept
+/// entries are `scale`, from the masked activations `h` (positive exactly where both pass).
+fn relu_backward_scaled(g: &mut [f32], h: &[f32], scale: f32) {
     // A select, not a branch: the sign of `h` is a coin flip the predictor cannot learn.
-    g.iter_mut().zip(h).for_each(|(g, &h)| *g = if h > 0.0 { *g } else { 0.0 });
+    g.iter_mut().zip(h).for_each(|(g, &h)| *g = if h > 0.0 { *g * scale } else { 0.0 });
 }
 
 /// Scratch of one backward pass.
@@ -233,6 +286,7 @@ pub(crate) struct Scratch {
 /// Backward of one network from `dout` (`rows x out_cols`, the loss's gradient with respect to
 /// the output), writing the parameter gradients into `g` (same layout as the parameters; the
 /// padding that does not reach the output is never written).
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn backward(
     d: MlpDims,
     p: [&[f32]; 6],
@@ -243,7 +297,24 @@ pub(crate) fn backward(
     g: [&mut [f32]; 6],
     s: &mut Scratch,
 ) {
+    backward_dropout(d, p, x, acts, dout, out_cols, g, s, None)
+}
+
+/// [`backward`] of a [`forward_dropout`] pass with the same `dropout`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn backward_dropout(
+    d: MlpDims,
+    p: [&[f32]; 6],
+    x: Mat,
+    acts: &Acts,
+    dout: &[f32],
+    out_cols: usize,
+    g: [&mut [f32]; 6],
+    s: &mut Scratch,
+    dropout: Option<&Dropout>,
+) {
     let (b, h) = (x.rows, d.hidden);
+    let scale = dropout.map_or(1.0, |m| m.scale);
     let [g_w0, g_b0, g_w1, g_b1, g_w2, g_b2] = g;
     let dout = Mat::row_major(dout, b, out_cols);
     let h1 = Mat::row_major(&acts.h1, b, h);
@@ -253,14 +324,14 @@ pub(crate) fn backward(
 
     s.dz2.resize(b * h, 0.0);
     matmul(&mut s.dz2, h, dout, Mat::row_major(p[4], h, d.output).left(out_cols).t(), false);
-    relu_backward(&mut s.dz2, &acts.h2);
+    relu_backward_scaled(&mut s.dz2, &acts.h2, scale);
     let dz2 = Mat::row_major(&s.dz2, b, h);
     matmul(g_w1, h, h1.t(), dz2, false);
     col_sums(&s.dz2, g_b1);
 
     s.dz1.resize(b * h, 0.0);
     matmul(&mut s.dz1, h, dz2, Mat::row_major(p[2], h, h).t(), false);
-    relu_backward(&mut s.dz1, &acts.h1);
+    relu_backward_scaled(&mut s.dz1, &acts.h1, scale);
     matmul(g_w0, h, x.t(), Mat::row_major(&s.dz1, b, h), false);
     col_sums(&s.dz1, g_b0);
 }

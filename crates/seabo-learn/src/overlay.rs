@@ -4,12 +4,14 @@
 //! An option is a name (`seabo train --expectile`, `seabo.train(expectile=...)`) for one or
 //! more dotted paths into the run's configuration document: the [`TrainConfig`] fields
 //! (`steps`, `iql.expectile`, `eval.every`, ...) plus `seabo.*`, the SEABO kernel's
-//! [`SeaboConfig`]. `--set PATH=VALUE` reaches any path. Defaults are never written here:
-//! the help texts read them from the structs' `Default` ([`default_text`]).
+//! [`SeaboConfig`] and `seabo.key_leaves`, the observation leaves of its key ([`KeyLeaves`]).
+//! `--set PATH=VALUE` reaches any path. Defaults are never written here: the help texts read
+//! them from the types' `Default` ([`default_text`]).
 
 use serde_json::{Map, Value};
 
 use seabo_core::SeaboConfig;
+use seabo_data::KeyLeaves;
 
 use crate::config::TrainConfig;
 use crate::error::{LearnError, Result};
@@ -77,6 +79,7 @@ pub const OPTIONS: &[RunOption] = &[
     opt("expectile", &["iql.expectile"], "IQL: expectile of the value regression"),
     opt("temperature", &["iql.temperature"], "IQL: AWR inverse temperature (0 gives behaviour cloning)"),
     opt("actor", &["iql.actor"], "IQL: deterministic or gaussian actor"),
+    opt("actor_dropout", &["iql.actor_dropout"], "IQL: dropout rate on the actor's hidden layers in training, never in evaluation (0: off)"),
     opt("td3bc_alpha", &["td3bc.alpha"], "TD3+BC: alpha of lambda = alpha / mean abs(Q), the weight of Q against BC"),
     opt("policy_noise", &["td3bc.policy_noise"], "TD3+BC: std of the target policy smoothing noise"),
     opt("noise_clip", &["td3bc.noise_clip"], "TD3+BC: clip of the smoothing noise"),
@@ -88,6 +91,7 @@ pub const OPTIONS: &[RunOption] = &[
     opt("metric", &["seabo.metric"], "SEABO: distance euclidean, manhattan or cosine"),
     opt("bias", &["seabo.bias"], "SEABO: subtract bias * alpha from every reward"),
     opt("backend", &["seabo.backend"], "SEABO: search backend auto, kdtree or brute (all exact)"),
+    opt("key_leaves", &[KEY_LEAVES_PATH], "SEABO: observation leaves in the key, for Dict / Tuple observations (training sees all): auto (every leaf but a top-level desired_goal: an expert reaches its own goal), all, or a comma list of leaf paths such as observation,achieved_goal (see `seabo info`)"),
     RunOption {
         name: "no_action_dim",
         paths: &["seabo.divide_by_action_dim"],
@@ -96,20 +100,48 @@ pub const OPTIONS: &[RunOption] = &[
     },
 ];
 
+/// The config path of the SEABO key's observation leaves (not a [`SeaboConfig`] field: the
+/// kernel sees only the chosen columns).
+const KEY_LEAVES_PATH: &str = "seabo.key_leaves";
+
+/// Reads a key-leaves value: a string (`auto`, `all`, `observation,achieved_goal`) or a list of
+/// leaf paths.
+pub fn key_leaves_from(v: &Value) -> std::result::Result<KeyLeaves, String> {
+    let text = match v {
+        Value::String(s) => s.clone(),
+        Value::Array(items) => items
+            .iter()
+            .map(|i| i.as_str().map(str::to_string).ok_or_else(|| format!("a leaf path must be a string, not {i}")))
+            .collect::<std::result::Result<Vec<_>, _>>()?
+            .join(","),
+        other => return Err(format!("expected a string or a list of leaf paths, not {other}")),
+    };
+    text.parse().map_err(|e: seabo_data::DataError| e.to_string())
+}
+
 /// The option called `name` (`_` or `-`), if any.
 pub fn option(name: &str) -> Option<&'static RunOption> {
     let name = name.replace('-', "_");
     OPTIONS.iter().find(|o| o.name == name)
 }
 
-/// The configuration document: the train config's fields plus `seabo`.
-fn document(train: &TrainConfig, seabo: &SeaboConfig) -> Map<String, Value> {
+/// The configuration document: the train config's fields plus `seabo` (with `key_leaves`).
+fn document(train: &TrainConfig, seabo: &SeaboConfig, key_leaves: &KeyLeaves) -> Map<String, Value> {
     let mut doc = match serde_json::to_value(train).expect("TrainConfig serialises") {
         Value::Object(m) => m,
         _ => unreachable!("a struct serialises to an object"),
     };
-    doc.insert("seabo".into(), serde_json::to_value(seabo).expect("SeaboConfig serialises"));
+    let mut seabo = serde_json::to_value(seabo).expect("SeaboConfig serialises");
+    if let Value::Object(m) = &mut seabo {
+        m.insert(field(KEY_LEAVES_PATH).into(), Value::String(key_leaves.to_string()));
+    }
+    doc.insert("seabo".into(), seabo);
     doc
+}
+
+/// The last part of a dotted path.
+fn field(path: &str) -> &str {
+    path.rsplit('.').next().unwrap_or(path)
 }
 
 fn lookup<'a>(doc: &'a Map<String, Value>, path: &str) -> Option<&'a Value> {
@@ -160,16 +192,22 @@ pub struct Setting {
     pub value: Value,
 }
 
-/// `train` and `seabo` with `settings` applied in order (`algo` first, so that `{algo}`
-/// paths follow it), then checked: an unknown option or path, a value of the wrong type, or
-/// one out of range is an error that names it.
-pub fn merge(
-    train: &TrainConfig,
-    seabo: &SeaboConfig,
-    settings: &[Setting],
-    seabo_rewards: bool,
-) -> Result<(TrainConfig, SeaboConfig)> {
-    let mut doc = document(train, seabo);
+/// The configuration [`merge`] gives.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Merged {
+    /// The learner, its hyper-parameters, evaluation and logging.
+    pub train: TrainConfig,
+    /// The SEABO kernel's configuration.
+    pub seabo: SeaboConfig,
+    /// The observation leaves of SEABO's key.
+    pub key_leaves: KeyLeaves,
+}
+
+/// `train` and `seabo` (and the default key leaves) with `settings` applied in order (`algo`
+/// first, so that `{algo}` paths follow it), then checked: an unknown option or path, a value
+/// of the wrong type, or one out of range is an error that names it.
+pub fn merge(train: &TrainConfig, seabo: &SeaboConfig, settings: &[Setting], seabo_rewards: bool) -> Result<Merged> {
+    let mut doc = document(train, seabo, &KeyLeaves::default());
     let mut ordered: Vec<&Setting> =
         settings.iter().filter(|s| option(&s.key).is_some_and(|o| o.name == "algo")).collect();
     ordered.extend(settings.iter().filter(|s| !option(&s.key).is_some_and(|o| o.name == "algo")));
@@ -216,17 +254,21 @@ pub fn merge(
         // Type-check now, so the error names what was set.
         split(doc.clone()).map_err(|e| LearnError::Config(format!("{label} = {value}: {e}")))?;
     }
-    let (train, seabo) = split(doc).map_err(|e| LearnError::Config(e.to_string()))?;
-    train.validate()?;
-    seabo.validate()?;
-    Ok((train, seabo))
+    let merged = split(doc).map_err(LearnError::Config)?;
+    merged.train.validate()?;
+    merged.seabo.validate()?;
+    Ok(merged)
 }
 
-fn split(mut doc: Map<String, Value>) -> std::result::Result<(TrainConfig, SeaboConfig), String> {
-    let seabo = doc.remove("seabo").unwrap_or(Value::Null);
+fn split(mut doc: Map<String, Value>) -> std::result::Result<Merged, String> {
+    let mut seabo = doc.remove("seabo").unwrap_or(Value::Null);
+    let key_leaves = match seabo.as_object_mut().and_then(|m| m.remove(field(KEY_LEAVES_PATH))) {
+        Some(v) => key_leaves_from(&v).map_err(|e| format!("{KEY_LEAVES_PATH}: {e}"))?,
+        None => KeyLeaves::default(),
+    };
     let seabo: SeaboConfig = serde_path_to_error::deserialize(seabo).map_err(|e| format!("seabo.{e}"))?;
     let train: TrainConfig = serde_path_to_error::deserialize(Value::Object(doc)).map_err(|e| e.to_string())?;
-    Ok((train, seabo))
+    Ok(Merged { train, seabo, key_leaves })
 }
 
 /// The default of option `o`, as `--help` shows it: read from `TrainConfig::default()` and
@@ -240,7 +282,7 @@ pub fn default_text(o: &RunOption) -> String {
     // The default under each algorithm whose table has the option's paths.
     let mut per_algo: Vec<(&str, String)> = Vec::new();
     for algo in crate::config::Algo::NAMES {
-        let mut doc = document(&TrainConfig::default(), &SeaboConfig::default());
+        let mut doc = document(&TrainConfig::default(), &SeaboConfig::default(), &KeyLeaves::default());
         doc.insert("algo".into(), Value::String(algo.into()));
         let paths = paths_of(o, &doc, false);
         let Some(v) = paths.first().and_then(|p| lookup(&doc, p)) else { continue };
@@ -260,7 +302,9 @@ pub fn default_text(o: &RunOption) -> String {
 
 /// `help` of `o` with its default appended, `[default: ...]`.
 pub fn help_text(o: &RunOption) -> String {
-    let env = if o.name != "no_action_dim" && o.paths.iter().any(|p| p.starts_with("seabo.")) {
+    // Env specs (`envs/*.toml`) give a `SeaboConfig`, not the key leaves.
+    let from_env = |p: &&str| p.starts_with("seabo.") && *p != KEY_LEAVES_PATH;
+    let env = if o.name != "no_action_dim" && o.paths.iter().any(from_env) {
         "the dataset env's spec (`seabo envs`), else "
     } else {
         ""
@@ -278,7 +322,7 @@ mod tests {
 
     #[test]
     fn options_and_paths_merge_into_the_config() {
-        let (t, s) = merge(
+        let Merged { train: t, seabo: s, key_leaves } = merge(
             &TrainConfig::default(),
             &SeaboConfig::default(),
             &[
@@ -303,6 +347,19 @@ mod tests {
         assert_eq!(s.beta, 1.5);
         assert!(!s.divide_by_action_dim);
         assert_eq!(s.mode, seabo_core::KeyMode::Ss);
+        assert_eq!(key_leaves, KeyLeaves::Auto);
+    }
+
+    #[test]
+    fn key_leaves_take_a_string_or_a_list() {
+        let m = |k: &str, v: Value| merge(&TrainConfig::default(), &SeaboConfig::default(), &[set(k, v)], true);
+        let want = KeyLeaves::Only(vec!["observation".into(), "achieved_goal".into()]);
+        assert_eq!(m("key_leaves", parse_value("observation,achieved_goal")).unwrap().key_leaves, want);
+        assert_eq!(m("key-leaves", serde_json::json!(["observation", "achieved_goal"])).unwrap().key_leaves, want);
+        assert_eq!(m("seabo.key_leaves", parse_value("all")).unwrap().key_leaves, KeyLeaves::All);
+        let e = m("key_leaves", parse_value("3")).unwrap_err().to_string();
+        assert!(e.contains("option `key_leaves` = 3") && e.contains("a string or a list of leaf paths"), "{e}");
+        assert_eq!(help_text(option("key_leaves").unwrap()).rsplit_once("[default: ").unwrap().1, "auto]");
     }
 
     #[test]

@@ -12,14 +12,14 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use seabo_core::SeaboConfig;
-use seabo_data::{D4rlOptions, Dataset, Progress};
+use seabo_data::{D4rlOptions, Dataset, KeyLeaves, Progress};
 use serde::{Deserialize, Serialize};
 
 use crate::config::{Algo, TrainConfig};
 use crate::dataset::{scale_rewards, OfflineDataset};
 use crate::error::{io_err, LearnError, Result};
 use crate::eval::Evaluator;
-use crate::overlay::{merge, Setting};
+use crate::overlay::{merge, Merged, Setting};
 use crate::train::{EvalRecord, TrainOptions};
 
 /// The run record's file name.
@@ -94,9 +94,26 @@ pub enum Rewards {
         expert: ExpertRef,
         /// The kernel's configuration.
         config: SeaboConfig,
+        /// The observation leaves of the key (Dict / Tuple observations).
+        #[serde(default, with = "key_leaves_text")]
+        key_leaves: KeyLeaves,
     },
     /// No rewards (behaviour cloning).
     None,
+}
+
+/// [`KeyLeaves`] in `run.json`: as its text (`auto`, `all`, `observation,achieved_goal`).
+mod key_leaves_text {
+    use seabo_data::KeyLeaves;
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(k: &KeyLeaves, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&k.to_string())
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<KeyLeaves, D::Error> {
+        crate::overlay::key_leaves_from(&serde_json::Value::deserialize(d)?).map_err(serde::de::Error::custom)
+    }
 }
 
 /// A fully resolved run: everything [`run`] needs, and what `run.json` records.
@@ -171,7 +188,8 @@ impl RunSpec {
             base = crate::presets::overlay_toml_file(&base, path)?;
         }
         let seabo_base = env_seabo_config(&self.dataset)?.unwrap_or_default();
-        let (config, seabo) = merge(&base, &seabo_base, &self.settings, self.expert.is_some())?;
+        let Merged { train: config, seabo, key_leaves } =
+            merge(&base, &seabo_base, &self.settings, self.expert.is_some())?;
         let rewards = match (&self.expert, config.algo) {
             (Some(_), Algo::Bc) => {
                 return Err(LearnError::Config("algo bc trains on no rewards: leave out the expert".into()))
@@ -187,6 +205,7 @@ impl RunSpec {
                     },
                 },
                 config: seabo,
+                key_leaves,
             },
         };
         Ok(RunRequest {
@@ -264,6 +283,10 @@ pub struct RunRecord {
     pub ref_max_score: Option<f64>,
     /// The SEABO expert's episodes, when the rewards are SEABO's.
     pub expert: Option<seabo_data::ExpertInfo>,
+    /// The observation leaves SEABO's key used (in flatten order), when the rewards are
+    /// SEABO's and the observations a Dict or Tuple.
+    #[serde(default)]
+    pub key_leaves: Option<Vec<String>>,
     /// The last evaluation, if any.
     pub last_eval: Option<EvalRecord>,
 }
@@ -410,6 +433,8 @@ pub struct RunData {
     pub rewards: Vec<f64>,
     /// The SEABO expert, for SEABO rewards.
     pub expert: Option<seabo_data::ExpertInfo>,
+    /// The observation leaves of SEABO's key, for SEABO rewards on Dict / Tuple observations.
+    pub key_leaves: Option<Vec<String>>,
     /// The evaluation environment, if the dataset names one.
     pub env: Option<EnvRecipe>,
 }
@@ -421,17 +446,20 @@ pub fn load_data(req: &RunRequest, progress: &Progress) -> Result<RunData> {
     let env = EnvRecipe::of_dataset(&ds, req.dataset.env_id.as_deref());
     let data = to_offline(&ds, &env.as_ref().map(EnvRecipe::id).unwrap_or_default());
     data.validate()?;
-    let (rewards, expert) = match &req.rewards {
-        Rewards::Dataset => (scale_rewards(&data.rewards, &data, req.config.reward_scaling(false))?, None),
-        Rewards::None => (vec![0.0; data.len()], None),
-        Rewards::Seabo { expert, config } => {
-            let (other, info) = seabo_data::annotate::choose_expert(&ds, &expert.spec(), &d4rl, progress)?;
-            let index = seabo_data::annotate::build_index(&ds, other.as_ref().unwrap_or(&ds), &info, config)?;
-            let r: Vec<f64> = seabo_data::annotate::episode_rewards(&ds, &index, progress)?.concat();
-            (scale_rewards(&r, &data, req.config.reward_scaling(true))?, Some(info))
+    let (rewards, expert, key_leaves) = match &req.rewards {
+        Rewards::Dataset => (scale_rewards(&data.rewards, &data, req.config.reward_scaling(false))?, None, None),
+        Rewards::None => (vec![0.0; data.len()], None, None),
+        Rewards::Seabo { expert, config, key_leaves } => {
+            use seabo_data::annotate;
+            let cols = annotate::key_columns(&ds, key_leaves)?;
+            let (other, info) = annotate::choose_expert(&ds, &expert.spec(), &d4rl, progress)?;
+            let index = annotate::build_index_with(&ds, other.as_ref().unwrap_or(&ds), &info, config, &cols)?;
+            let r: Vec<f64> = annotate::episode_rewards_with(&ds, &index, &cols, progress)?.concat();
+            let leaves = Some(cols.leaves).filter(|l| l.iter().any(|n| !n.is_empty()));
+            (scale_rewards(&r, &data, req.config.reward_scaling(true))?, Some(info), leaves)
         }
     };
-    Ok(RunData { data, rewards, expert, env })
+    Ok(RunData { data, rewards, expert, key_leaves, env })
 }
 
 /// Starts (or with `resume`, continues) the run of `req`; see the module doc.
@@ -468,6 +496,7 @@ pub fn run(req: &RunRequest, resume: bool, hooks: &RunHooks) -> Result<RunReport
         ref_min_score: loaded.data.ref_min_score,
         ref_max_score: loaded.data.ref_max_score,
         expert: loaded.expert.clone(),
+        key_leaves: loaded.key_leaves.clone(),
         last_eval: previous.as_ref().and_then(|p| p.last_eval.clone()),
     };
     record.save()?;

@@ -97,41 +97,50 @@ fn learns_the_rewarded_action_where_bc_averages() {
     assert!(a_bc.abs() < 0.3, "temperature 0 is behaviour cloning, mean action {a_bc}");
 }
 
+/// Also with the actor's dropout on: its masks come from the seed and the step, so the
+/// resumed run draws the uninterrupted one's.
 #[test]
 fn killed_and_resumed_run_matches_an_uninterrupted_one() {
     let d = bandit(256, 2);
     let tmp = tempdir("resume");
-    let mut cfg = small(40, 3.0);
-    cfg.checkpoint_every = 10;
-    cfg.log_every = 5;
-    cfg.iql.hidden_size = 16;
-    cfg.iql.batch_size = 16;
-    let a = tmp.join("a");
-    train(&d, &d.rewards, cfg.clone(), &a, None, None, &quiet()).unwrap();
+    let mut finals = Vec::new();
+    for dropout in [0.0, 0.2] {
+        let mut cfg = small(40, 3.0);
+        cfg.checkpoint_every = 10;
+        cfg.log_every = 5;
+        cfg.iql.hidden_size = 16;
+        cfg.iql.batch_size = 16;
+        cfg.iql.actor_dropout = dropout;
+        let a = tmp.join(format!("a{dropout}"));
+        train(&d, &d.rewards, cfg.clone(), &a, None, None, &quiet()).unwrap();
 
-    let b = tmp.join("b");
-    let killed = TrainOptions { stop_after: Some(17), ..quiet() };
-    train(&d, &d.rewards, cfg.clone(), &b, None, None, &killed).unwrap();
-    assert_eq!(ckpt(&b).header.step, 10);
-    // A fresh train into a used directory is refused.
-    let e = train(&d, &d.rewards, cfg.clone(), &b, None, None, &quiet()).unwrap_err();
-    assert!(e.to_string().contains("already holds a run"), "{e}");
-    // Resuming with other data is refused.
-    let other = bandit(256, 9);
-    let resume = TrainOptions { resume: true, ..quiet() };
-    let e = train(&other, &other.rewards, cfg.clone(), &b, None, None, &resume).unwrap_err();
-    assert!(e.to_string().contains("other data"), "{e}");
-    train(&d, &d.rewards, TrainConfig::default(), &b, None, None, &resume).unwrap();
+        let b = tmp.join(format!("b{dropout}"));
+        let killed = TrainOptions { stop_after: Some(17), ..quiet() };
+        train(&d, &d.rewards, cfg.clone(), &b, None, None, &killed).unwrap();
+        assert_eq!(ckpt(&b).header.step, 10);
+        // A fresh train into a used directory is refused.
+        let e = train(&d, &d.rewards, cfg.clone(), &b, None, None, &quiet()).unwrap_err();
+        assert!(e.to_string().contains("already holds a run"), "{e}");
+        // Resuming with other data is refused.
+        let other = bandit(256, 9);
+        let resume = TrainOptions { resume: true, ..quiet() };
+        let e = train(&other, &other.rewards, cfg.clone(), &b, None, None, &resume).unwrap_err();
+        assert!(e.to_string().contains("other data"), "{e}");
+        train(&d, &d.rewards, TrainConfig::default(), &b, None, None, &resume).unwrap();
 
-    let ca = ckpt(&a);
-    let cb = ckpt(&b);
-    assert_eq!(ca.header.step, 40);
-    assert_eq!(cb.header, ca.header);
-    assert!(ca.arrays == cb.arrays, "parameters differ after resume");
-    let ma = std::fs::read_to_string(a.join("metrics.jsonl")).unwrap();
-    let mb = std::fs::read_to_string(b.join("metrics.jsonl")).unwrap();
-    assert_eq!(ma, mb);
-    assert_eq!(ma.lines().count(), 8);
+        let ca = ckpt(&a);
+        let cb = ckpt(&b);
+        assert_eq!(ca.header.step, 40);
+        assert_eq!(cb.header.config.iql.actor_dropout, dropout);
+        assert_eq!(cb.header, ca.header);
+        assert!(ca.arrays == cb.arrays, "dropout {dropout}: parameters differ after resume");
+        let ma = std::fs::read_to_string(a.join("metrics.jsonl")).unwrap();
+        let mb = std::fs::read_to_string(b.join("metrics.jsonl")).unwrap();
+        assert_eq!(ma, mb);
+        assert_eq!(ma.lines().count(), 8);
+        finals.push(ca.arrays);
+    }
+    assert!(finals[0] != finals[1], "dropout 0.2 trained the same parameters as no dropout");
 }
 
 #[test]
