@@ -34,8 +34,8 @@ echo "==> installing Python dependencies"
 # HDF5 (built from source by hdf5-metno-src) needs CMake >= 3.26, newer than Debian 12 ships: take it from PyPI
 # (.venv/bin comes first on PATH for the builds); pyarrow lets Minari read and write arrow datasets.
 .venv/bin/python -m pip install -q "cmake>=3.26" pyarrow safetensors
-# TensorBoard logging (tensorboardX writes, tensorboard's own reader checks it in the tests).
-.venv/bin/python -m pip install -q "tensorboardX>=2.6" tensorboard
+# TensorBoard and W&B logging (tensorboardX writes, tensorboard's own reader checks it; wandb runs offline in the tests).
+.venv/bin/python -m pip install -q "tensorboardX>=2.6" tensorboard wandb
 .venv/bin/python -m pip install -q "gymnasium-robotics>=1.2"  # seabo[robotics]: SEABO-PointMaze/AntMaze/Adroit, tests/test_robotics.py (~3 s, 51 MB)
 
 echo "==> building the seabo extension (release)"

@@ -197,3 +197,27 @@ def test_info_plot_writes_a_png(root, tmp_path):
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
     p = run(["info", EXPERT, "--plot", png], root, check=False)
     assert p.returncode == 1 and "--plot needs --expert" in p.stderr
+
+
+def test_the_cargo_binary_hands_sweep_and_report_to_python(tmp_path):
+    """A `cargo install`ed `seabo` has no Ray inside: `seabo sweep|report` run `python -m seabo`
+    with the Python that has seabo ($SEABO_PYTHON), and say what to install when it has none."""
+    import sys
+    import venv
+
+    from _seabo_cli import REPO
+
+    exe = REPO / "target" / "release" / "seabo"
+    if not exe.exists():
+        pytest.skip("no cargo-built target/release/seabo")
+    assert "sweep" in subprocess.run([exe, "--help"], capture_output=True, text=True, check=True).stdout
+    env = dict(os.environ, SEABO_PYTHON=sys.executable)
+    for cmd in ("sweep", "report"):
+        p = subprocess.run([exe, cmd, "--help"], capture_output=True, text=True, env=env)
+        assert p.returncode == 0 and p.stdout.startswith(f"usage: seabo {cmd}"), p.stdout + p.stderr
+    bare = tmp_path / "bare"
+    venv.create(bare, with_pip=False)
+    env = {k: v for k, v in os.environ.items() if k not in ("VIRTUAL_ENV", "PYTHONPATH")}
+    env["SEABO_PYTHON"] = str(bare / "bin" / "python")
+    p = subprocess.run([exe, "sweep", "x.toml"], capture_output=True, text=True, env=env)
+    assert p.returncode == 1 and "has no seabo package" in p.stderr and "pip install" in p.stderr, p.stderr

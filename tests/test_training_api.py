@@ -216,3 +216,75 @@ def test_tensorboard_event_files_hold_the_evaluation_scalars(root, tmp_path):
     ]
     assert [s for s, _ in evals] == [s for s, _ in logged] == [20, 40]
     assert all(abs(a - b) < 1e-3 for (_, a), (_, b) in zip(evals, logged))
+
+
+def _wandb_records(path):
+    """The protobuf records of an offline W&B run file (`run-ID.wandb`), read with W&B's own
+    schema: a 7-byte header, then LevelDB-log records in 32 KiB blocks (7-byte record headers:
+    crc32c, length, type FULL=1 / FIRST=2 / MIDDLE=3 / LAST=4)."""
+    from wandb.proto import wandb_internal_pb2 as pb
+
+    data = path.read_bytes()
+    assert data[:4] == b":W&B", data[:8]
+    pos, block, parts, out = 7, 32768, [], []
+    while pos + 7 <= len(data):
+        if block - pos % block < 7:  # block trailer: zero padding
+            pos += block - pos % block
+            continue
+        length, kind = int.from_bytes(data[pos + 4 : pos + 6], "little"), data[pos + 6]
+        if kind == 0 and length == 0:
+            break
+        parts.append(data[pos + 7 : pos + 7 + length])
+        pos += 7 + length
+        if kind in (1, 4):
+            rec = pb.Record()
+            rec.ParseFromString(b"".join(parts))
+            out.append(rec)
+            parts = []
+    return out
+
+
+def test_wandb_offline_run_logs_the_evaluations_under_a_stable_id(root, tmp_path, monkeypatch):
+    """--wandb PROJECT with WANDB_MODE=offline: a W&B run file holding every evaluation, named
+    for what ran; its id comes from the run directory (a resumed run continues it, and the seedN
+    folders of a sweep do not collide)."""
+    pytest.importorskip("wandb")
+    import seabo
+
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
+    ids = {}
+    for name in ("a", "b"):
+        out = tmp_path / name / "seed0"
+        seabo.train(
+            MEDIUM,
+            out=out,
+            quiet=True,
+            steps=40,
+            log_every=20,
+            eval_every=20,
+            eval_episodes=1,
+            hidden_size=16,
+            wandb="seabo-test",
+        )
+        files = list((out / "wandb").glob("offline-run-*/run-*.wandb"))
+        assert len(files) == 1, list((out / "wandb").rglob("*"))
+        recs = _wandb_records(files[0])
+        run = next(r.run for r in recs if r.WhichOneof("record_type") == "run")
+        assert run.display_name == f"IQL on true rewards on {MEDIUM}, seed 0", run.display_name
+        ids[name] = run.run_id
+        history = [
+            {i.key or "/".join(i.nested_key): json.loads(i.value_json) for i in r.history.item}
+            for r in recs
+            if r.WhichOneof("record_type") == "history"
+        ]
+        evals = [(h["_step"], h["eval/normalized_mean"]) for h in history if "eval/normalized_mean" in h]
+        logged = [
+            (m["step"], m["normalized_mean"])
+            for m in map(json.loads, (out / "metrics.jsonl").read_text().splitlines())
+            if m["kind"] == "eval"
+        ]
+        assert [s for s, _ in evals] == [s for s, _ in logged] == [20, 40]
+        assert all(abs(x - y) < 1e-6 for (_, x), (_, y) in zip(evals, logged))
+    assert ids["a"] != ids["b"] and all(len(i) == 16 for i in ids.values()), ids

@@ -1,4 +1,5 @@
-//! The `seabo` command: `annotate`, `convert`, `info`, `train`, `eval`, `envs` and `completions`.
+//! The `seabo` command: `annotate`, `convert`, `info`, `train`, `eval`, `envs`, `completions`,
+//! and `sweep` and `report` (handed to Python).
 //!
 //! A library so that the Python package can expose the same command (`seabo` console script)
 //! by calling [`run`]. One module per subcommand under [`cmd`]; add a subcommand by adding a
@@ -36,6 +37,10 @@ pub enum Command {
     Eval(cmd::train::EvalArgs),
     /// List the registered environments (envs/*.toml) and the defaults they give.
     Envs(cmd::envs::Args),
+    /// Run a grid of trainings (datasets x methods x seeds) on Ray: `seabo sweep SWEEP.toml` (Python; needs seabo[sweep]).
+    Sweep(cmd::python::Args),
+    /// Tables with bootstrap CIs, aggregate statistics and plots of finished runs: `seabo report SWEEP_DIR` (Python).
+    Report(cmd::python::Args),
     /// Print a shell completion script: `seabo completions bash > ~/.local/share/bash-completion/completions/seabo`.
     Completions {
         /// The shell: bash, zsh, fish, elvish or powershell.
@@ -75,14 +80,22 @@ where
         Command::Train(a) => cmd::train::run_train(a),
         Command::Eval(a) => cmd::train::run_eval(a),
         Command::Envs(a) => cmd::envs::run(a),
+        Command::Sweep(a) => return exit_code(cmd::python::run("sweep", a)),
+        Command::Report(a) => return exit_code(cmd::python::run("report", a)),
         Command::Completions { shell } => {
             use clap::CommandFactory;
             clap_complete::generate(*shell, &mut Cli::command(), "seabo", &mut std::io::stdout());
             Ok(())
         }
     };
+    exit_code(result.map(|()| 0))
+}
+
+/// The exit code of a command's result: its own on success, 1 on an error (printed on stderr),
+/// 130 when it was interrupted.
+fn exit_code(result: anyhow::Result<i32>) -> i32 {
     match result {
-        Ok(()) => 0,
+        Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");
             if is_interrupted(&e) {

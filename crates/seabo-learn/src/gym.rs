@@ -345,7 +345,7 @@ pub fn plot_learning_curve(run_dir: &Path, title: &str) -> Result<Option<PathBuf
 }
 
 const LOGGER_CODE: &str = r#"
-import json, os
+import hashlib, json, os
 
 class Logger:
     def __init__(self, run_dir, tensorboard, wandb_project, name, config):
@@ -361,8 +361,11 @@ class Logger:
                 import wandb
             except ImportError as e:
                 raise RuntimeError("--wandb needs the wandb package: pip install 'seabo[logging]'") from e
+            # the id names the run directory: a resumed run continues its W&B run, and two
+            # directories (a sweep's runs/A/iql/seed0 and runs/B/iql/seed0) never share one
+            run_id = hashlib.sha256(os.path.abspath(run_dir).encode()).hexdigest()[:16]
             self.run = wandb.init(project=wandb_project, name=name, dir=run_dir, config=json.loads(config),
-                                  resume="allow", id=name)
+                                  resume="allow", id=run_id)
 
     def log(self, group, step, values):
         if self.tb is not None:
@@ -385,7 +388,7 @@ pub struct PyLogger {
 
 impl PyLogger {
     /// Opens the writers: TensorBoard event files in `run_dir/tensorboard`, a W&B run in
-    /// `project` named `name` with `config` (JSON).
+    /// `project` named `name` with `config` (JSON), its id derived from the run directory.
     pub fn new(run_dir: &Path, tensorboard: bool, wandb: Option<&str>, name: &str, config: &str) -> Result<Self> {
         Python::attach(|py| {
             let code = CString::new(LOGGER_CODE).expect("no NUL");

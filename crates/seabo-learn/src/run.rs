@@ -571,7 +571,8 @@ fn make_logger(req: &RunRequest) -> Result<Option<Box<dyn crate::train::ScalarLo
     if !c.tensorboard && c.wandb.is_none() {
         return Ok(None);
     }
-    let name = req.run_dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    // W&B's run name: what ran, on what, with which seed (a sweep's runs are all `seedN` folders)
+    let name = format!("{} on {}, seed {}", req.label(), req.dataset.source, c.seed);
     let config = serde_json::to_string(&req).map_err(|e| LearnError::Format(e.to_string()))?;
     Ok(Some(Box::new(crate::gym::PyLogger::new(&req.run_dir, c.tensorboard, c.wandb.as_deref(), &name, &config)?)))
 }

@@ -4,4 +4,5 @@ pub mod annotate;
 pub mod convert;
 pub mod envs;
 pub mod info;
+pub mod python;
 pub mod train;
