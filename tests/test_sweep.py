@@ -241,3 +241,28 @@ def test_bad_sweep_files_fail_before_anything_starts(env, tmp_path, capsys, monk
     with pytest.raises(ModuleNotFoundError, match=r'pip install "seabo\[sweep\]"'):
         sweep.sweep(good, out=tmp_path / "noray", progress=False)
     assert not (tmp_path / "noray").exists()
+
+
+def test_ctrl_c_that_ray_turns_into_its_own_error_still_exits_130(monkeypatch, tmp_path):
+    """A SIGINT landing inside Ray (e.g. while it starts its cluster) may come back as another
+    exception; `seabo sweep` still exits 130, and an error without a Ctrl-C still propagates."""
+    sw = sweep  # the module (the package's `seabo.sweep` attribute is the function)
+
+    def interrupted_inside_ray(*a, **k):
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1)  # the handler runs here
+        except KeyboardInterrupt:
+            raise RuntimeError("ray: failed to start the node") from None
+        raise AssertionError("no KeyboardInterrupt")
+
+    monkeypatch.setattr(sw, "sweep", interrupted_inside_ray)
+    assert sw.main([str(tmp_path / "x.toml")]) == 130
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+
+    def broken(*a, **k):
+        raise RuntimeError("a real bug")
+
+    monkeypatch.setattr(sw, "sweep", broken)
+    with pytest.raises(RuntimeError, match="a real bug"):
+        sw.main([str(tmp_path / "x.toml")])

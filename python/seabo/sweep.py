@@ -51,6 +51,7 @@ import os
 import re
 import socket
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -713,6 +714,31 @@ class _Progress:
 # --- the command ----------------------------------------------------------------------------------
 
 
+class _InterruptFlag(list):
+    """While active (main thread only), records each SIGINT before Python turns it into
+    ``KeyboardInterrupt`` as usual; truthy once one arrived."""
+
+    def __enter__(self):
+        import signal
+
+        self._prev = None
+        if threading.current_thread() is threading.main_thread():
+
+            def on_sigint(signum, frame):
+                self.append(signum)
+                signal.default_int_handler(signum, frame)
+
+            self._prev = signal.signal(signal.SIGINT, on_sigint)
+        return self
+
+    def __exit__(self, *exc):
+        if self._prev is not None:
+            import signal
+
+            signal.signal(signal.SIGINT, self._prev)
+        return False
+
+
 def main(argv: list[str] | None = None) -> int:
     """``seabo sweep SWEEP.toml [--out DIR] [--address ADDR] ...``; returns the exit code."""
     ap = argparse.ArgumentParser(
@@ -735,21 +761,29 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     ap.add_argument("--json", action="store_true", help="print the runs' results as JSON")
     a = ap.parse_args(argv)
-    try:
-        res = sweep(
-            a.sweep_file,
-            out=a.out,
-            address=a.address,
-            threads_per_run=a.threads_per_run,
-            max_parallel=a.max_parallel,
-            progress=not (a.quiet or a.json),
-            dry_run=a.dry_run,
-        )
-    except (SweepError, ModuleNotFoundError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2 if isinstance(e, SweepError) else 1
-    except KeyboardInterrupt:
-        return 130
+    with _InterruptFlag() as interrupted:
+        try:
+            res = sweep(
+                a.sweep_file,
+                out=a.out,
+                address=a.address,
+                threads_per_run=a.threads_per_run,
+                max_parallel=a.max_parallel,
+                progress=not (a.quiet or a.json),
+                dry_run=a.dry_run,
+            )
+        except (SweepError, ModuleNotFoundError) as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2 if isinstance(e, SweepError) else 1
+        except KeyboardInterrupt:
+            return 130
+        except Exception as e:
+            if not interrupted:
+                raise
+            # Ctrl-C landed inside Ray (starting or stopping its cluster), which raised its own
+            # error instead of KeyboardInterrupt: still an interruption, and every run resumable
+            print(f"seabo sweep: interrupted ({type(e).__name__}: {e})", file=sys.stderr)
+            return 130
     if a.dry_run:
         spec = json.loads((res.sweep_dir / SWEEP_FILE).read_text())
         for p in spec["points"]:
