@@ -115,3 +115,92 @@ def test_bad_experts(hopper_expert, tmp_path, monkeypatch):
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
     with pytest.raises(ValueError, match="pass expert="):
         gym.make("SEABO-Hopper")  # default expert mujoco/hopper/expert-v0: not local, no network
+
+
+def _vector_against_single(venv, singles, seed, steps, rng):
+    """Steps ``venv`` and one single-env SEABOReward per sub-environment on the same seeds and
+    actions, following the vector env's autoreset mode, and checks every reward and observation
+    against the single envs'. Returns how many episodes ended (so a test can insist on resets)."""
+    mode = venv.autoreset_mode
+    obs, _ = venv.reset(seed=seed)
+    for i, env in enumerate(singles):
+        o, _ = env.reset(seed=seed + i)
+        np.testing.assert_array_equal(gym.spaces.flatten(env.observation_space, o), _row(venv, obs, i))
+    resetting = np.zeros(venv.num_envs, dtype=bool)
+    ended = 0
+    for _ in range(steps):
+        acts = rng.uniform(-1, 1, size=venv.action_space.shape).astype(np.float32)
+        obs, r, term, trunc, info = venv.step(acts)
+        assert info["env_reward"].shape == (venv.num_envs,) and info["_env_reward"].all()
+        done = term | trunc
+        for i, env in enumerate(singles):
+            if mode == gym.vector.AutoresetMode.NEXT_STEP and resetting[i]:
+                o, _ = env.reset()
+                assert r[i] == 0.0 and info["env_reward"][i] == 0.0  # a reset step: no transition
+            else:
+                o, want, t1, t2, single_info = env.step(acts[i])
+                assert (t1, t2) == (term[i], trunc[i])
+                assert r[i] == pytest.approx(want, rel=1e-12), (mode, i)
+                assert info["env_reward"][i] == single_info["env_reward"]
+                if done[i] and mode == gym.vector.AutoresetMode.SAME_STEP:
+                    final = info["final_obs"][i]
+                    np.testing.assert_array_equal(
+                        gym.spaces.flatten(env.observation_space, final), gym.spaces.flatten(env.observation_space, o)
+                    )
+                    o, _ = env.reset()  # the vector env returned the reset observation already
+            np.testing.assert_array_equal(gym.spaces.flatten(env.observation_space, o), _row(venv, obs, i))
+        ended += int(done.sum())
+        if mode == gym.vector.AutoresetMode.DISABLED and done.any():
+            obs, _ = venv.reset(options={"reset_mask": done})
+            for i in np.flatnonzero(done):
+                o, _ = singles[i].reset()
+                np.testing.assert_array_equal(gym.spaces.flatten(singles[i].observation_space, o), _row(venv, obs, i))
+        resetting = done
+    return ended
+
+
+def _row(venv, obs, i):
+    space = venv.single_observation_space
+    if isinstance(space, gym.spaces.Dict):
+        return gym.spaces.flatten(space, {k: v[i] for k, v in obs.items()})
+    return obs[i]
+
+
+@pytest.mark.parametrize("mode", list(gym.vector.AutoresetMode))
+def test_vector_rewards_equal_single_env_rewards_in_every_autoreset_mode(hopper_expert, mode):
+    venv = gym.make_vec("SEABO-Hopper", num_envs=3, expert=hopper_expert, max_episode_steps=7, autoreset_mode=mode)
+    assert venv.autoreset_mode == mode == venv.metadata["autoreset_mode"]
+    singles = [SEABOReward(gym.make("Hopper-v5", max_episode_steps=7), expert=hopper_expert) for _ in range(3)]
+    assert _vector_against_single(venv, singles, seed=11, steps=25, rng=np.random.default_rng(0)) >= 6
+
+
+@pytest.mark.parametrize("mode", list(gym.vector.AutoresetMode))
+def test_vector_dict_observations_in_every_autoreset_mode(mode):
+    """Dict observations: in SAME_STEP the last transition's key comes from info["final_obs"]."""
+    from _goalpoint import GoalPoint
+    from seabo.wrappers import SEABORewardVector
+
+    rng = np.random.default_rng(1)
+    expert = (rng.normal(size=(30, 8)), rng.uniform(-1, 1, (30, 2)), rng.normal(size=(30, 8)))
+    make = lambda: gym.wrappers.TimeLimit(GoalPoint(), 12)  # noqa: E731
+    venv = SEABORewardVector(gym.vector.SyncVectorEnv([make] * 2, autoreset_mode=mode), expert=expert, beta=0.1)
+    singles = [SEABOReward(make(), expert=expert, beta=0.1) for _ in range(2)]
+    assert _vector_against_single(venv, singles, seed=5, steps=30, rng=np.random.default_rng(2)) >= 4
+
+
+def test_vector_wrapper_refuses_an_unknown_autoreset_mode(hopper_expert):
+    from seabo.wrappers import SEABORewardVector
+
+    venv = gym.make_vec("Hopper-v5", num_envs=2)
+    venv.metadata = dict(venv.metadata, autoreset_mode="sometimes")
+    with pytest.raises(ValueError, match="unknown autoreset mode 'sometimes'"):
+        SEABORewardVector(venv, expert=hopper_expert)
+
+
+def test_make_vec_forwards_max_episode_steps(hopper_expert):
+    venv = gym.make_vec("SEABO-Hopper", num_envs=2, expert=hopper_expert, max_episode_steps=4)
+    venv.reset(seed=0)
+    zeros = np.zeros((2, 3), dtype=np.float32)
+    for t in range(1, 5):
+        _, _, term, trunc, _ = venv.step(zeros)
+        assert not term.any() and trunc.all() == (t == 4), t

@@ -20,6 +20,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.vector import AutoresetMode
 
 from seabo._core import Annotator
 
@@ -309,8 +310,30 @@ class SEABOReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
 class SEABORewardVector(gym.vector.VectorWrapper):
     """:class:`SEABOReward` for a vector env: one kernel call per step for all sub-environments.
 
-    Sub-environments that are being auto-reset this step (Gymnasium's next-step autoreset) get
-    reward 0, as the env itself gives them; true rewards are in ``infos["env_reward"]``.
+    The wrapper follows the vector env's autoreset mode (``env.metadata["autoreset_mode"]``,
+    :class:`gymnasium.vector.AutoresetMode`), so that each reward is that of a real transition
+    ``(s, a, s')`` of one sub-environment:
+
+    - ``NEXT_STEP`` (Gymnasium's default): the step after a sub-environment's episode ended
+      only resets it; that step is no transition and gets reward 0, as the env gives it.
+    - ``SAME_STEP``: an ending sub-environment returns its reset observation and puts the last
+      one in ``infos["final_obs"]``; the last transition is rewarded against that final one.
+    - ``DISABLED``: the caller resets ended sub-environments (``reset(options={"reset_mask":
+      ...})``); every step is a transition.
+
+    The true rewards are in ``infos["env_reward"]`` with the mask ``infos["_env_reward"]``
+    (Gymnasium's vector info convention: which sub-environments have the entry; all of them).
+
+    Example:
+        >>> import gymnasium as gym, numpy as np
+        >>> from seabo.wrappers import SEABORewardVector
+        >>> venv = gym.make_vec("Hopper-v5", num_envs=2, vector_kwargs={"autoreset_mode": "SameStep"})
+        >>> s = np.zeros((10, 11)); a = np.zeros((10, 3))
+        >>> venv = SEABORewardVector(venv, expert=(s, a, s))
+        >>> obs, info = venv.reset(seed=0)
+        >>> obs, rewards, terminated, truncated, info = venv.step(venv.action_space.sample())
+        >>> rewards.shape, info["env_reward"].shape, bool(info["_env_reward"].all())
+        ((2,), (2,), True)
     """
 
     def __init__(
@@ -322,29 +345,51 @@ class SEABORewardVector(gym.vector.VectorWrapper):
         **config,
     ):
         super().__init__(env)
+        mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
+        try:
+            self.autoreset_mode = AutoresetMode(mode)
+        except ValueError:
+            raise ValueError(
+                f"unknown autoreset mode {mode!r} in the vector env's metadata; expected one of "
+                f"{[m.value for m in AutoresetMode]}"
+            ) from None
         self.annotator, self._space, self._cols = _make_annotator(expert, env, expert_episodes, key_leaves, **config)
         self._plain = isinstance(self._space, gym.spaces.Box) and self._cols is None
         self._last_key = None
         self._resetting = np.zeros(env.num_envs, dtype=bool)
 
     def _key(self, obs):
-        return obs if self._plain else observation_key(self._space, obs, self._cols, batch=True)
+        if self._plain:  # a copy: a vector env with copy=False refills its observation buffer in place
+            return np.array(obs, dtype=np.float64)
+        return observation_key(self._space, obs, self._cols, batch=True)
 
     def reset(self, *, seed=None, options=None):
         obs, info = self.env.reset(seed=seed, options=options)
+        # a masked reset returns the current observation of the sub-environments it leaves alone
         self._last_key = self._key(obs)
         self._resetting[:] = False
         return obs, info
 
     def step(self, actions):
         obs, env_rewards, terminated, truncated, infos = self.env.step(actions)
+        done = np.logical_or(terminated, truncated)
         key = self._key(obs)
-        rewards = self.annotator.rewards(self._last_key, np.asarray(actions, dtype=np.float64), key)
-        rewards[self._resetting] = 0.0
-        self._resetting = np.logical_or(terminated, truncated)
+        next_key = key
+        if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
+            final = infos["final_obs"]
+            next_key = key.copy()
+            for i in np.flatnonzero(done):
+                next_key[i] = self._single_key(final[i])
+        rewards = self.annotator.rewards(self._last_key, np.asarray(actions, dtype=np.float64), next_key)
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+            rewards[self._resetting] = 0.0
+            self._resetting = done
         self._last_key = key
-        infos = dict(infos, env_reward=env_rewards)
+        infos = dict(infos, env_reward=env_rewards, _env_reward=np.ones(self.num_envs, dtype=bool))
         return obs, rewards, terminated, truncated, infos
+
+    def _single_key(self, obs):
+        return np.asarray(observation_key(self._space, obs, self._cols), dtype=np.float64)
 
 
 def _expert_or_default(expert, default_expert):
@@ -373,16 +418,29 @@ def make_vec_env(
     expert: Any = None,
     expert_episodes: int = 1,
     default_expert: str | None = None,
+    max_episode_steps: int | None = None,
+    autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
     **kwargs,
 ):
-    """Vector entry point of the registered ``SEABO-*`` environments (one kernel call per step)."""
+    """Vector entry point of the registered ``SEABO-*`` environments (one kernel call per step):
+    ``gymnasium.make_vec("SEABO-Hopper", num_envs=4, max_episode_steps=100, autoreset_mode="SameStep")``.
+    ``max_episode_steps`` and ``autoreset_mode`` (a :class:`gymnasium.vector.AutoresetMode` or its
+    value) go to the base env's ``SyncVectorEnv``; the other keywords are SEABO's config and the
+    base env's own."""
     config = {k: kwargs.pop(k) for k in list(kwargs) if k in CONFIG_KEYS}
     key_leaves = kwargs.pop("key_leaves", DEFAULT_KEY_LEAVES)
-    kwargs.pop("max_episode_steps", None)
     from seabo.envs import ensure_registered
 
     ensure_registered(base_id)
-    env = gym.make_vec(base_id, num_envs=num_envs, vectorization_mode="sync", **kwargs)
+    if max_episode_steps is not None:
+        kwargs["max_episode_steps"] = max_episode_steps
+    env = gym.make_vec(
+        base_id,
+        num_envs=num_envs,
+        vectorization_mode="sync",
+        vector_kwargs={"autoreset_mode": AutoresetMode(autoreset_mode)},
+        **kwargs,
+    )
     return SEABORewardVector(
         env, _expert_or_default(expert, default_expert), expert_episodes, key_leaves=key_leaves, **config
     )
