@@ -21,8 +21,9 @@ SCORES = {
 }
 
 
-def _fake_sweep(root):
-    """A sweep directory as `seabo sweep` leaves it, with the scores above as last evaluations."""
+def _fake_sweep(root, success=None):
+    """A sweep directory as `seabo sweep` leaves it, with the scores above as last evaluations
+    (and ``success[(dataset, method)][seed]`` as their success rate, where given)."""
     points = []
     for d, by_method in SCORES.items():
         for m, vals in by_method.items():
@@ -54,6 +55,8 @@ def _fake_sweep(root):
                         "return_mean": v * 10,
                     },
                 ]
+                if success and (d, m) in success:
+                    evals[-1]["success_rate"] = success[(d, m)][seed]
                 (rd / "metrics.jsonl").write_text(
                     "".join(json.dumps(e) + "\n" for e in [{"kind": "train", "step": 100}] + evals)
                 )
@@ -116,6 +119,22 @@ def test_hand_computed_numbers(tmp_path):
         assert (sw / "report" / png).read_bytes()[:4] == b"\x89PNG"
     saved = json.loads((sw / "report" / "report.json").read_text())
     assert saved["aggregates"] == rep["aggregates"]
+
+
+def test_success_rate_table_for_goal_reaching_runs(tmp_path):
+    plain = rp.report(_fake_sweep(tmp_path / "plain"), reps=500, plots=False)
+    assert plain["success_table"] == [] and "success rate" not in (tmp_path / "plain/report/report.md").read_text()
+    success = {("hopper-medium", "iql"): [0.5, 1.0], ("hopper-medium", "iql-seabo"): [0.2, 0.2]}
+    sw = _fake_sweep(tmp_path / "sw", success)
+    rep = rp.report(sw, reps=4000, seed=1, plots=False)
+    cells = {(t["dataset"], t["method"]): t for t in rep["success_table"]}
+    assert set(cells) == set(success)  # hopper-mixed logs no success rate: no cell
+    c = cells[("hopper-medium", "iql")]
+    assert (c["estimate"], c["low"], c["high"], c["n"]) == (75.0, 50.0, 100.0, 2)
+    md = (sw / "report" / "report.md").read_text()
+    assert "## Final success rate per dataset, % (mean over seeds [95% CI])" in md
+    assert "| hopper-medium | 75.0 [50.0, 100.0] | 20.0 [20.0, 20.0] |" in md
+    assert "| hopper-mixed | – | – |" in md
 
 
 def test_report_cli_compare_and_run_dirs(tmp_path, capsys):

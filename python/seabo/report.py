@@ -5,7 +5,8 @@ Writes into ``--out`` (default ``SWEEP_DIR/report``):
 
 - ``report.md``: the paper's Table 1 shape (rows datasets, columns methods, the mean final
   normalized score over seeds with its 95% stratified-bootstrap confidence interval, and a
-  "Total" row), the aggregate IQM, mean, median and optimality gap over all datasets with CIs,
+  "Total" row), for goal-reaching runs (which log ``success_rate``) the final success rate in
+  the same shape, the aggregate IQM, mean, median and optimality gap over all datasets with CIs,
   and the probability of improvement of each SEABO method over the same learner on the
   dataset's rewards;
 - ``table.tex``: the same tables in LaTeX (booktabs);
@@ -170,6 +171,7 @@ def analyse(
     scores: dict[tuple[str, str], list[float]] = {}
     seeds: dict[tuple[str, str], list] = {}
     curves: dict[tuple[str, str], list[list[tuple[int, float]]]] = {}
+    successes: dict[tuple[str, str], list[float | None]] = {}
     for r in evaluated:
         p = r["point"]
         d, m = p.get("dataset_label") or p["dataset"], p.get("label") or p["method"]
@@ -184,6 +186,7 @@ def analyse(
             },
         )
         scores.setdefault((d, m), []).append(_score(r["evals"][-1], key))
+        successes.setdefault((d, m), []).append(r["evals"][-1].get("success_rate"))
         seeds.setdefault((d, m), []).append(p.get("seed"))
         curves.setdefault((d, m), []).append([(e["step"], _score(e, key)) for e in r["evals"]])
 
@@ -201,6 +204,14 @@ def analyse(
                     "seeds": seeds[(d, m)],
                     "std": float(np.std(s)),
                 }
+
+    # goal-reaching envs: the final success rate (in %), where every run of a cell logs one
+    success_table = []
+    for (d, m), rates in successes.items():
+        if all(x is not None for x in rates):
+            pct = np.array(rates, dtype=np.float64) * 100
+            est, lo, hi = stats.interval(stats.mean, [pct], **kw)
+            success_table.append({"dataset": d, "method": m, **_ci(est, lo, hi), "n": len(pct), "rates": list(pct)})
 
     # aggregates over the datasets every method has
     common = [d for d in datasets if all((d, m) in table for m in methods)]
@@ -249,6 +260,7 @@ def analyse(
         "methods": {m: v for m, v in methods.items()},
         "common_datasets": common,
         "table": [{"dataset": d, "method": m, **v} for (d, m), v in table.items()],
+        "success_table": success_table,
         "totals": totals,
         "aggregates": aggs,
         "probability_of_improvement": poi,
@@ -305,6 +317,14 @@ def markdown(a: dict) -> str:
     if a["totals"] and len(a["common_datasets"]) > 1:
         out.append("| **total** | " + " | ".join(_cell(a["totals"].get(m)) for m in ms) + " |")
     out.append("")
+    if a["success_table"]:
+        cells = {(t["dataset"], t["method"]): t for t in a["success_table"]}
+        out += [f"## Final success rate per dataset, % (mean over seeds [{pct}% CI])", ""]
+        out.append("| dataset | " + " | ".join(ms) + " |")
+        out.append("|---|" + "---|" * len(ms))
+        for d in a["datasets"]:
+            out.append(f"| {d} | " + " | ".join(_cell(cells.get((d, m))) for m in ms) + " |")
+        out.append("")
     if a["aggregates"]:
         names = list(stats.AGGREGATES)
         out += [
