@@ -1,7 +1,11 @@
 //! The annotate pipeline: dataset + expert -> SEABO rewards -> a new Minari dataset with
-//! provenance, written atomically; and the reward computation on its own (for `info`).
+//! provenance, streamed through in bounded chunks and written atomically; `convert` on the
+//! same reader and writer; and the reward computation on a whole dataset (for `info` and
+//! training).
 
-use std::path::PathBuf;
+use std::fs::File;
+use std::io::{BufReader, BufWriter, Read, Write};
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use seabo_core::{ExpertIndex, KeyMode, SeaboConfig, Transitions};
@@ -10,14 +14,15 @@ use serde_json::Value;
 
 use crate::atomic::check_cancel;
 use crate::d4rl::D4rlOptions;
-use crate::error::{DataError, Result};
+use crate::error::{DataError, IoContext, Result};
 use crate::expert::{self, ExpertSpec};
-use crate::load::{load_source, target_dir, write_dataset, WriteOptions};
-use crate::model::{check_infos_storable, transitions_of, Dataset, Format};
+use crate::load::{load_source, target_dir, WriteOptions};
+use crate::model::{transitions_of, Dataset, Episode, Format};
 use crate::progress::Progress;
 use crate::space::{KeyColumns, KeyLeaves, Leaf};
-use crate::stats::Stats;
+use crate::stats::{FirstPass, Stats};
 use crate::store::{self, Source};
+use crate::stream::{DatasetReader, DatasetWriter, CHUNK_BYTES};
 
 /// Everything `seabo annotate` needs.
 #[derive(Debug, Clone)]
@@ -99,16 +104,46 @@ pub fn choose_expert(
     };
     let ds = other.as_ref().unwrap_or(source);
     let ids = expert::select(ds, &spec.select)?;
-    let returns = ids.iter().map(|&i| ds.episodes[i].ret()).collect();
-    let transitions = ids.iter().map(|&i| ds.episodes[i].steps()).sum();
-    let info = ExpertInfo {
-        dataset_id: ds.id.clone(),
-        from_self: other.is_none(),
-        episode_ids: ids,
-        episode_returns: returns,
-        transitions,
-    };
+    let info = expert_info(&ds.id, other.is_none(), ids.iter().map(|&i| &ds.episodes[i]));
     Ok((other, info))
+}
+
+/// What the metadata records of the expert `episodes` (in the order used) of dataset `id`.
+fn expert_info<'a>(id: &str, from_self: bool, episodes: impl Iterator<Item = &'a Episode>) -> ExpertInfo {
+    let (mut episode_ids, mut episode_returns, mut transitions) = (Vec::new(), Vec::new(), 0);
+    for e in episodes {
+        episode_ids.push(e.id);
+        episode_returns.push(e.ret());
+        transitions += e.steps();
+    }
+    ExpertInfo { dataset_id: id.to_string(), from_self, episode_ids, episode_returns, transitions }
+}
+
+/// The expert of a streamed annotation: its episodes, read whole (an expert is small: one or
+/// a few episodes), in a dataset with the spaces they come from, and what the metadata
+/// records of them. `--expert self` reads the source's returns first, then its best episodes.
+fn streamed_expert(
+    source: &mut DatasetReader,
+    spec: &ExpertSpec,
+    d4rl: &D4rlOptions,
+    progress: &Progress,
+) -> Result<(Dataset, ExpertInfo)> {
+    let ds = match &spec.dataset {
+        Some(arg) => {
+            let ds = load_source(&store::resolve(arg)?, d4rl, progress)?;
+            let ids = expert::select(&ds, &spec.select)?;
+            let episodes = ids.iter().map(|&i| ds.episodes[i].clone()).collect();
+            Dataset { episodes, ..ds }
+        }
+        None => {
+            let returns = source.returns(progress)?;
+            let ids = expert::select_by_returns(&source.header().id, &returns, &spec.select)?;
+            let episodes = ids.iter().map(|&i| source.read(i)).collect::<Result<_>>()?;
+            Dataset { episodes, ..source.header().clone() }
+        }
+    };
+    let info = expert_info(&ds.id, spec.dataset.is_none(), ds.episodes.iter());
+    Ok((ds, info))
 }
 
 fn layout(ds: &Dataset) -> Vec<(String, usize)> {
@@ -122,7 +157,7 @@ pub fn key_columns(ds: &Dataset, leaves: &KeyLeaves) -> Result<KeyColumns> {
 
 /// The transitions of `episodes` with observations cut to the key's columns.
 fn key_transitions<'a>(
-    episodes: impl Iterator<Item = &'a crate::model::Episode>,
+    episodes: impl Iterator<Item = &'a Episode>,
     obs_dim: usize,
     cols: &KeyColumns,
 ) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
@@ -158,6 +193,19 @@ pub fn build_index_with(
     config: &SeaboConfig,
     cols: &KeyColumns,
 ) -> Result<ExpertIndex> {
+    let episodes: Vec<&Episode> = expert.episode_ids.iter().map(|&i| &expert_ds.episodes[i]).collect();
+    index_over(source, expert_ds, &episodes, config, cols)
+}
+
+/// The SEABO index over `episodes` of `expert_ds`, whose spaces must be `source`'s (only the
+/// two datasets' ids and spaces are read).
+fn index_over(
+    source: &Dataset,
+    expert_ds: &Dataset,
+    episodes: &[&Episode],
+    config: &SeaboConfig,
+    cols: &KeyColumns,
+) -> Result<ExpertIndex> {
     if expert_ds.obs_dim() != source.obs_dim() {
         return Err(DataError::Incompatible(format!(
             "the expert {} has observations of width {} but the dataset {} has {}: they must come from the same environment",
@@ -185,8 +233,7 @@ pub fn build_index_with(
             source.action_dim()
         )));
     }
-    let eps = expert.episode_ids.iter().map(|&i| &expert_ds.episodes[i]);
-    let (s, a, s2) = key_transitions(eps, expert_ds.obs_dim(), cols);
+    let (s, a, s2) = key_transitions(episodes.iter().copied(), expert_ds.obs_dim(), cols);
     let w = cols.width(expert_ds.obs_dim());
     let t = Transitions {
         observations: &s,
@@ -206,37 +253,45 @@ pub fn episode_rewards_with(
     cols: &KeyColumns,
     progress: &Progress,
 ) -> Result<Vec<Vec<f64>>> {
-    const BATCH: usize = 1 << 16;
     let bar = progress.bar(ds.total_steps() as u64, "computing rewards");
-    let mut out: Vec<Vec<f64>> = Vec::with_capacity(ds.episodes.len());
+    let out = rewards_of(&ds.episodes, ds.obs_dim(), ds.action_dim(), index, cols, &mut |n| bar.inc(n as u64))?;
+    bar.finish_and_clear();
+    Ok(out)
+}
+
+/// SEABO rewards of `episodes` (observations of width `obs_dim`, actions of `action_dim`), in
+/// batches of about 64k transitions (`done` is told each batch's steps).
+fn rewards_of(
+    episodes: &[Episode],
+    obs_dim: usize,
+    action_dim: usize,
+    index: &ExpertIndex,
+    cols: &KeyColumns,
+    done: &mut dyn FnMut(usize),
+) -> Result<Vec<Vec<f64>>> {
+    const BATCH: usize = 1 << 16;
+    let mut out: Vec<Vec<f64>> = Vec::with_capacity(episodes.len());
     let mut start = 0;
-    let w = cols.width(ds.obs_dim());
-    while start < ds.episodes.len() {
+    let w = cols.width(obs_dim);
+    while start < episodes.len() {
         check_cancel()?;
         let mut end = start;
         let mut steps = 0;
-        while end < ds.episodes.len() && (steps == 0 || steps + ds.episodes[end].steps() <= BATCH) {
-            steps += ds.episodes[end].steps();
+        while end < episodes.len() && (steps == 0 || steps + episodes[end].steps() <= BATCH) {
+            steps += episodes[end].steps();
             end += 1;
         }
-        let (s, a, s2) = key_transitions(ds.episodes[start..end].iter(), ds.obs_dim(), cols);
-        let t = Transitions {
-            observations: &s,
-            actions: &a,
-            next_observations: &s2,
-            obs_dim: w,
-            action_dim: ds.action_dim(),
-        };
+        let (s, a, s2) = key_transitions(episodes[start..end].iter(), obs_dim, cols);
+        let t = Transitions { observations: &s, actions: &a, next_observations: &s2, obs_dim: w, action_dim };
         let r = if steps == 0 { Vec::new() } else { index.rewards_for_transitions(&t)? };
         let mut off = 0;
-        for e in &ds.episodes[start..end] {
+        for e in &episodes[start..end] {
             out.push(r[off..off + e.steps()].to_vec());
             off += e.steps();
         }
-        bar.inc(steps as u64);
+        done(steps);
         start = end;
     }
-    bar.finish_and_clear();
     Ok(out)
 }
 
@@ -255,104 +310,247 @@ pub fn provenance(source_id: &str, expert: &ExpertInfo, config: &SeaboConfig, ke
     })
 }
 
-/// Runs the whole pipeline. The source is only read; the output appears whole or not at all.
+/// Runs the whole pipeline in chunks of [`CHUNK_BYTES`] ([`annotate_in_chunks`]).
 pub fn annotate(opts: &AnnotateOptions, progress: &Progress) -> Result<AnnotateReport> {
+    annotate_in_chunks(opts, CHUNK_BYTES, progress)
+}
+
+/// Runs the whole pipeline, streaming the dataset through in chunks of about `chunk_bytes`
+/// ([`DatasetReader::next_chunk`]): read a chunk, search its keys in the expert index (built
+/// first, held in memory), write it, drop it. The source is only read; the output appears
+/// whole or not at all. Memory: one chunk, the expert, and 8 bytes per episode (returns).
+pub fn annotate_in_chunks(opts: &AnnotateOptions, chunk_bytes: usize, progress: &Progress) -> Result<AnnotateReport> {
     let t0 = Instant::now();
     opts.config.validate()?;
     let root = opts.root.clone().unwrap_or_else(store::datasets_root);
-    let target = target_dir(&root, &opts.out_id)?;
-    if target.exists() && !opts.force {
-        return Err(DataError::Exists { id: opts.out_id.clone(), path: target });
+    let source = open_source(&root, &opts.out_id, &opts.dataset, opts.force)?;
+    let mut reader = DatasetReader::open(&source, &opts.d4rl)?;
+    let header = reader.header().clone();
+    let nothing = |what: &str| {
+        DataError::Invalid(format!(
+            "the dataset {} has no {what}: there is nothing to annotate (nothing was written)",
+            header.id
+        ))
+    };
+    if reader.total_episodes() == 0 {
+        return Err(nothing("episodes"));
     }
-    let source = store::resolve(&opts.dataset)?;
-    if let Source::Minari { data_dir, .. } = &source {
-        let canon = |p: &std::path::Path| p.canonicalize().ok();
-        if target.exists() && canon(&target.join("data")) == canon(data_dir) {
-            return Err(DataError::Invalid(format!(
-                "the output {} is the source dataset itself: a dataset is never modified in place, choose another --out",
-                opts.out_id
-            )));
-        }
-    }
-    let mut ds = load_source(&source, &opts.d4rl, progress)?;
-    if ds.episodes.is_empty() || ds.total_steps() == 0 {
-        return Err(DataError::Invalid(format!(
-            "the dataset {} has no {}: there is nothing to annotate (nothing was written)",
-            ds.id,
-            if ds.episodes.is_empty() { "episodes" } else { "transitions" }
-        )));
+    if header.metadata.get("total_steps").and_then(Value::as_u64) == Some(0) {
+        return Err(nothing("transitions"));
     }
     let (src_format, src_dir) = match &source {
         Source::Minari { data_dir, format, .. } => (Some(*format), Some(data_dir.clone())),
         Source::D4rl { .. } => (None, None),
     };
     let format = opts.format.or(src_format).unwrap_or(Format::Hdf5);
-    check_infos_storable(&ds.episodes, format)?;
-    let cols = key_columns(&ds, &opts.key_leaves)?;
-    let (expert_ds, expert) = choose_expert(&ds, &opts.expert, &opts.d4rl, progress)?;
-    let index = build_index_with(&ds, expert_ds.as_ref().unwrap_or(&ds), &expert, &opts.config, &cols)?;
+    let cols = opts.key_leaves.resolve(&header.observation_space)?;
+    let (expert_ds, expert) = streamed_expert(&mut reader, &opts.expert, &opts.d4rl, progress)?;
+    let expert_episodes: Vec<&Episode> = expert_ds.episodes.iter().collect();
+    let index = index_over(&header, &expert_ds, &expert_episodes, &opts.config, &cols)?;
+    drop(expert_episodes);
     drop(expert_ds);
-    let rewards = episode_rewards_with(&ds, &index, &cols, progress)?;
-    drop(index);
 
-    for (e, r) in ds.episodes.iter_mut().zip(&rewards) {
-        e.rewards.clone_from(r);
-    }
-    let desc = ds.metadata.get("description").and_then(Value::as_str).unwrap_or("").to_string();
+    let mut metadata = header.metadata.clone();
+    let desc = metadata.get("description").and_then(Value::as_str).unwrap_or("").to_string();
     let note = format!(
         "Rewards relabelled by SEABO against {} episode(s) of {}.",
         expert.episode_ids.len(),
         expert.dataset_id
     );
-    ds.metadata
-        .insert("description".into(), Value::from(if desc.is_empty() { note } else { format!("{desc} {note}") }));
-    let prov = provenance(&ds.id, &expert, &opts.config, &cols.leaves);
-    ds.metadata.insert("seabo".into(), prov);
-    // one HDF5 file: copied, then only the rewards rewritten (every other byte stays); everything
-    // else is written from memory: what was read is all there is (arrow infos of types seabo has
-    // none for are held verbatim), so nothing is read twice
+    metadata.insert("description".into(), Value::from(if desc.is_empty() { note } else { format!("{desc} {note}") }));
+    metadata.insert("seabo".into(), provenance(&header.id, &expert, &opts.config, &cols.leaves));
+    // one HDF5 file: copied, then only the rewards rewritten (every other byte stays); every
+    // other case is written from the episodes read (arrow infos of types seabo has none for
+    // are held verbatim), so nothing is read twice
     let copy_from = if src_format == Some(format) { src_dir } else { None };
-    let path =
-        write_dataset(&ds, &root, &opts.out_id, format, &WriteOptions { force: opts.force, copy_from }, progress)?;
-    let steps = ds.total_steps();
-
-    let flat: Vec<f64> = rewards.iter().flatten().copied().collect();
-    let returns: Vec<f64> = rewards.iter().map(|r| r.iter().sum()).collect();
+    let write = WriteOptions { force: opts.force, copy_from };
+    let (obs, act) = (&header.observation_space, &header.action_space);
+    let mut out = DatasetWriter::create(&root, &opts.out_id, format, &write, obs, act)?;
+    let mut spill = Spill::create(out.staging_dir())?;
+    let mut step_stats = FirstPass::new();
+    let mut returns = Vec::with_capacity(reader.total_episodes());
+    let bar = progress.bar(reader.total_episodes() as u64, "annotating");
+    while let Some(mut chunk) = reader.next_chunk(chunk_bytes)? {
+        let rewards = rewards_of(&chunk, header.obs_dim(), header.action_dim(), &index, &cols, &mut |_| ())?;
+        for (e, r) in chunk.iter_mut().zip(rewards) {
+            step_stats.add(&r);
+            spill.push(&r)?;
+            returns.push(r.iter().sum::<f64>());
+            e.rewards = r;
+        }
+        out.write(&chunk)?;
+        bar.inc(chunk.len() as u64);
+    }
+    bar.finish_and_clear();
+    drop(reader);
+    if out.steps() == 0 {
+        return Err(nothing("transitions"));
+    }
+    let reward = spill.stats(step_stats)?;
+    let (episodes, steps) = (out.episodes(), out.steps());
+    let path = out.finish(metadata)?;
     Ok(AnnotateReport {
         out_id: opts.out_id.clone(),
         path,
         format: format.name().into(),
-        source_id: ds.id.clone(),
+        source_id: header.id.clone(),
         expert,
         config: opts.config.clone(),
         key_leaves: cols.leaves.clone(),
-        episodes: ds.episodes.len(),
+        episodes,
         steps,
-        reward: Stats::of(&flat),
+        reward,
         episode_return: Stats::of(&returns),
         seconds: t0.elapsed().as_secs_f64(),
     })
 }
 
-/// Converts any readable dataset to a Minari dataset in `format` (rewards untouched), with the
-/// same writer as [`annotate`].
-pub fn convert(
-    dataset: &str,
-    out_id: &str,
-    format: Format,
-    force: bool,
-    root: Option<PathBuf>,
-    d4rl: &D4rlOptions,
-    progress: &Progress,
-) -> Result<(PathBuf, Dataset)> {
-    let root = root.unwrap_or_else(store::datasets_root);
-    let target = target_dir(&root, out_id)?;
+/// Checks that the output `out_id` under `root` may be written (it does not exist, unless
+/// `force`; it is not the source itself) and resolves the source `dataset`.
+fn open_source(root: &Path, out_id: &str, dataset: &str, force: bool) -> Result<Source> {
+    let target = target_dir(root, out_id)?;
     if target.exists() && !force {
         return Err(DataError::Exists { id: out_id.to_string(), path: target });
     }
     let source = store::resolve(dataset)?;
-    let mut ds = load_source(&source, d4rl, progress)?;
-    ds.metadata.insert("seabo_converted_from".into(), Value::from(ds.id.clone()));
-    let path = write_dataset(&ds, &root, out_id, format, &WriteOptions { force, copy_from: None }, progress)?;
-    Ok((path, ds))
+    if let Source::Minari { data_dir, .. } = &source {
+        let canon = |p: &Path| p.canonicalize().ok();
+        if target.exists() && canon(&target.join("data")) == canon(data_dir) {
+            return Err(DataError::Invalid(format!(
+                "the output {out_id} is the source dataset itself: a dataset is never modified in place, choose another --out"
+            )));
+        }
+    }
+    Ok(source)
+}
+
+/// The per-step rewards of a streamed annotation, kept in a scratch file in the staging
+/// folder (not in memory) for the second pass of their statistics, which then equal
+/// [`Stats::of`] all of them bit for bit.
+struct Spill {
+    path: PathBuf,
+    file: BufWriter<File>,
+}
+
+impl Spill {
+    fn create(dir: &Path) -> Result<Self> {
+        let path = dir.join("rewards.f64");
+        let file = BufWriter::new(File::create(&path).io("cannot create", &path)?);
+        Ok(Self { path, file })
+    }
+
+    fn push(&mut self, rewards: &[f64]) -> Result<()> {
+        for r in rewards {
+            self.file.write_all(&r.to_le_bytes()).io("cannot write", &self.path)?;
+        }
+        Ok(())
+    }
+
+    /// The statistics of everything pushed, whose first pass is `first`; removes the file.
+    fn stats(self, first: FirstPass) -> Result<Stats> {
+        let Self { path, file } = self;
+        let file = file.into_inner().map_err(|e| e.into_error()).io("cannot write", &path)?;
+        drop(file);
+        let mut second = first.second_pass();
+        let mut rd = BufReader::new(File::open(&path).io("cannot read", &path)?);
+        let mut buf = vec![0u8; 8 << 16];
+        let mut values = Vec::with_capacity(1 << 16);
+        loop {
+            let n = read_full(&mut rd, &mut buf).io("cannot read", &path)?;
+            values.clear();
+            values.extend(buf[..n].chunks_exact(8).map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes"))));
+            second.add(&values);
+            if n < buf.len() {
+                break;
+            }
+        }
+        std::fs::remove_file(&path).io("cannot remove", &path)?;
+        Ok(second.finish())
+    }
+}
+
+/// Fills `buf` from `rd` as far as it goes; the bytes read (fewer than `buf.len()` at the end).
+fn read_full(rd: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut n = 0;
+    while n < buf.len() {
+        match rd.read(&mut buf[n..])? {
+            0 => break,
+            k => n += k,
+        }
+    }
+    Ok(n)
+}
+
+/// Where and what to convert.
+#[derive(Debug, Clone)]
+pub struct ConvertOptions {
+    /// The dataset to convert: a Minari id or path, or a D4RL file.
+    pub dataset: String,
+    /// The new dataset's id.
+    pub out_id: String,
+    /// Its storage format.
+    pub format: Format,
+    /// Replace an existing output dataset.
+    pub force: bool,
+    /// Folder the output id lives under (default: [`store::datasets_root`]).
+    pub root: Option<PathBuf>,
+    /// How to read a D4RL input.
+    pub d4rl: D4rlOptions,
+}
+
+/// What `convert` did.
+#[derive(Debug, Clone, Serialize)]
+pub struct ConvertReport {
+    /// The new dataset's id.
+    pub out_id: String,
+    /// Where it was written.
+    pub path: PathBuf,
+    /// Its storage format.
+    pub format: String,
+    /// The source's id (or path).
+    pub source_id: String,
+    /// Episodes written.
+    pub episodes: usize,
+    /// Steps written.
+    pub steps: usize,
+    /// Wall time, seconds.
+    pub seconds: f64,
+}
+
+/// [`convert_in_chunks`] in chunks of [`CHUNK_BYTES`].
+pub fn convert(opts: &ConvertOptions, progress: &Progress) -> Result<ConvertReport> {
+    convert_in_chunks(opts, CHUNK_BYTES, progress)
+}
+
+/// Converts any readable dataset to a Minari dataset in `opts.format` (rewards untouched),
+/// streamed through in chunks of about `chunk_bytes`, with the writer of [`annotate`].
+pub fn convert_in_chunks(opts: &ConvertOptions, chunk_bytes: usize, progress: &Progress) -> Result<ConvertReport> {
+    let t0 = Instant::now();
+    let root = opts.root.clone().unwrap_or_else(store::datasets_root);
+    let source = open_source(&root, &opts.out_id, &opts.dataset, opts.force)?;
+    let mut reader = DatasetReader::open(&source, &opts.d4rl)?;
+    let header = reader.header().clone();
+    let mut metadata = header.metadata.clone();
+    metadata.insert("seabo_converted_from".into(), Value::from(header.id.clone()));
+    let write = WriteOptions { force: opts.force, copy_from: None };
+    let (obs, act) = (&header.observation_space, &header.action_space);
+    let mut out = DatasetWriter::create(&root, &opts.out_id, opts.format, &write, obs, act)?;
+    let bar = progress.bar(reader.total_episodes() as u64, "converting");
+    while let Some(chunk) = reader.next_chunk(chunk_bytes)? {
+        out.write(&chunk)?;
+        bar.inc(chunk.len() as u64);
+    }
+    bar.finish_and_clear();
+    drop(reader);
+    let (episodes, steps) = (out.episodes(), out.steps());
+    let path = out.finish(metadata)?;
+    Ok(ConvertReport {
+        out_id: opts.out_id.clone(),
+        path,
+        format: opts.format.name().into(),
+        source_id: header.id,
+        episodes,
+        steps,
+        seconds: t0.elapsed().as_secs_f64(),
+    })
 }

@@ -3,7 +3,8 @@
 //! Offline RL datasets for SEABO: read Minari datasets in all three storage formats (`hdf5`,
 //! `arrow`, `parquet`, behind one [`storage::Storage`] interface and registry) and D4RL HDF5 files, choose expert episodes, compute SEABO rewards with
 //! [`seabo_core`], and write new Minari datasets that Minari's own loader opens, atomically
-//! (a hidden temporary folder next to the target, renamed when complete).
+//! (a hidden temporary folder next to the target, renamed when complete). `annotate` and
+//! `convert` stream datasets through in chunks of bounded size ([`stream`]).
 //!
 //! Observations may be a float Box or a Dict / Tuple space (nested) of float Boxes
 //! ([`space::Space`]); episodes hold them flattened in `gymnasium.spaces.flatten` order, and
@@ -24,8 +25,12 @@ pub mod space;
 pub mod stats;
 pub mod storage;
 pub mod store;
+pub mod stream;
 
-pub use annotate::{annotate, convert, AnnotateOptions, AnnotateReport, ExpertInfo};
+pub use annotate::{
+    annotate, annotate_in_chunks, convert, convert_in_chunks, AnnotateOptions, AnnotateReport, ConvertOptions,
+    ConvertReport, ExpertInfo,
+};
 pub use d4rl::D4rlOptions;
 pub use error::{DataError, Result};
 pub use expert::{ExpertSelect, ExpertSpec};
@@ -35,3 +40,4 @@ pub use progress::Progress;
 pub use space::{KeyColumns, KeyLeaves, Leaf, Space, SpaceNode};
 pub use storage::{storage, Storage};
 pub use store::{datasets_root, resolve, Source};
+pub use stream::{DatasetReader, DatasetWriter, CHUNK_BYTES};

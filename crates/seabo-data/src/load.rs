@@ -1,17 +1,18 @@
-//! Loading whole datasets, whatever their format, and writing them as Minari datasets.
+//! Loading whole datasets, whatever their format, and writing them as Minari datasets (on
+//! top of the chunked reader and writer of [`crate::stream`]).
 
 use std::path::{Path, PathBuf};
 
 use serde_json::{Map, Value};
 
-use crate::atomic::Staging;
-use crate::d4rl::{self, D4rlOptions};
+use crate::d4rl::D4rlOptions;
 use crate::error::{DataError, Result};
 use crate::model::{check_infos_storable, BoxSpace, Dataset, Format};
 use crate::progress::Progress;
 use crate::space::Space;
-use crate::storage::storage;
 use crate::store::{self, folder_size_mb, write_json_file, Source};
+use crate::stream::DatasetReader;
+use crate::stream::DatasetWriter;
 
 /// The spaces and size of a Minari dataset, read from its `metadata.json` alone.
 #[derive(Debug, Clone)]
@@ -47,38 +48,7 @@ pub fn header(data_dir: &Path) -> Result<Header> {
 
 /// Reads a whole dataset from a resolved source.
 pub fn load_source(source: &Source, d4rl_opts: &D4rlOptions, progress: &Progress) -> Result<Dataset> {
-    match source {
-        Source::D4rl { file } => d4rl::read(file, d4rl_opts),
-        Source::Minari { data_dir, id, format } => {
-            let h = header(data_dir)?;
-            let ids: Vec<usize> = (0..h.total_episodes).collect();
-            let st = storage(*format);
-            if let Some(found) = st.count_episodes(data_dir)? {
-                if found != h.total_episodes {
-                    return Err(DataError::Corrupt {
-                        path: data_dir.clone(),
-                        format: "Minari",
-                        detail: format!(
-                            "metadata.json says {} episodes but the {} files hold {found}",
-                            h.total_episodes,
-                            format.name()
-                        ),
-                    });
-                }
-            }
-            let episodes = st.read_episodes(data_dir, &ids, &h.observation_space, &h.action_space, progress)?;
-            for e in &episodes {
-                e.check(h.observation_space.dim(), h.action_space.dim())?;
-            }
-            Ok(Dataset {
-                id: id.clone(),
-                metadata: h.metadata,
-                observation_space: h.observation_space,
-                action_space: h.action_space,
-                episodes,
-            })
-        }
-    }
+    DatasetReader::open(source, d4rl_opts)?.into_dataset(progress)
 }
 
 /// Resolves (see [`store::resolve`]) and reads a whole dataset.
@@ -151,10 +121,11 @@ pub struct WriteOptions {
     pub copy_from: Option<PathBuf>,
 }
 
-/// The one writer of `annotate` and `convert`: writes `ds` (episodes and `ds.metadata`, which
-/// the caller has completed) as a new Minari dataset `out_id` under `root` in `format`,
-/// atomically: every check that can fail runs before anything is written, the data goes to a
-/// hidden folder next to the target, and only a complete dataset is renamed into place.
+/// Writes the whole dataset `ds` (episodes and `ds.metadata`, which the caller has
+/// completed) as a new Minari dataset `out_id` under `root` in `format`, with the writer of
+/// `annotate` and `convert` ([`DatasetWriter`]): every check that can fail runs before
+/// anything is written, the data goes to a hidden folder next to the target, and only a
+/// complete dataset is renamed into place.
 pub fn write_dataset(
     ds: &Dataset,
     root: &Path,
@@ -163,27 +134,14 @@ pub fn write_dataset(
     opts: &WriteOptions,
     progress: &Progress,
 ) -> Result<PathBuf> {
-    let target = target_dir(root, out_id)?;
+    target_dir(root, out_id)?;
     check_infos_storable(&ds.episodes, format)?;
-    let staging = Staging::new(&target, out_id, opts.force)?;
-    let data_dir = staging.path().join("data");
-    std::fs::create_dir(&data_dir).map_err(|source| DataError::Io {
-        action: "cannot create",
-        path: data_dir.clone(),
-        source,
-    })?;
-    let st = storage(format);
-    let copied = match &opts.copy_from {
-        Some(src) => {
-            let rewards: Vec<Vec<f64>> = ds.episodes.iter().map(|e| e.rewards.clone()).collect();
-            st.copy_with_rewards(src, &data_dir, &rewards, progress)?
-        }
-        None => false,
-    };
-    if !copied {
-        st.write_episodes(&data_dir, &ds.episodes, &ds.observation_space, &ds.action_space, progress)?;
+    let mut out = DatasetWriter::create(root, out_id, format, opts, &ds.observation_space, &ds.action_space)?;
+    let bar = progress.bar(ds.episodes.len() as u64, "writing episodes");
+    for e in &ds.episodes {
+        out.write(std::slice::from_ref(e))?;
+        bar.inc(1);
     }
-    finish_metadata(&data_dir, ds.metadata.clone(), out_id, format, ds.episodes.len(), ds.total_steps())?;
-    ensure_namespaces(root, out_id)?;
-    staging.commit()
+    bar.finish_and_clear();
+    out.finish(ds.metadata.clone())
 }

@@ -20,12 +20,11 @@ use arrow_array::{
 use arrow_schema::{DataType, Field, FieldRef, Fields, Schema};
 use serde_json::{Map, Value};
 
-use crate::atomic::check_cancel;
 use crate::error::{ArrowContext, DataError, IoContext, Result};
 use crate::minari_hdf5::{gather, scatter};
-use crate::model::{check_infos_storable, BoxSpace, DType, Episode, ForeignInfo, Format, InfoData, InfoNode};
-use crate::progress::Progress;
+use crate::model::{BoxSpace, DType, Episode, ForeignInfo, InfoData, InfoNode};
 use crate::space::{PathPart, Space, SpaceNode};
+use crate::storage::{EpisodeReader, EpisodeWriter};
 use crate::store::{read_metadata, write_json_file};
 
 /// Name of the one IPC file per episode folder that Minari (pyarrow's `write_dataset`) writes.
@@ -48,12 +47,6 @@ impl FileKind {
         match self {
             FileKind::Ipc => PART_FILE,
             FileKind::Parquet => PARQUET_PART_FILE,
-        }
-    }
-    fn format(self) -> Format {
-        match self {
-            FileKind::Ipc => Format::Arrow,
-            FileKind::Parquet => Format::Parquet,
         }
     }
     fn label(self) -> &'static str {
@@ -167,24 +160,25 @@ fn bools(a: &ArrayRef, path: &Path, what: &str) -> Result<Vec<bool>> {
     }
 }
 
-/// Reads episodes `ids` from a Minari arrow or parquet `data/` folder.
-pub fn read_episodes(
-    data_dir: &Path,
-    ids: &[usize],
-    obs: &Space,
-    act: &BoxSpace,
+/// Reads the episodes of a Minari arrow or parquet `data/` folder, one episode folder at a time.
+pub struct ArrowReader {
+    data_dir: PathBuf,
+    obs: Space,
+    act_dim: usize,
     kind: FileKind,
-    progress: &Progress,
-) -> Result<Vec<Episode>> {
-    let bar = progress.bar(ids.len() as u64, "reading episodes");
-    let mut out = Vec::with_capacity(ids.len());
-    for &i in ids {
-        check_cancel()?;
-        out.push(read_episode(data_dir, i, obs, act.dim(), kind)?);
-        bar.inc(1);
+}
+
+impl ArrowReader {
+    /// A reader of `data_dir`'s episode folders.
+    pub fn new(data_dir: &Path, obs: &Space, act: &BoxSpace, kind: FileKind) -> Self {
+        Self { data_dir: data_dir.to_path_buf(), obs: obs.clone(), act_dim: act.dim(), kind }
     }
-    bar.finish_and_clear();
-    Ok(out)
+}
+
+impl EpisodeReader for ArrowReader {
+    fn read(&mut self, id: usize) -> Result<Episode> {
+        read_episode(&self.data_dir, id, &self.obs, self.act_dim, self.kind)
+    }
 }
 
 /// Decodes the observations column: a fixed-size list for a Box space; for a Dict / Tuple
@@ -515,24 +509,31 @@ fn write_parquet(path: &Path, batch: &RecordBatch) -> Result<()> {
     Ok(())
 }
 
-/// Writes `episodes` as a Minari arrow or parquet `data/` folder (without the dataset's `metadata.json`).
-pub fn write_episodes(
-    data_dir: &Path,
-    episodes: &[Episode],
-    obs: &Space,
-    act: &BoxSpace,
+/// Writes a new Minari arrow or parquet `data/` folder (without the dataset's `metadata.json`),
+/// one episode folder after another.
+pub struct ArrowWriter {
+    data_dir: PathBuf,
+    obs: Space,
+    act: BoxSpace,
     kind: FileKind,
-    progress: &Progress,
-) -> Result<()> {
-    check_infos_storable(episodes, kind.format())?;
-    let bar = progress.bar(episodes.len() as u64, "writing episodes");
-    for (i, e) in episodes.iter().enumerate() {
-        check_cancel()?;
-        let dir = data_dir.join(i.to_string());
+    written: usize,
+}
+
+impl ArrowWriter {
+    /// A writer into the empty folder `data_dir`.
+    pub fn new(data_dir: &Path, obs: &Space, act: &BoxSpace, kind: FileKind) -> Self {
+        Self { data_dir: data_dir.to_path_buf(), obs: obs.clone(), act: act.clone(), kind, written: 0 }
+    }
+}
+
+impl EpisodeWriter for ArrowWriter {
+    fn write(&mut self, e: &Episode) -> Result<()> {
+        let i = self.written;
+        let dir = self.data_dir.join(i.to_string());
         std::fs::create_dir(&dir).io("cannot create", &dir)?;
         let mut cols: Vec<(&str, ArrayRef)> = vec![
-            ("observations", observations_array(&e.observations, obs)?),
-            ("actions", box_array(&e.actions, 1, act)?),
+            ("observations", observations_array(&e.observations, &self.obs)?),
+            ("actions", box_array(&e.actions, 1, &self.act)?),
             ("rewards", Arc::new(Float64Array::from_iter_values(e.rewards.iter().copied().chain([0.0])))),
             (
                 "terminations",
@@ -550,16 +551,18 @@ pub fn write_episodes(
         let schema = Arc::new(Schema::new(fields));
         let batch = RecordBatch::try_new(schema, cols.into_iter().map(|(_, a)| a).collect())
             .map_err(|err| DataError::Shape(format!("episode {}: {err}", e.id)))?;
-        match kind {
-            FileKind::Ipc => write_ipc(&dir.join(kind.part_file()), &batch)?,
-            FileKind::Parquet => write_parquet(&dir.join(kind.part_file()), &batch)?,
+        match self.kind {
+            FileKind::Ipc => write_ipc(&dir.join(self.kind.part_file()), &batch)?,
+            FileKind::Parquet => write_parquet(&dir.join(self.kind.part_file()), &batch)?,
         }
         let mut meta = e.metadata.clone();
         meta.insert("id".into(), Value::from(i));
         meta.insert("total_steps".into(), Value::from(e.steps()));
         write_json_file(&dir.join("metadata.json"), &Value::Object(meta))?;
-        bar.inc(1);
+        self.written += 1;
+        Ok(())
     }
-    bar.finish_and_clear();
-    Ok(())
+    fn finish(self: Box<Self>) -> Result<()> {
+        Ok(())
+    }
 }

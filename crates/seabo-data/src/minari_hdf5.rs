@@ -1,16 +1,15 @@
 //! Minari's `hdf5` storage: `data/main_data.hdf5` with one group `episode_{i}` per episode.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use hdf5::types::{FloatSize, IntSize, TypeDescriptor, VarLenAscii, VarLenUnicode};
 use hdf5::{Dataset as H5Dataset, File, Group, Location};
 use serde_json::{Map, Value};
 
-use crate::atomic::check_cancel;
 use crate::error::{DataError, H5Context, Result};
-use crate::model::{check_infos_storable, BoxSpace, DType, Episode, ForeignInfo, Format, InfoData, InfoNode};
-use crate::progress::Progress;
+use crate::model::{BoxSpace, DType, Episode, ForeignInfo, InfoData, InfoNode};
 use crate::space::{Leaf, PathPart, Space};
+use crate::storage::{EpisodeReader, EpisodeWriter};
 
 /// File name of the single HDF5 file in a Minari `data/` folder.
 pub const MAIN_FILE: &str = "main_data.hdf5";
@@ -20,11 +19,13 @@ fn corrupt(path: &Path, detail: impl Into<String>) -> DataError {
 }
 
 /// Opens an HDF5 file for reading, turning a truncated or foreign file into a clear error.
+/// Objects closed are evicted from HDF5's metadata cache, which otherwise keeps every object
+/// header read (~60 kB per Minari episode: a streamed read would grow with the file).
 pub fn open(path: &Path) -> Result<File> {
     if !path.is_file() {
         return Err(corrupt(path, "the file does not exist"));
     }
-    File::open(path).map_err(|e| DataError::Corrupt {
+    File::with_options().with_fapl(|p| p.evict_on_close(true)).open(path).map_err(|e| DataError::Corrupt {
         path: path.to_path_buf(),
         format: "HDF5",
         detail: format!("HDF5 cannot open it ({e}); is it truncated or not an HDF5 file?"),
@@ -36,25 +37,30 @@ pub fn count_episodes(file: &File, path: &Path) -> Result<usize> {
     Ok(file.member_names().h5(path)?.iter().filter(|n| n.starts_with("episode_")).count())
 }
 
-/// Reads episodes `ids` (all of it: observations, actions, rewards, flags, infos, metadata).
-pub fn read_episodes(
-    data_dir: &Path,
-    ids: &[usize],
-    obs: &Space,
-    act: &BoxSpace,
-    progress: &Progress,
-) -> Result<Vec<Episode>> {
-    let path = data_dir.join(MAIN_FILE);
-    let file = open(&path)?;
-    let bar = progress.bar(ids.len() as u64, "reading episodes");
-    let mut out = Vec::with_capacity(ids.len());
-    for &i in ids {
-        check_cancel()?;
-        out.push(read_episode(&file, &path, i, obs, act.dim())?);
-        bar.inc(1);
+/// Reads the episodes of one `main_data.hdf5`, the file kept open between them.
+pub struct Hdf5Reader {
+    file: File,
+    path: PathBuf,
+    obs: Space,
+    act_dim: usize,
+}
+
+impl Hdf5Reader {
+    /// Opens `data_dir`'s `main_data.hdf5` for reading.
+    pub fn open(data_dir: &Path, obs: &Space, act: &BoxSpace) -> Result<Self> {
+        let path = data_dir.join(MAIN_FILE);
+        let file = open(&path)?;
+        Ok(Self { file, path, obs: obs.clone(), act_dim: act.dim() })
     }
-    bar.finish_and_clear();
-    Ok(out)
+}
+
+impl EpisodeReader for Hdf5Reader {
+    fn read(&mut self, id: usize) -> Result<Episode> {
+        read_episode(&self.file, &self.path, id, &self.obs, self.act_dim)
+    }
+    fn read_rewards(&mut self, id: usize) -> Result<Vec<f64>> {
+        read_rewards(&group(&self.file, &self.path, id)?, &self.path, id)
+    }
 }
 
 fn group(file: &File, path: &Path, i: usize) -> Result<Group> {
@@ -142,18 +148,22 @@ pub(crate) fn gather(flat: &[f64], leaf: &Leaf, dim: usize) -> Vec<f64> {
     v
 }
 
-/// Reads one episode.
-pub fn read_episode(file: &File, path: &Path, i: usize, obs: &Space, act_dim: usize) -> Result<Episode> {
-    let g = group(file, path, i)?;
-    let rewards = dataset(&g, path, "rewards")?;
+/// Reads episode `i`'s rewards (group `g`).
+fn read_rewards(g: &Group, path: &Path, i: usize) -> Result<Vec<f64>> {
+    let rewards = dataset(g, path, "rewards")?;
     if rewards.ndim() != 1 {
         return Err(corrupt(
             path,
             format!("{} has shape {:?}, expected one value per step", rewards.name(), rewards.shape()),
         ));
     }
-    let rewards =
-        rewards.read_raw::<f64>().map_err(|e| corrupt(path, format!("cannot read episode_{i}/rewards ({e})")))?;
+    rewards.read_raw::<f64>().map_err(|e| corrupt(path, format!("cannot read episode_{i}/rewards ({e})")))
+}
+
+/// Reads one episode.
+pub fn read_episode(file: &File, path: &Path, i: usize, obs: &Space, act_dim: usize) -> Result<Episode> {
+    let g = group(file, path, i)?;
+    let rewards = read_rewards(&g, path, i)?;
     let n = rewards.len();
     let observations = read_observations(&g, path, n + 1, obs)?;
     let actions = read_f64(&dataset(&g, path, "actions")?, path, Some(n), act_dim)?;
@@ -259,41 +269,49 @@ fn read_attrs(loc: &Location, path: &Path) -> Result<Map<String, Value>> {
     Ok(out)
 }
 
-/// Writes a Minari hdf5 `main_data.hdf5` holding `episodes` into `data_dir`.
-pub fn write_episodes(
-    data_dir: &Path,
-    episodes: &[Episode],
-    obs: &Space,
-    act: &BoxSpace,
-    progress: &Progress,
-) -> Result<()> {
-    check_infos_storable(episodes, Format::Hdf5)?;
-    let path = data_dir.join(MAIN_FILE);
-    let file = File::with_options()
-        .with_fcpl(|p| p.link_creation_order(hdf5::file::LinkCreationOrder::Indexed))
-        .create_excl(&path)
-        .h5(&path)?;
-    let bar = progress.bar(episodes.len() as u64, "writing episodes");
-    for (i, e) in episodes.iter().enumerate() {
-        check_cancel()?;
-        let g = file.create_group(&format!("episode_{i}")).h5(&path)?;
+/// Writes a new Minari hdf5 `main_data.hdf5`, one episode group after another.
+pub struct Hdf5Writer {
+    file: File,
+    path: PathBuf,
+    obs: Space,
+    act: BoxSpace,
+    written: usize,
+}
+
+impl Hdf5Writer {
+    /// Creates `data_dir`'s `main_data.hdf5` (it must not exist).
+    pub fn create(data_dir: &Path, obs: &Space, act: &BoxSpace) -> Result<Self> {
+        let path = data_dir.join(MAIN_FILE);
+        let file = File::with_options()
+            .with_fcpl(|p| p.link_creation_order(hdf5::file::LinkCreationOrder::Indexed))
+            .create_excl(&path)
+            .h5(&path)?;
+        Ok(Self { file, path, obs: obs.clone(), act: act.clone(), written: 0 })
+    }
+}
+
+impl EpisodeWriter for Hdf5Writer {
+    fn write(&mut self, e: &Episode) -> Result<()> {
+        let (i, path) = (self.written, &self.path);
+        let g = self.file.create_group(&format!("episode_{i}")).h5(path)?;
         let mut meta = e.metadata.clone();
         meta.insert("id".into(), Value::from(i));
         meta.insert("total_steps".into(), Value::from(e.steps()));
-        write_attrs(&g, &path, &meta, "")?;
+        write_attrs(&g, path, &meta, "")?;
         let n = e.steps();
-        write_observations(&g, &path, &e.observations, n + 1, obs)?;
-        write_box(&g, &path, "actions", &e.actions, n, act)?;
-        write_1d(&g, &path, "rewards", &e.rewards)?;
-        write_1d(&g, &path, "terminations", &e.terminations)?;
-        write_1d(&g, &path, "truncations", &e.truncations)?;
-        let ig = g.create_group("infos").h5(&path)?;
-        write_info_group(&ig, &path, &e.infos, "")?;
-        bar.inc(1);
+        write_observations(&g, path, &e.observations, n + 1, &self.obs)?;
+        write_box(&g, path, "actions", &e.actions, n, &self.act)?;
+        write_1d(&g, path, "rewards", &e.rewards)?;
+        write_1d(&g, path, "terminations", &e.terminations)?;
+        write_1d(&g, path, "truncations", &e.truncations)?;
+        let ig = g.create_group("infos").h5(path)?;
+        write_info_group(&ig, path, &e.infos, "")?;
+        self.written += 1;
+        Ok(())
     }
-    file.close().h5(&path)?;
-    bar.finish_and_clear();
-    Ok(())
+    fn finish(self: Box<Self>) -> Result<()> {
+        self.file.close().h5(&self.path)
+    }
 }
 
 /// Writes observations: a dataset for a Box space; for a Dict/Tuple space a group per Dict or
@@ -436,35 +454,47 @@ fn write_attrs(loc: &Location, path: &Path, meta: &Map<String, Value>, prefix: &
     Ok(())
 }
 
-/// Copies the source `main_data.hdf5` into `data_dir` and replaces every episode's rewards,
-/// leaving every other byte of data (observations, actions, flags, infos, attributes) as it was.
-pub fn copy_with_rewards(
-    src_data_dir: &Path,
-    data_dir: &Path,
-    rewards: &[Vec<f64>],
-    progress: &Progress,
-) -> Result<()> {
-    let src = src_data_dir.join(MAIN_FILE);
-    let dst = data_dir.join(MAIN_FILE);
-    open(&src)?; // a clear error for a corrupt source before copying
-    std::fs::copy(&src, &dst).map_err(|source| DataError::Io { action: "cannot copy", path: src.clone(), source })?;
-    let file = File::open_rw(&dst).h5(&dst)?;
-    let bar = progress.bar(rewards.len() as u64, "writing rewards");
-    for (i, r) in rewards.iter().enumerate() {
-        check_cancel()?;
-        let g = group(&file, &dst, i)?;
-        let ds = dataset(&g, &dst, "rewards")?;
+/// A copy of a source `main_data.hdf5` in which each episode written replaces only the
+/// rewards of the episode of the same position, leaving every other byte of data
+/// (observations, actions, flags, infos, attributes) as it was.
+pub struct Hdf5RewardsWriter {
+    file: File,
+    path: PathBuf,
+    written: usize,
+}
+
+impl Hdf5RewardsWriter {
+    /// Copies `src_data_dir`'s `main_data.hdf5` into `data_dir` and opens the copy for writing.
+    pub fn copy(src_data_dir: &Path, data_dir: &Path) -> Result<Self> {
+        let src = src_data_dir.join(MAIN_FILE);
+        let path = data_dir.join(MAIN_FILE);
+        open(&src)?; // a clear error for a corrupt source before copying
+        std::fs::copy(&src, &path).map_err(|source| DataError::Io {
+            action: "cannot copy",
+            path: src.clone(),
+            source,
+        })?;
+        let file = File::open_rw(&path).h5(&path)?;
+        Ok(Self { file, path, written: 0 })
+    }
+}
+
+impl EpisodeWriter for Hdf5RewardsWriter {
+    fn write(&mut self, e: &Episode) -> Result<()> {
+        let (g, path, r) = (group(&self.file, &self.path, self.written)?, &self.path, &e.rewards);
+        let ds = dataset(&g, path, "rewards")?;
         let is_f64 = matches!(ds.dtype().and_then(|t| t.to_descriptor()), Ok(TypeDescriptor::Float(FloatSize::U8)));
         if is_f64 && ds.shape() == [r.len()] {
-            ds.write_raw(r.as_slice()).h5(&dst)?;
+            ds.write_raw(r.as_slice()).h5(path)?;
         } else {
             drop(ds);
-            g.unlink("rewards").h5(&dst)?;
-            write_1d(&g, &dst, "rewards", r)?;
+            g.unlink("rewards").h5(path)?;
+            write_1d(&g, path, "rewards", r)?;
         }
-        bar.inc(1);
+        self.written += 1;
+        Ok(())
     }
-    file.close().h5(&dst)?;
-    bar.finish_and_clear();
-    Ok(())
+    fn finish(self: Box<Self>) -> Result<()> {
+        self.file.close().h5(&self.path)
+    }
 }

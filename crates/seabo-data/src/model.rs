@@ -145,6 +145,16 @@ impl InfoData {
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
+    /// Bytes the values take in memory (a string's text counted, not its allocation).
+    pub fn bytes(&self) -> usize {
+        match self {
+            InfoData::Str(v) => v.iter().map(|x| x.len() + std::mem::size_of::<String>()).sum(),
+            InfoData::F64(_) | InfoData::I64(_) | InfoData::U64(_) => self.len() * 8,
+            InfoData::F32(_) | InfoData::I32(_) | InfoData::U32(_) => self.len() * 4,
+            InfoData::I16(_) | InfoData::U16(_) => self.len() * 2,
+            InfoData::I8(_) | InfoData::U8(_) | InfoData::Bool(_) => self.len(),
+        }
+    }
 }
 
 /// An info leaf of a type that only the storage format it came from can hold, kept as read.
@@ -185,6 +195,18 @@ pub enum InfoNode {
     Array { shape: Vec<usize>, data: InfoData },
     /// A leaf only its own storage format can hold (see [`ForeignInfo`]).
     Foreign(ForeignInfo),
+}
+
+impl InfoNode {
+    /// Bytes the tree's values take in memory.
+    pub fn bytes(&self) -> usize {
+        match self {
+            InfoNode::Group(children) => children.iter().map(|(_, n)| n.bytes()).sum(),
+            InfoNode::Array { data, .. } => data.bytes(),
+            InfoNode::Foreign(ForeignInfo::Arrow { array, .. }) => array.get_array_memory_size(),
+            InfoNode::Foreign(ForeignInfo::Hdf5 { .. }) => 0,
+        }
+    }
 }
 
 /// Checks, before anything is written, that every episode's infos can be stored in `format`:
@@ -253,6 +275,13 @@ impl Episode {
     /// Sum of the rewards.
     pub fn ret(&self) -> f64 {
         self.rewards.iter().sum()
+    }
+    /// Bytes the episode's arrays take in memory (what bounds a chunk, [`crate::stream`]).
+    pub fn bytes(&self) -> usize {
+        8 * (self.observations.len() + self.actions.len() + self.rewards.len())
+            + self.terminations.len()
+            + self.truncations.len()
+            + self.infos.iter().map(|(_, n)| n.bytes()).sum::<usize>()
     }
     /// Checks that the arrays agree with each other and with the spaces' widths.
     pub fn check(&self, obs_dim: usize, action_dim: usize) -> Result<()> {

@@ -18,15 +18,78 @@ pub struct Stats {
 impl Stats {
     /// Statistics of `x` (all NaN when empty).
     pub fn of(x: &[f64]) -> Self {
-        if x.is_empty() {
-            return Self { mean: f64::NAN, std: f64::NAN, min: f64::NAN, max: f64::NAN };
+        let mut first = FirstPass::new();
+        first.add(x);
+        let mut second = first.second_pass();
+        second.add(x);
+        second.finish()
+    }
+}
+
+/// The first pass of [`Stats`] over values that come in pieces (a streamed dataset's
+/// rewards): count, sum, minimum and maximum, each added left to right, so that the pieces
+/// give bit for bit what [`Stats::of`] gives their concatenation.
+#[derive(Debug, Clone, Copy)]
+pub struct FirstPass {
+    n: usize,
+    sum: f64,
+    min: f64,
+    max: f64,
+}
+
+impl Default for FirstPass {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl FirstPass {
+    /// Nothing seen yet.
+    pub fn new() -> Self {
+        // -0.0 is the additive identity (0.0 + -0.0 is 0.0), where `Iterator::sum` starts
+        Self { n: 0, sum: -0.0, min: f64::INFINITY, max: f64::NEG_INFINITY }
+    }
+    /// Adds the next values.
+    pub fn add(&mut self, x: &[f64]) {
+        for &v in x {
+            self.sum += v;
+            self.min = self.min.min(v);
+            self.max = self.max.max(v);
         }
-        let n = x.len() as f64;
-        let mean = x.iter().sum::<f64>() / n;
-        let var = x.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n;
-        let min = x.iter().copied().fold(f64::INFINITY, f64::min);
-        let max = x.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        Self { mean, std: var.sqrt(), min, max }
+        self.n += x.len();
+    }
+    /// Number of values seen.
+    pub fn count(&self) -> usize {
+        self.n
+    }
+    /// The second pass, which must see the same values in the same order.
+    pub fn second_pass(self) -> SecondPass {
+        SecondPass { first: self, mean: self.sum / self.n as f64, squares: -0.0 }
+    }
+}
+
+/// The second pass of [`Stats`]: the squared deviations from the first pass's mean.
+#[derive(Debug, Clone, Copy)]
+pub struct SecondPass {
+    first: FirstPass,
+    mean: f64,
+    squares: f64,
+}
+
+impl SecondPass {
+    /// Adds the next values.
+    pub fn add(&mut self, x: &[f64]) {
+        for &v in x {
+            self.squares += (v - self.mean) * (v - self.mean);
+        }
+    }
+    /// The statistics (all NaN when no value was seen).
+    pub fn finish(self) -> Stats {
+        let FirstPass { n, min, max, .. } = self.first;
+        if n == 0 {
+            return Stats { mean: f64::NAN, std: f64::NAN, min: f64::NAN, max: f64::NAN };
+        }
+        Stats { mean: self.mean, std: (self.squares / n as f64).sqrt(), min, max }
     }
 }
 
@@ -90,5 +153,23 @@ mod tests {
         assert!(pearson(&[1.0, 1.0], &[1.0, 2.0]).is_nan());
         let s = Stats::of(&[1.0, 3.0]);
         assert_eq!((s.mean, s.std, s.min, s.max), (2.0, 1.0, 1.0, 3.0));
+        assert!(Stats::of(&[]).mean.is_nan());
+    }
+
+    #[test]
+    fn stats_in_pieces_equal_the_two_pass_formula_bit_for_bit() {
+        let x: Vec<f64> = (0..1000).map(|i| ((i * 7919) % 1013) as f64 * 0.1 - 33.3 + 1e-9 * i as f64).collect();
+        // the textbook two-pass formula, written out independently
+        let n = x.len() as f64;
+        let mean = x.iter().sum::<f64>() / n;
+        let std = (x.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n).sqrt();
+        let whole = Stats::of(&x);
+        assert_eq!((whole.mean.to_bits(), whole.std.to_bits()), (mean.to_bits(), std.to_bits()));
+        let mut first = FirstPass::new();
+        x.chunks(37).for_each(|c| first.add(c));
+        assert_eq!(first.count(), 1000);
+        let mut second = first.second_pass();
+        x.chunks(101).for_each(|c| second.add(c));
+        assert_eq!(second.finish(), whole);
     }
 }

@@ -2,17 +2,41 @@
 //! Minari has them (`minari/dataset/minari_storage.py`: the `MinariStorage` base class;
 //! `minari/dataset/_storages/__init__.py`: `get_minari_storage(data_format)` over a registry
 //! of `hdf5`, `arrow` and `parquet`). Everything that reads or writes a Minari `data/` folder
-//! goes through [`storage`]; `annotate` and `convert` share the one writer
-//! ([`crate::load::write_dataset`]).
+//! goes through [`storage`], one episode at a time ([`EpisodeReader`], [`EpisodeWriter`]), so
+//! that datasets stream through in chunks ([`crate::stream`]); `annotate`, `convert` and
+//! [`crate::load::write_dataset`] share the one writer ([`crate::stream::DatasetWriter`]).
 
 use std::path::Path;
 
 use crate::error::{DataError, Result};
-use crate::minari_arrow::{self, FileKind};
+use crate::minari_arrow::{ArrowReader, ArrowWriter, FileKind};
 use crate::minari_hdf5;
 use crate::model::{BoxSpace, Episode, Format};
-use crate::progress::Progress;
 use crate::space::Space;
+
+/// Reads one dataset's episodes one at a time, in any order (the file kept open between
+/// them where the format has one file).
+pub trait EpisodeReader {
+    /// Reads episode `id` whole (as Minari's `get_episodes`), observations flattened in the
+    /// observation space's flatten order.
+    fn read(&mut self, id: usize) -> Result<Episode>;
+
+    /// Episode `id`'s rewards alone; formats that store them apart read nothing else.
+    fn read_rewards(&mut self, id: usize) -> Result<Vec<f64>> {
+        self.read(id).map(|e| e.rewards)
+    }
+}
+
+/// Writes a new dataset's episodes one at a time, with each episode's metadata (Minari's
+/// `update_episodes`), renumbered from 0 in the order given. The infos must be storable in
+/// the format ([`crate::model::check_infos_storable`]). Until [`EpisodeWriter::finish`] the
+/// folder is incomplete: writers write into a staging folder ([`crate::atomic::Staging`]).
+pub trait EpisodeWriter {
+    /// Appends one episode.
+    fn write(&mut self, episode: &Episode) -> Result<()>;
+    /// Completes the files.
+    fn finish(self: Box<Self>) -> Result<()>;
+}
 
 /// The episode data of a Minari `data/` folder in one storage format (the dataset-level
 /// `metadata.json` is common to all formats and written by [`crate::load::finish_metadata`]).
@@ -24,40 +48,18 @@ pub trait Storage: Sync {
     /// (checked against `total_episodes`); `None` when it cannot.
     fn count_episodes(&self, data_dir: &Path) -> Result<Option<usize>>;
 
-    /// Reads episodes `ids` whole (Minari's `get_episodes`), observations flattened in `obs`'s
-    /// flatten order.
-    fn read_episodes(
-        &self,
-        data_dir: &Path,
-        ids: &[usize],
-        obs: &Space,
-        act: &BoxSpace,
-        progress: &Progress,
-    ) -> Result<Vec<Episode>>;
+    /// A reader of the episodes in `data_dir`.
+    fn reader(&self, data_dir: &Path, obs: &Space, act: &BoxSpace) -> Result<Box<dyn EpisodeReader>>;
 
-    /// Writes `episodes` (ids renumbered from 0) into the empty folder `data_dir`, with each
-    /// episode's metadata (Minari's `update_episodes`); every check that can fail runs before
-    /// the first byte is written.
-    fn write_episodes(
-        &self,
-        data_dir: &Path,
-        episodes: &[Episode],
-        obs: &Space,
-        act: &BoxSpace,
-        progress: &Progress,
-    ) -> Result<()>;
+    /// A writer of episodes into the empty folder `data_dir`.
+    fn writer(&self, data_dir: &Path, obs: &Space, act: &BoxSpace) -> Result<Box<dyn EpisodeWriter>>;
 
-    /// Writes a copy of the same-format dataset at `src_data_dir` into `data_dir` with only the
-    /// rewards replaced, keeping every other byte, if this format can (`Ok(false)` otherwise,
-    /// and then the caller writes from memory).
-    fn copy_with_rewards(
-        &self,
-        _src_data_dir: &Path,
-        _data_dir: &Path,
-        _rewards: &[Vec<f64>],
-        _progress: &Progress,
-    ) -> Result<bool> {
-        Ok(false)
+    /// If this format can: a writer into `data_dir` of a copy of the same-format dataset at
+    /// `src_data_dir` in which each episode written replaces only the rewards of the source
+    /// episode at its position, every other byte kept (`Ok(None)` otherwise: then the caller
+    /// writes with [`Storage::writer`]).
+    fn rewards_writer(&self, _src_data_dir: &Path, _data_dir: &Path) -> Result<Option<Box<dyn EpisodeWriter>>> {
+        Ok(None)
     }
 }
 
@@ -73,34 +75,14 @@ impl Storage for Hdf5Storage {
         let file = minari_hdf5::open(&path)?;
         minari_hdf5::count_episodes(&file, &path).map(Some)
     }
-    fn read_episodes(
-        &self,
-        data_dir: &Path,
-        ids: &[usize],
-        obs: &Space,
-        act: &BoxSpace,
-        progress: &Progress,
-    ) -> Result<Vec<Episode>> {
-        minari_hdf5::read_episodes(data_dir, ids, obs, act, progress)
+    fn reader(&self, data_dir: &Path, obs: &Space, act: &BoxSpace) -> Result<Box<dyn EpisodeReader>> {
+        Ok(Box::new(minari_hdf5::Hdf5Reader::open(data_dir, obs, act)?))
     }
-    fn write_episodes(
-        &self,
-        data_dir: &Path,
-        episodes: &[Episode],
-        obs: &Space,
-        act: &BoxSpace,
-        progress: &Progress,
-    ) -> Result<()> {
-        minari_hdf5::write_episodes(data_dir, episodes, obs, act, progress)
+    fn writer(&self, data_dir: &Path, obs: &Space, act: &BoxSpace) -> Result<Box<dyn EpisodeWriter>> {
+        Ok(Box::new(minari_hdf5::Hdf5Writer::create(data_dir, obs, act)?))
     }
-    fn copy_with_rewards(
-        &self,
-        src_data_dir: &Path,
-        data_dir: &Path,
-        rewards: &[Vec<f64>],
-        progress: &Progress,
-    ) -> Result<bool> {
-        minari_hdf5::copy_with_rewards(src_data_dir, data_dir, rewards, progress).map(|()| true)
+    fn rewards_writer(&self, src_data_dir: &Path, data_dir: &Path) -> Result<Option<Box<dyn EpisodeWriter>>> {
+        Ok(Some(Box::new(minari_hdf5::Hdf5RewardsWriter::copy(src_data_dir, data_dir)?)))
     }
 }
 
@@ -127,25 +109,11 @@ impl Storage for ArrowStorage {
     fn count_episodes(&self, data_dir: &Path) -> Result<Option<usize>> {
         count_episode_folders(data_dir)
     }
-    fn read_episodes(
-        &self,
-        data_dir: &Path,
-        ids: &[usize],
-        obs: &Space,
-        act: &BoxSpace,
-        progress: &Progress,
-    ) -> Result<Vec<Episode>> {
-        minari_arrow::read_episodes(data_dir, ids, obs, act, FileKind::Ipc, progress)
+    fn reader(&self, data_dir: &Path, obs: &Space, act: &BoxSpace) -> Result<Box<dyn EpisodeReader>> {
+        Ok(Box::new(ArrowReader::new(data_dir, obs, act, FileKind::Ipc)))
     }
-    fn write_episodes(
-        &self,
-        data_dir: &Path,
-        episodes: &[Episode],
-        obs: &Space,
-        act: &BoxSpace,
-        progress: &Progress,
-    ) -> Result<()> {
-        minari_arrow::write_episodes(data_dir, episodes, obs, act, FileKind::Ipc, progress)
+    fn writer(&self, data_dir: &Path, obs: &Space, act: &BoxSpace) -> Result<Box<dyn EpisodeWriter>> {
+        Ok(Box::new(ArrowWriter::new(data_dir, obs, act, FileKind::Ipc)))
     }
 }
 
@@ -156,25 +124,11 @@ impl Storage for ParquetStorage {
     fn count_episodes(&self, data_dir: &Path) -> Result<Option<usize>> {
         count_episode_folders(data_dir)
     }
-    fn read_episodes(
-        &self,
-        data_dir: &Path,
-        ids: &[usize],
-        obs: &Space,
-        act: &BoxSpace,
-        progress: &Progress,
-    ) -> Result<Vec<Episode>> {
-        minari_arrow::read_episodes(data_dir, ids, obs, act, FileKind::Parquet, progress)
+    fn reader(&self, data_dir: &Path, obs: &Space, act: &BoxSpace) -> Result<Box<dyn EpisodeReader>> {
+        Ok(Box::new(ArrowReader::new(data_dir, obs, act, FileKind::Parquet)))
     }
-    fn write_episodes(
-        &self,
-        data_dir: &Path,
-        episodes: &[Episode],
-        obs: &Space,
-        act: &BoxSpace,
-        progress: &Progress,
-    ) -> Result<()> {
-        minari_arrow::write_episodes(data_dir, episodes, obs, act, FileKind::Parquet, progress)
+    fn writer(&self, data_dir: &Path, obs: &Space, act: &BoxSpace) -> Result<Box<dyn EpisodeWriter>> {
+        Ok(Box::new(ArrowWriter::new(data_dir, obs, act, FileKind::Parquet)))
     }
 }
 

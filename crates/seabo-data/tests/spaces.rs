@@ -40,16 +40,15 @@ fn dict_observations_round_trip_in_every_format() {
         // and through another format again
         let id2 = format!("tt/d-{}-again-v0", fmt.name());
         let next = FORMATS[(FORMATS.iter().position(|f| *f == fmt).unwrap() + 1) % 3];
-        seabo_data::convert(
-            dir.path().join(&id).to_str().unwrap(),
-            &id2,
-            next,
-            false,
-            Some(dir.path().to_path_buf()),
-            &D4rlOptions::default(),
-            &Progress::hidden(),
-        )
-        .unwrap();
+        let opts = seabo_data::ConvertOptions {
+            dataset: dir.path().join(&id).to_string_lossy().into(),
+            out_id: id2.clone(),
+            format: next,
+            force: false,
+            root: Some(dir.path().to_path_buf()),
+            d4rl: D4rlOptions::default(),
+        };
+        seabo_data::convert(&opts, &Progress::hidden()).unwrap();
         let again = load(dir.path(), &id2);
         assert_eq!(again.metadata["data_format"], next.name());
         assert_eq!(again.episodes[1].observations, ds.episodes[1].observations);

@@ -34,33 +34,27 @@ pub fn run(a: &Args) -> Result<()> {
         Source::Minari { format: Format::Hdf5, .. } => Format::Arrow,
         _ => Format::Hdf5,
     });
-    let t0 = std::time::Instant::now();
-    let (path, ds) = seabo_data::convert(
-        &a.dataset,
-        &a.out,
+    let opts = seabo_data::ConvertOptions {
+        dataset: a.dataset.clone(),
+        out_id: a.out.clone(),
         format,
-        a.force,
-        a.root.root.clone(),
-        &a.d4rl.options(),
-        &a.output.progress(),
-    )
-    .with_context(|| format!("cannot convert {}", a.dataset))?;
-    let secs = t0.elapsed().as_secs_f64();
+        force: a.force,
+        root: a.root.root.clone(),
+        d4rl: a.d4rl.options(),
+    };
+    let report =
+        seabo_data::convert(&opts, &a.output.progress()).with_context(|| format!("cannot convert {}", a.dataset))?;
     if a.output.json {
-        let v = serde_json::json!({
-            "out_id": a.out, "path": path, "format": format.name(), "source_id": ds.id,
-            "episodes": ds.episodes.len(), "steps": ds.total_steps(), "seconds": secs,
-        });
-        println!("{v}");
+        println!("{}", serde_json::to_string(&report)?);
     } else {
         println!(
             "wrote {} ({}, {} episodes, {} steps) to {} in {:.2} s",
-            a.out,
-            format,
-            ds.episodes.len(),
-            ds.total_steps(),
-            path.display(),
-            secs
+            report.out_id,
+            report.format,
+            report.episodes,
+            report.steps,
+            report.path.display(),
+            report.seconds
         );
     }
     Ok(())
