@@ -343,7 +343,7 @@ pub fn annotate_in_chunks(opts: &AnnotateOptions, chunk_bytes: usize, progress: 
         Source::D4rl { .. } => (None, None),
     };
     let format = opts.format.or(src_format).unwrap_or(Format::Hdf5);
-    let cols = opts.key_leaves.resolve(&header.observation_space)?;
+    let cols = key_columns(&header, &opts.key_leaves)?;
     let (expert_ds, expert) = streamed_expert(&mut reader, &opts.expert, &opts.d4rl, progress)?;
     let expert_episodes: Vec<&Episode> = expert_ds.episodes.iter().collect();
     let index = index_over(&header, &expert_ds, &expert_episodes, &opts.config, &cols)?;
