@@ -339,6 +339,7 @@ pub(crate) fn backward_dropout(
 /// Adam in one fused pass over host memory, PyTorch's rule (the same as [`crate::losses::adam_step`]): `p`, `m`, `v`
 /// updated in place from the gradient `g`; element `i` uses learning rate `lrs[i / block]`.
 #[allow(clippy::too_many_arguments)]
+#[inline] // so that callers compiled for AVX2 get an AVX2 copy
 pub fn adam_fused(
     p: &mut [f32],
     g: &[f32],

@@ -1,36 +1,43 @@
-//! TD3+BC's gradients on host buffers, for the CPU: every derivative written out by hand on the
-//! shared MLP passes of [`crate::nets`] (each matmul one direct call into `gemm`), no autodiff
-//! graph, buffers reused across updates.
+//! TD3+BC's gradients on host buffers, for the CPU: every derivative written out by hand (each
+//! matmul one direct call into `gemm`, the elementwise work of a layer in one pass), no
+//! autodiff graph, buffers reused across updates.
 //!
-//! Both steps split the batch into chunks of [`CHUNK_ROWS`] rows that run in parallel, each
-//! into its own gradient buffers, summed at the end (a fixed chunk size, so the results do not
-//! depend on the thread count). Critic step, per chunk: the target actor's forward on `s'`, the
-//! two target critics on `[s', a']`, the two online critics on `[s, a]`, then both critics'
-//! backward passes; no row depends on another. Actor step: a chain (actor, Q1 on `[s, π(s)]`,
-//! back through Q1 to its action input, back through the actor) with one synchronisation for
-//! `λ` (a mean over the whole batch). The online critic's parameter
-//! gradients of the actor loss, which the authors' code computes and throws away, are never
-//! computed.
+//! Critic step: the target actor's forward on `s'` runs in chunks of [`CHUNK_ROWS`] rows in
+//! parallel and writes `[s', a']`; then the two critics run side by side on the whole batch
+//! (one thread each: the target critic's forward on `[s', a']` and the online one's on
+//! `[s, a]`), and, after `y = r + γ (1 - d) min(Q1', Q2')` couples them, their backward
+//! passes, each straight into its own gradient. A matmul over the whole batch packs each weight
+//! once and runs longer microkernels than two over half of it, and no gradients are summed.
+//! Actor step: a chain (actor, Q1 on `[s, π(s)]`, back through Q1 to its action input, back
+//! through the actor) in chunks of rows that run in parallel, each into its own gradient
+//! buffers, summed at the end, with one synchronisation for `λ` (a mean over the whole batch).
+//! The online critic's parameter gradients of the actor loss, which the authors' code computes
+//! and throws away, are never computed. Chunks have a fixed size, so the results do not depend
+//! on the thread count.
 //!
 //! The math is [`super`]'s losses; the tests check these gradients against burn's autodiff.
 
 use rayon::prelude::*;
 
 use super::{Mlp, Td3BcConfig, ACTOR, Q1, Q2};
-use crate::nets::{backward, flush_subnormals, forward, matmul, relu_backward, Acts, Batch, Mat, Scratch};
+use crate::nets::{col_sums, flush_subnormals, matmul, Acts, Batch, Mat};
 
-/// Rows per parallel chunk of the actor's batch.
+/// Rows per parallel chunk of the actor's batch and of the target actor's forward.
 pub(crate) const CHUNK_ROWS: usize = 128;
 
 /// Buffers of the critic and actor steps.
 pub(crate) struct Workspace {
-    /// Rows per parallel chunk of the critics' batch.
+    /// Rows per parallel chunk of the target actor's forward.
     pub chunk_rows: usize,
-    chunks: Vec<CriticChunk>,
-    /// The critics' parameter gradients (summed over the chunks).
+    /// The target actor's forward, per chunk.
+    target_actor: Vec<Acts>,
+    /// `[s, a]` and `[s', a']` rows of the whole batch.
+    xa: Vec<f32>,
+    xn: Vec<f32>,
+    /// Buffers of Q1 and Q2.
+    critics: [CriticBuffers; 2],
+    /// The critics' parameter gradients.
     pub critic_grads: [Mlp; 2],
-    /// The gradients of chunks after the first (the first writes into `critic_grads`).
-    more_grads: Vec<[Mlp; 2]>,
     pub actor: ActorWorkspace,
 }
 
@@ -38,26 +45,26 @@ impl Workspace {
     pub fn new(actor: &Mlp, critic: &Mlp) -> Self {
         Self {
             chunk_rows: CHUNK_ROWS,
-            chunks: Vec::new(),
+            target_actor: Vec::new(),
+            xa: Vec::new(),
+            xn: Vec::new(),
+            critics: Default::default(),
             critic_grads: [critic.zeros_like(), critic.zeros_like()],
-            more_grads: Vec::new(),
             actor: ActorWorkspace::new(actor),
         }
     }
 }
 
-/// Buffers of one chunk of the critic step.
+/// Buffers of one critic in the critic step.
 #[derive(Default)]
-struct CriticChunk {
-    /// `[s, a]` rows.
-    xa: Vec<f32>,
-    /// `[s', a']` rows.
-    xn: Vec<f32>,
-    /// Target actor on `s'`, target Q1 and Q2 on `[s', a']`, Q1 and Q2 on `[s, a]`.
-    acts: [Acts; 5],
-    /// The loss's gradient with respect to each critic's output.
-    dq: [Vec<f32>; 2],
-    scratch: [Scratch; 2],
+struct CriticBuffers {
+    /// Its target's forward on `[s', a']`.
+    target: Acts,
+    /// Its forward on `[s, a]`.
+    online: Acts,
+    /// The loss's gradient with respect to its output.
+    dq: Vec<f32>,
+    scratch: Scratch,
 }
 
 /// Buffers of the actor step (TD3+BC's, or behaviour cloning's).
@@ -94,6 +101,148 @@ struct Chunk {
     scratch: Scratch,
 }
 
+/// Scratch of one backward pass.
+#[derive(Default)]
+struct Scratch {
+    /// The output layer's weights transposed (`out x hidden`).
+    w2t: Vec<f32>,
+    /// A hidden layer's output gradient before its ReLU's backward.
+    raw: Vec<f32>,
+    /// After it: the gradient of its pre-activation.
+    dz: Vec<f32>,
+}
+
+/// The elementwise passes below are compiled for AVX2 too, chosen at run time (the same
+/// operations in the same order, so the same results).
+macro_rules! simd {
+    ($f:item) => {
+        #[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+        $f
+    };
+}
+
+simd! {
+/// `x = max(x + bias, 0)` row by row.
+fn bias_relu(x: &mut [f32], bias: &[f32]) {
+    for row in x.chunks_exact_mut(bias.len()) {
+        row.iter_mut().zip(bias).for_each(|(v, b)| *v = (*v + b).max(0.0));
+    }
+}
+}
+
+/// `x += bias` row by row.
+fn add_bias(x: &mut [f32], bias: &[f32]) {
+    for row in x.chunks_exact_mut(bias.len()) {
+        row.iter_mut().zip(bias).for_each(|(v, b)| *v += b);
+    }
+}
+
+/// `v` where `h > 0`, else `+0` (a select as a bit mask: the sign of `h` is a coin flip that a
+/// branch predictor cannot learn, and a select of a computed value is often compiled to one).
+#[inline(always)]
+fn where_positive(h: f32, v: f32) -> f32 {
+    f32::from_bits(v.to_bits() & u32::from(h > 0.0).wrapping_neg())
+}
+
+// The ReLU backward passes write into a buffer other than their input: in place, the
+// compiler turns "keep or zero" into a masked store, microcoded on some CPUs (AMD Zen 1).
+
+simd! {
+/// `dst = g ⊙ 1(h > 0)` (the ReLU's backward) and `sums` = the column sums of `dst` (the bias
+/// gradient), in one pass.
+fn relu_backward_col_sums(dst: &mut [f32], g: &[f32], h: &[f32], sums: &mut [f32]) {
+    sums.fill(0.0);
+    let w = sums.len();
+    for ((d, g), h) in dst.chunks_exact_mut(w).zip(g.chunks_exact(w)).zip(h.chunks_exact(w)) {
+        for (((d, &g), &h), s) in d.iter_mut().zip(g).zip(h).zip(sums.iter_mut()) {
+            *d = where_positive(h, g);
+            *s += *d;
+        }
+    }
+}
+}
+
+simd! {
+/// `dst = g ⊙ 1(h > 0)`.
+fn relu_backward(dst: &mut [f32], g: &[f32], h: &[f32]) {
+    dst.iter_mut().zip(g).zip(h).for_each(|((d, &g), &h)| *d = where_positive(h, g));
+}
+}
+
+simd! {
+/// `dz = dout · wᵀ` for a narrow `dout` (`rows x out`): `wt` is `wᵀ` (`out x h`), `dz` rows of
+/// `h`; the sum over the output columns in their order.
+fn narrow_matmul(dz: &mut [f32], dout: &[f32], wt: &[f32], out: usize) {
+    let h = wt.len() / out;
+    for (z, d) in dz.chunks_exact_mut(h).zip(dout.chunks_exact(out)) {
+        z.iter_mut().zip(&wt[..h]).for_each(|(z, w)| *z = d[0] * w);
+        for c in 1..out {
+            let d = d[c];
+            z.iter_mut().zip(&wt[c * h..(c + 1) * h]).for_each(|(z, w)| *z += d * w);
+        }
+    }
+}
+}
+
+simd! {
+/// `dz = (dq · w) ⊙ 1(h > 0)` row by row: the backward of a one-output layer whose output
+/// gradient is the same `dq` in every row.
+fn constant_output_backward(dz: &mut [f32], h: &[f32], w: &[f32], dq: f32) {
+    for (z, h) in dz.chunks_exact_mut(w.len()).zip(h.chunks_exact(w.len())) {
+        for ((z, &h), &w) in z.iter_mut().zip(h).zip(w) {
+            *z = where_positive(h, dq * w);
+        }
+    }
+}
+}
+
+/// Forward of `net` on `x` (`rows x net.input`), keeping its activations: the same math as
+/// [`crate::nets::forward`], each layer one matmul and one pass for its bias (and ReLU).
+fn forward(net: &Mlp, x: Mat, acts: &mut Acts) {
+    let (b, h, out) = (x.rows, net.hidden, net.output);
+    debug_assert_eq!(x.cols, net.input);
+    acts.h1.resize(b * h, 0.0);
+    matmul(&mut acts.h1, h, x, Mat::row_major(&net.t[0], net.input, h), false);
+    bias_relu(&mut acts.h1, &net.t[1]);
+    acts.h2.resize(b * h, 0.0);
+    matmul(&mut acts.h2, h, Mat::row_major(&acts.h1, b, h), Mat::row_major(&net.t[2], h, h), false);
+    bias_relu(&mut acts.h2, &net.t[3]);
+    acts.out.resize(b * out, 0.0);
+    matmul(&mut acts.out, out, Mat::row_major(&acts.h2, b, h), Mat::row_major(&net.t[4], h, out), false);
+    add_bias(&mut acts.out, &net.t[5]);
+}
+
+/// Backward of `net` from `dout` (`rows x net.output`, the loss's gradient with respect to the
+/// output) at the activations `acts` of its forward on `x`, the parameter gradients into `g`:
+/// the same math as [`crate::nets::backward`], with the narrow output layer's backward, each
+/// ReLU's and each bias gradient in one pass per layer.
+fn backward(net: &Mlp, x: Mat, acts: &Acts, dout: &[f32], g: &mut Mlp, s: &mut Scratch) {
+    let (b, h, out) = (x.rows, net.hidden, net.output);
+    let [g_w0, g_b0, g_w1, g_b1, g_w2, g_b2] = g.view_mut();
+    let h1 = Mat::row_major(&acts.h1, b, h);
+    matmul(g_w2, out, Mat::row_major(&acts.h2, b, h).t(), Mat::row_major(dout, b, out), false);
+    col_sums(dout, g_b2);
+
+    // dz2 = (dout · w2ᵀ) ⊙ 1(h2 > 0), against w2ᵀ (`out x h`, a few rows).
+    s.w2t.resize(out * h, 0.0);
+    for (j, w) in net.t[4].chunks_exact(out).enumerate() {
+        for (c, &w) in w.iter().enumerate() {
+            s.w2t[c * h + j] = w;
+        }
+    }
+    s.raw.resize(b * h, 0.0);
+    narrow_matmul(&mut s.raw, dout, &s.w2t, out);
+    s.dz.resize(b * h, 0.0);
+    relu_backward_col_sums(&mut s.dz, &s.raw, &acts.h2, g_b1);
+    let dz2 = Mat::row_major(&s.dz, b, h);
+    matmul(g_w1, h, h1.t(), dz2, false);
+
+    // dz1 = (dz2 · w1ᵀ) ⊙ 1(h1 > 0), into dz2's buffer.
+    matmul(&mut s.raw, h, dz2, Mat::row_major(&net.t[2], h, h).t(), false);
+    relu_backward_col_sums(&mut s.dz, &s.raw, &acts.h1, g_b0);
+    matmul(g_w0, h, x.t(), Mat::row_major(&s.dz, b, h), false);
+}
+
 /// `[x, y]` row by row into `dst`.
 fn side_by_side(dst: &mut Vec<f32>, x: &[f32], xw: usize, y: &[f32], yw: usize, rows: usize) {
     dst.clear();
@@ -105,8 +254,7 @@ fn side_by_side(dst: &mut Vec<f32>, x: &[f32], xw: usize, y: &[f32], yw: usize, 
 }
 
 /// The critics' gradients at `nets` (into `ws.critic_grads`) and `[critic loss, mean Q1(s, a)]`;
-/// `noise` is the clipped smoothing noise (`b x A`). The critic loss has no term coupling rows,
-/// so each chunk of rows runs its whole forward and backward alone.
+/// `noise` is the clipped smoothing noise (`b x A`).
 pub(crate) fn critic_gradients(
     cfg: &Td3BcConfig,
     nets: &[Mlp; 3],
@@ -116,72 +264,70 @@ pub(crate) fn critic_gradients(
     ws: &mut Workspace,
 ) -> [f64; 2] {
     let (b, o, a) = (batch.size, nets[ACTOR].input, nets[ACTOR].output);
-    let rows = ws.chunk_rows.max(1);
-    let n = b.div_ceil(rows);
-    ws.chunks.resize_with(n, CriticChunk::default);
-    ws.more_grads.resize_with(n - 1, || [nets[Q1].zeros_like(), nets[Q2].zeros_like()]);
-    let grads = std::iter::once(&mut ws.critic_grads).chain(ws.more_grads.iter_mut()).collect::<Vec<_>>();
-    let gamma = cfg.discount as f32;
-    let inv_b = 1.0 / b as f32;
     let w = o + a;
-    let sums: Vec<(f64, f64)> = ws
-        .chunks
+    let rows = ws.chunk_rows.max(1);
+    ws.target_actor.resize_with(b.div_ceil(rows), Acts::default);
+    ws.xa.resize(b * w, 0.0);
+    ws.xn.resize(b * w, 0.0);
+
+    // `a' = clamp(π'(s') + noise, -1, 1)` into `[s', a']`, and `[s, a]`, by chunks of rows.
+    let ta = &targets[ACTOR];
+    ws.target_actor
         .par_iter_mut()
-        .zip(grads)
+        .zip(ws.xn.par_chunks_mut(rows * w))
+        .zip(ws.xa.par_chunks_mut(rows * w))
         .enumerate()
-        .map(|(c, (ch, [g1, g2]))| {
+        .for_each(|(c, ((at, xn), xa))| {
             let (r0, r1) = (c * rows, (c * rows + rows).min(b));
             let m = r1 - r0;
             flush_subnormals(|| {
                 let s2 = &batch.next_observations[r0 * o..r1 * o];
-                side_by_side(&mut ch.xa, &batch.observations[r0 * o..r1 * o], o, &batch.actions[r0 * a..r1 * a], a, m);
-                let [at, t1, t2, c1, c2] = &mut ch.acts;
-                let ta = &targets[ACTOR];
-                forward(ta.dims(), ta.view(), Mat::row_major(s2, m, o), a, at);
-                ch.xn.resize(m * w, 0.0);
-                let noise = &noise[r0 * a..r1 * a];
+                forward(ta, Mat::row_major(s2, m, o), at);
+                let (s, act, noise) = (&batch.observations[r0 * o..], &batch.actions[r0 * a..], &noise[r0 * a..]);
                 for r in 0..m {
-                    let row = &mut ch.xn[r * w..(r + 1) * w];
+                    let row = &mut xn[r * w..(r + 1) * w];
                     row[..o].copy_from_slice(&s2[r * o..(r + 1) * o]);
                     for j in 0..a {
                         row[o + j] = (at.out[r * a + j].tanh() + noise[r * a + j]).clamp(-1.0, 1.0);
                     }
+                    let row = &mut xa[r * w..(r + 1) * w];
+                    row[..o].copy_from_slice(&s[r * o..(r + 1) * o]);
+                    row[o..].copy_from_slice(&act[r * a..(r + 1) * a]);
                 }
-                let xn = Mat::row_major(&ch.xn, m, w);
-                let xa = Mat::row_major(&ch.xa, m, w);
-                for (net, x, acts) in [
-                    (&targets[Q1], xn, &mut *t1),
-                    (&targets[Q2], xn, &mut *t2),
-                    (&nets[Q1], xa, &mut *c1),
-                    (&nets[Q2], xa, &mut *c2),
-                ] {
-                    forward(net.dims(), net.view(), x, 1, acts);
-                }
-                let [dq1, dq2] = &mut ch.dq;
-                dq1.resize(m, 0.0);
-                dq2.resize(m, 0.0);
-                let (mut loss, mut q_sum) = (0f64, 0f64);
-                for r in 0..m {
-                    let y = batch.rewards[r0 + r] + batch.not_done[r0 + r] * (gamma * t1.out[r].min(t2.out[r]));
-                    let (d1, d2) = (c1.out[r] - y, c2.out[r] - y);
-                    loss += (d1 * d1 + d2 * d2) as f64;
-                    q_sum += c1.out[r] as f64;
-                    dq1[r] = 2.0 * d1 * inv_b;
-                    dq2[r] = 2.0 * d2 * inv_b;
-                }
-                let [s1, s2] = &mut ch.scratch;
-                backward(nets[Q1].dims(), nets[Q1].view(), xa, c1, dq1, 1, g1.view_mut(), s1);
-                backward(nets[Q2].dims(), nets[Q2].view(), xa, c2, dq2, 1, g2.view_mut(), s2);
-                (loss, q_sum)
             })
+        });
+
+    // Each critic's target on `[s', a']` and itself on `[s, a]`, one thread per critic.
+    let xn = Mat::row_major(&ws.xn, b, w);
+    let xa = Mat::row_major(&ws.xa, b, w);
+    let [c1, c2] = &mut ws.critics;
+    let forwards = |k: usize, c: &mut CriticBuffers| {
+        flush_subnormals(|| {
+            forward(&targets[k], xn, &mut c.target);
+            forward(&nets[k], xa, &mut c.online);
         })
-        .collect();
-    for more in &ws.more_grads {
-        for (g, x) in ws.critic_grads.iter_mut().zip(more) {
-            add_into(g, x);
-        }
+    };
+    rayon::join(|| forwards(Q1, c1), || forwards(Q2, c2));
+
+    let gamma = cfg.discount as f32;
+    let inv_b = 1.0 / b as f32;
+    let (mut loss, mut q_sum) = (0f64, 0f64);
+    c1.dq.resize(b, 0.0);
+    c2.dq.resize(b, 0.0);
+    for r in 0..b {
+        let y = batch.rewards[r] + batch.not_done[r] * (gamma * c1.target.out[r].min(c2.target.out[r]));
+        let (d1, d2) = (c1.online.out[r] - y, c2.online.out[r] - y);
+        loss += (d1 * d1 + d2 * d2) as f64;
+        q_sum += c1.online.out[r] as f64;
+        c1.dq[r] = 2.0 * d1 * inv_b;
+        c2.dq[r] = 2.0 * d2 * inv_b;
     }
-    let (loss, q_sum) = sums.iter().fold((0.0, 0.0), |(l, q), (a, b)| (l + a, q + b));
+
+    let [g1, g2] = &mut ws.critic_grads;
+    let backwards = |k: usize, c: &mut CriticBuffers, g: &mut Mlp| {
+        flush_subnormals(|| backward(&nets[k], xa, &c.online, &c.dq, g, &mut c.scratch))
+    };
+    rayon::join(|| backwards(Q1, c1, g1), || backwards(Q2, c2, g2));
     [loss / b as f64, q_sum / b as f64]
 }
 
@@ -214,12 +360,12 @@ pub(crate) fn actor_gradients(
         let m = r1 - r0;
         let s = &batch.observations[r0 * o..r1 * o];
         flush_subnormals(|| {
-            forward(actor.dims(), actor.view(), Mat::row_major(s, m, o), a, &mut ch.pi);
+            forward(actor, Mat::row_major(s, m, o), &mut ch.pi);
             ch.pi_tanh.clear();
             ch.pi_tanh.extend(ch.pi.out.iter().map(|v| v.tanh()));
             if let Some((q1, _)) = critic {
                 side_by_side(&mut ch.x, s, o, &ch.pi_tanh, a, m);
-                forward(q1.dims(), q1.view(), Mat::row_major(&ch.x, m, o + a), 1, &mut ch.q);
+                forward(q1, Mat::row_major(&ch.x, m, o + a), &mut ch.q);
             }
         });
     });
@@ -254,16 +400,13 @@ pub(crate) fn actor_gradients(
                     // Back through Q1 to the action columns of its input; no parameter gradients.
                     let h = q1.hidden;
                     ch.dz2.resize(m * h, 0.0);
-                    let w2 = &q1.t[4];
-                    for (row, h2) in ch.dz2.chunks_exact_mut(h).zip(ch.q.h2.chunks_exact(h)) {
-                        for j in 0..h {
-                            row[j] = if h2[j] > 0.0 { dq * w2[j] } else { 0.0 };
-                        }
-                    }
-                    ch.dz1.resize(m * h, 0.0);
+                    constant_output_backward(&mut ch.dz2, &ch.q.h2, &q1.t[4][..h], dq);
                     let dz2 = Mat::row_major(&ch.dz2, m, h);
-                    matmul(&mut ch.dz1, h, dz2, Mat::row_major(&q1.t[2], h, h).t(), false);
-                    relu_backward(&mut ch.dz1, &ch.q.h1);
+                    let raw = &mut ch.scratch.raw;
+                    raw.resize(m * h, 0.0);
+                    matmul(raw, h, dz2, Mat::row_major(&q1.t[2], h, h).t(), false);
+                    ch.dz1.resize(m * h, 0.0);
+                    relu_backward(&mut ch.dz1, raw, &ch.q.h1);
                     // Rows `o..o + A` of `w0` (`(o + A) x h`) are the action inputs' weights.
                     let w0_a = Mat { data: &q1.t[0][o * h..], rows: a, cols: h, rs: h, cs: 1 };
                     matmul(&mut ch.dout, a, Mat::row_major(&ch.dz1, m, h), w0_a.t(), false);
@@ -276,7 +419,7 @@ pub(crate) fn actor_gradients(
                     *d = (*d + bc_scale * e) * (1.0 - pi * pi);
                 }
                 let s = Mat::row_major(&batch.observations[r0 * o..r1 * o], m, o);
-                backward(actor.dims(), actor.view(), s, &ch.pi, &ch.dout, a, g.view_mut(), &mut ch.scratch);
+                backward(actor, s, &ch.pi, &ch.dout, g, &mut ch.scratch);
                 bc
             })
         })

@@ -348,15 +348,30 @@ pub(crate) fn adam_polyak(jobs: Vec<AdamJob>, rule: AdamRule) {
             }
         }
     }
-    let tau = rule.tau as f32;
     pieces.into_par_iter().for_each(|(p, g, m, v, target, lr, step)| {
-        flush_subnormals(|| {
-            adam_fused(p, g, m, v, &[lr], p.len(), step, rule.beta1, rule.beta2, rule.eps);
-            if let Some(t) = target {
-                t.iter_mut().zip(p.iter()).for_each(|(t, p)| *t = *t * (1.0 - tau) + *p * tau);
-            }
-        });
+        flush_subnormals(|| adam_piece(p, g, m, v, target, lr, step, rule));
     });
+}
+
+/// One piece of [`adam_polyak`] (compiled for AVX2 too, chosen at run time; the same
+/// operations in the same order, so the same results).
+#[allow(clippy::too_many_arguments)]
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+fn adam_piece(
+    p: &mut [f32],
+    g: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+    target: Option<&mut [f32]>,
+    lr: f64,
+    step: u64,
+    rule: AdamRule,
+) {
+    adam_fused(p, g, m, v, &[lr], p.len(), step, rule.beta1, rule.beta2, rule.eps);
+    if let Some(t) = target {
+        let tau = rule.tau as f32;
+        t.iter_mut().zip(p.iter()).for_each(|(t, p)| *t = *t * (1.0 - tau) + *p * tau);
+    }
 }
 
 /// Checks a batch's array lengths.
