@@ -20,7 +20,8 @@ fn corrupt(path: &Path, detail: impl Into<String>) -> DataError {
 
 /// Opens an HDF5 file for reading, turning a truncated or foreign file into a clear error.
 /// Objects closed are evicted from HDF5's metadata cache, which otherwise keeps every object
-/// header read (~60 kB per Minari episode: a streamed read would grow with the file).
+/// header read (~60 kB per Minari episode: a streamed read would grow with the file); so do
+/// the writers.
 pub fn open(path: &Path) -> Result<File> {
     if !path.is_file() {
         return Err(corrupt(path, "the file does not exist"));
@@ -284,6 +285,7 @@ impl Hdf5Writer {
         let path = data_dir.join(MAIN_FILE);
         let file = File::with_options()
             .with_fcpl(|p| p.link_creation_order(hdf5::file::LinkCreationOrder::Indexed))
+            .with_fapl(|p| p.evict_on_close(true))
             .create_excl(&path)
             .h5(&path)?;
         Ok(Self { file, path, obs: obs.clone(), act: act.clone(), written: 0 })
@@ -474,7 +476,7 @@ impl Hdf5RewardsWriter {
             path: src.clone(),
             source,
         })?;
-        let file = File::open_rw(&path).h5(&path)?;
+        let file = File::with_options().with_fapl(|p| p.evict_on_close(true)).open_rw(&path).h5(&path)?;
         Ok(Self { file, path, written: 0 })
     }
 }
