@@ -112,6 +112,7 @@ def prepare(root: pathlib.Path, steps: int, fmt: str) -> str:
         subprocess.run(
             [seabo_bin(), "convert", big, "--format", "arrow", "--out", "bench/hopper/big-arrow-v0", "--quiet"],
             check=True,
+            stdout=subprocess.DEVNULL,
         )
         shutil.rmtree(root / big)
         big = "bench/hopper/big-arrow-v0"
