@@ -264,11 +264,6 @@ pub(crate) fn col_sums(x: &[f32], dst: &mut [f32]) {
     }
 }
 
-/// `g ⊙ 1(h > 0)`: the ReLU's backward, in place on `g`.
-pub(crate) fn relu_backward(g: &mut [f32], h: &[f32]) {
-    relu_backward_scaled(g, h, 1.0);
-}
-
 /// `g ⊙ scale · 1(h > 0)`: the backward of a ReLU and an inverted-dropout mask whose kept
 /// entries are `scale`, from the masked activations `h` (positive exactly where both pass).
 fn relu_backward_scaled(g: &mut [f32], h: &[f32], scale: f32) {
@@ -284,23 +279,9 @@ pub(crate) struct Scratch {
 }
 
 /// Backward of one network from `dout` (`rows x out_cols`, the loss's gradient with respect to
-/// the output), writing the parameter gradients into `g` (same layout as the parameters; the
-/// padding that does not reach the output is never written).
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn backward(
-    d: MlpDims,
-    p: [&[f32]; 6],
-    x: Mat,
-    acts: &Acts,
-    dout: &[f32],
-    out_cols: usize,
-    g: [&mut [f32]; 6],
-    s: &mut Scratch,
-) {
-    backward_dropout(d, p, x, acts, dout, out_cols, g, s, None)
-}
-
-/// [`backward`] of a [`forward_dropout`] pass with the same `dropout`.
+/// the output) through a [`forward_dropout`] pass with the same `dropout` (`None`: none),
+/// writing the parameter gradients into `g` (same layout as the parameters; the padding that
+/// does not reach the output is never written).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn backward_dropout(
     d: MlpDims,

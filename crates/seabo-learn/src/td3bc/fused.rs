@@ -214,7 +214,7 @@ fn forward(net: &Mlp, x: Mat, acts: &mut Acts) {
 
 /// Backward of `net` from `dout` (`rows x net.output`, the loss's gradient with respect to the
 /// output) at the activations `acts` of its forward on `x`, the parameter gradients into `g`:
-/// the same math as [`crate::nets::backward`], with the narrow output layer's backward, each
+/// the same math as [`crate::nets::backward_dropout`], with the narrow output layer's backward, each
 /// ReLU's and each bias gradient in one pass per layer.
 fn backward(net: &Mlp, x: Mat, acts: &Acts, dout: &[f32], g: &mut Mlp, s: &mut Scratch) {
     let (b, h, out) = (x.rows, net.hidden, net.output);
