@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -134,12 +135,14 @@ def test_sweep_interrupted_killed_and_resumed(env, tmp_path):
         groups.append(proc.pid)
         _wait_mid_sweep(proc, sw)
         time.sleep(0.3)
+        tree = _descendants(proc.pid)  # its local Ray cluster: raylet, workers, agents
         proc.kill()
         proc.wait(timeout=30)
-        try:  # and its Ray workers, so none finishes a run on its own
-            os.killpg(proc.pid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass
+        for pid in tree:  # kill them too (as a lost machine would), so none finishes a run on its own
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
         time.sleep(1.0)
 
         killed = _state(sw)
@@ -243,6 +246,23 @@ def test_bad_sweep_files_fail_before_anything_starts(env, tmp_path, capsys, monk
     assert not (tmp_path / "noray").exists()
 
 
+def _descendants(pid: int) -> list[int]:
+    """Every living descendant of `pid` (read from /proc)."""
+    children: dict[int, list[int]] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    out, todo = [], [pid]
+    while todo:
+        kids = children.get(todo.pop(), [])
+        out += kids
+        todo += kids
+    return out
+
+
 def test_ctrl_c_that_ray_turns_into_its_own_error_still_exits_130(monkeypatch, tmp_path):
     """A SIGINT landing inside Ray (e.g. while it starts its cluster) may come back as another
     exception; `seabo sweep` still exits 130, and an error without a Ctrl-C still propagates."""
@@ -256,9 +276,10 @@ def test_ctrl_c_that_ray_turns_into_its_own_error_still_exits_130(monkeypatch, t
             raise RuntimeError("ray: failed to start the node") from None
         raise AssertionError("no KeyboardInterrupt")
 
+    before = signal.getsignal(signal.SIGINT)
     monkeypatch.setattr(sw, "sweep", interrupted_inside_ray)
     assert sw.main([str(tmp_path / "x.toml")]) == 130
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    assert signal.getsignal(signal.SIGINT) is before  # restored
 
     def broken(*a, **k):
         raise RuntimeError("a real bug")
