@@ -153,16 +153,7 @@ pub fn read(path: &Path, opts: &D4rlOptions) -> Result<Dataset> {
     let row = |v: &[f64], i: usize, d: usize| v[i * d..(i + 1) * d].to_vec();
 
     let mut episodes = Vec::new();
-    let mut cur = Episode {
-        id: 0,
-        observations: Vec::new(),
-        actions: Vec::new(),
-        rewards: Vec::new(),
-        terminations: Vec::new(),
-        truncations: Vec::new(),
-        infos: Vec::new(),
-        metadata: Map::new(),
-    };
+    let mut cur = Episode::default();
     let mut step = 0usize;
     let finish = |cur: &mut Episode, episodes: &mut Vec<Episode>, last_obs: Vec<f64>| {
         if cur.rewards.is_empty() {
@@ -170,19 +161,7 @@ pub fn read(path: &Path, opts: &D4rlOptions) -> Result<Dataset> {
             return;
         }
         cur.observations.extend(last_obs);
-        let mut e = std::mem::replace(
-            cur,
-            Episode {
-                id: 0,
-                observations: Vec::new(),
-                actions: Vec::new(),
-                rewards: Vec::new(),
-                terminations: Vec::new(),
-                truncations: Vec::new(),
-                infos: Vec::new(),
-                metadata: Map::new(),
-            },
-        );
+        let mut e = std::mem::take(cur);
         e.id = episodes.len();
         e.metadata.insert("id".into(), Value::from(e.id));
         e.metadata.insert("total_steps".into(), Value::from(e.rewards.len()));

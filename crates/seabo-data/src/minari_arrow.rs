@@ -18,7 +18,7 @@ use arrow_array::{
     Int8Array, RecordBatch, StringArray, StructArray, UInt16Array, UInt32Array, UInt64Array, UInt8Array,
 };
 use arrow_schema::{DataType, Field, FieldRef, Fields, Schema};
-use serde_json::{Map, Value};
+use serde_json::Value;
 
 use crate::error::{ArrowContext, DataError, IoContext, Result};
 use crate::minari_hdf5::{gather, scatter};
@@ -219,16 +219,7 @@ pub fn read_episode(data_dir: &Path, i: usize, obs: &Space, act_dim: usize, kind
     if !dir.is_dir() {
         return Err(corrupt_kind(data_dir, kind, format!("episode folder {i}/ is missing")));
     }
-    let mut e = Episode {
-        id: i,
-        observations: Vec::new(),
-        actions: Vec::new(),
-        rewards: Vec::new(),
-        terminations: Vec::new(),
-        truncations: Vec::new(),
-        infos: Vec::new(),
-        metadata: Map::new(),
-    };
+    let mut e = Episode { id: i, ..Default::default() };
     let mut info_batches = Vec::new();
     for file in part_files(&dir, kind)? {
         let (_, batches) = read_batches(&file, kind)?;

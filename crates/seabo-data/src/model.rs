@@ -247,7 +247,7 @@ pub fn check_infos_storable(episodes: &[Episode], format: Format) -> Result<()> 
 }
 
 /// One episode: `steps + 1` observations, `steps` of everything else.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct Episode {
     /// Episode id (its index in the dataset).
     pub id: usize,
