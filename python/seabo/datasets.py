@@ -31,16 +31,6 @@ __all__ = [
 ]
 
 _CONFIG_KEYS = ("alpha", "beta", "k", "mode", "metric", "divide_by_action_dim", "bias", "backend")
-_DEFAULTS = {
-    "alpha": 1.0,
-    "beta": 0.5,
-    "k": 1,
-    "mode": "sas",
-    "metric": "euclidean",
-    "divide_by_action_dim": True,
-    "bias": 0.0,
-    "backend": "auto",
-}
 
 
 def seabo_config(**config: Any) -> dict:
@@ -48,7 +38,10 @@ def seabo_config(**config: Any) -> dict:
     unknown = set(config) - set(_CONFIG_KEYS)
     if unknown:
         raise TypeError(f"unknown SEABO config keys {sorted(unknown)}; expected some of {list(_CONFIG_KEYS)}")
-    out = dict(_DEFAULTS)
+    from seabo import _core
+
+    defaults = _core._seabo_defaults()  # SeaboConfig::default(), the one source
+    out = {k: defaults[k] for k in _CONFIG_KEYS}
     out.update(config)
     out["alpha"], out["beta"], out["bias"] = float(out["alpha"]), float(out["beta"]), float(out["bias"])
     out["k"] = int(out["k"])

@@ -364,20 +364,7 @@ impl Annotator {
     /// hnsw_m, hnsw_ef_construction, hnsw_ef_search).
     #[getter]
     fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let c = self.index.config();
-        let d = PyDict::new(py);
-        d.set_item("alpha", c.alpha)?;
-        d.set_item("beta", c.beta)?;
-        d.set_item("k", c.k)?;
-        d.set_item("mode", c.mode.to_string())?;
-        d.set_item("metric", c.metric.to_string())?;
-        d.set_item("divide_by_action_dim", c.divide_by_action_dim)?;
-        d.set_item("bias", c.bias)?;
-        d.set_item("backend", c.backend.to_string())?;
-        d.set_item("hnsw_m", c.hnsw_m)?;
-        d.set_item("hnsw_ef_construction", c.hnsw_ef_construction)?;
-        d.set_item("hnsw_ef_search", c.hnsw_ef_search)?;
-        Ok(d)
+        config_dict(py, self.index.config())
     }
 
     /// Width of one key.
@@ -520,11 +507,35 @@ fn _annotator_from_state(
     Annotator::build(py, m.slice().to_vec(), m.cols(), action_dim, config)
 }
 
+/// A kernel config as the dict `Annotator.config` returns.
+fn config_dict<'py>(py: Python<'py>, c: &SeaboConfig) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("alpha", c.alpha)?;
+    d.set_item("beta", c.beta)?;
+    d.set_item("k", c.k)?;
+    d.set_item("mode", c.mode.to_string())?;
+    d.set_item("metric", c.metric.to_string())?;
+    d.set_item("divide_by_action_dim", c.divide_by_action_dim)?;
+    d.set_item("bias", c.bias)?;
+    d.set_item("backend", c.backend.to_string())?;
+    d.set_item("hnsw_m", c.hnsw_m)?;
+    d.set_item("hnsw_ef_construction", c.hnsw_ef_construction)?;
+    d.set_item("hnsw_ef_search", c.hnsw_ef_search)?;
+    Ok(d)
+}
+
+/// `SeaboConfig::default()` as a dict: the one source of the reward defaults Python fills in.
+#[pyfunction]
+fn _seabo_defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    config_dict(py, &SeaboConfig::default())
+}
+
 /// The compiled core of seabo.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Annotator>()?;
     m.add_function(wrap_pyfunction!(_annotator_from_state, m)?)?;
+    m.add_function(wrap_pyfunction!(_seabo_defaults, m)?)?;
     datasets::register(m)?;
     envs::register(m)?;
     train::register(m)?;
