@@ -194,3 +194,20 @@ def test_single_transition_errors(hopper_expert):
         ann.reward(s, None, s2)
     with pytest.raises(ValueError, match="NaN|nan|finite"):
         ann.reward(np.full_like(s, np.nan), a, s2)
+
+
+def test_documented_keyword_defaults_are_the_kernel_configs():
+    """The defaults the Annotator signatures show (pyo3 `signature`) and `seabo_config` fills in
+    are `SeaboConfig::default()`, read from the kernel."""
+    import inspect
+
+    from seabo import _core
+    from seabo.datasets import seabo_config
+
+    defaults = _core._seabo_defaults()
+    assert defaults["beta"] == 0.5 and defaults["mode"] == "sas"  # the paper's
+    for fn in (seabo.Annotator, seabo.Annotator.from_keys):
+        shown = {n: p.default for n, p in inspect.signature(fn).parameters.items() if n in defaults}
+        assert shown and all(v is None or v == defaults[n] for n, v in shown.items()), (fn, shown)
+        assert {n for n, v in shown.items() if v is not None} >= {"alpha", "beta", "k", "mode", "metric", "bias"}
+    assert seabo_config() == {k: defaults[k] for k in seabo_config()}
