@@ -191,36 +191,41 @@ fn trajectory(n: usize, width: usize, phase: f64, noise: f64, seed: u64) -> Vec<
 
 /// The principal-axes screen is exact on real-shaped keys: every distance equals a naive f64
 /// scan to rounding (1e-12 relative), for k = 1 and k > 1, for batches (several rayon chunks)
-/// and single queries, including queries on expert keys (distance 0) and far away.
+/// and single queries, including queries on expert keys (distance 0) and far away; for an
+/// expert whose scratch lists live on the stack (1000 keys), one on the heap (3000 keys), and
+/// keys narrower than the screen's axes (width 7).
 #[test]
 fn pca_screen_is_exact_on_trajectory_keys() {
-    let width = 25;
-    let expert = trajectory(1000, width, 0.0, 0.05, 1);
-    let mut queries = trajectory(3000, width, 0.31, 0.4, 2);
-    queries.extend_from_slice(&expert[..50 * width]);
-    queries.extend(trajectory(50, width, 1.0, 0.1, 3).iter().map(|x| x * 4.0 - 9.0));
-    let n = queries.len() / width;
-    for k in [1, 4] {
-        let want = naive_kth(&expert, &queries, width, Metric::Euclidean, k);
-        let cfg = SeaboConfig { k, backend: SearchBackend::Pca, ..SeaboConfig::default() };
-        let index = ExpertIndex::new(&expert, width, 3, cfg).unwrap();
-        assert_eq!(index.backend(), SearchBackend::Pca);
-        let batch = index.distances(&queries).unwrap();
-        for i in 0..n {
-            assert!(
-                (batch[i] - want[i]).abs() <= 1e-12 * (1.0 + want[i]),
-                "k={k} row {i}: pca {}, naive {}",
-                batch[i],
-                want[i]
-            );
-        }
-        for i in (0..n).step_by(37) {
-            let one = index.distances(&queries[i * width..(i + 1) * width]).unwrap()[0];
-            assert!((one - want[i]).abs() <= 1e-12 * (1.0 + want[i]), "k={k} single row {i}: {one} vs {}", want[i]);
+    for (len, width) in [(1000, 25), (3000, 25), (400, 7)] {
+        let expert = trajectory(len, width, 0.0, 0.05, 1);
+        let mut queries = trajectory(3000, width, 0.31, 0.4, 2);
+        queries.extend_from_slice(&expert[..50 * width]);
+        queries.extend(trajectory(50, width, 1.0, 0.1, 3).iter().map(|x| x * 4.0 - 9.0));
+        let n = queries.len() / width;
+        for k in [1, 4] {
+            let want = naive_kth(&expert, &queries, width, Metric::Euclidean, k);
+            let cfg = SeaboConfig { k, backend: SearchBackend::Pca, ..SeaboConfig::default() };
+            let index = ExpertIndex::new(&expert, width, 3, cfg).unwrap();
+            assert_eq!(index.backend(), SearchBackend::Pca);
+            let batch = index.distances(&queries).unwrap();
+            for i in 0..n {
+                assert!(
+                    (batch[i] - want[i]).abs() <= 1e-12 * (1.0 + want[i]),
+                    "{len}x{width} k={k} row {i}: pca {}, naive {}",
+                    batch[i],
+                    want[i]
+                );
+            }
+            for i in (0..n).step_by(37) {
+                let one = index.distances(&queries[i * width..(i + 1) * width]).unwrap()[0];
+                let ok = (one - want[i]).abs() <= 1e-12 * (1.0 + want[i]);
+                assert!(ok, "{len}x{width} k={k} single row {i}: {one} vs {}", want[i]);
+            }
         }
     }
     // auto picks the screen for such an expert (most variance on the leading axes)
-    let index = ExpertIndex::new(&expert, width, 3, SeaboConfig::default()).unwrap();
+    let expert = trajectory(1000, 25, 0.0, 0.05, 1);
+    let index = ExpertIndex::new(&expert, 25, 3, SeaboConfig::default()).unwrap();
     assert_eq!(index.backend(), SearchBackend::Pca);
 }
 

@@ -64,7 +64,7 @@ pub(crate) struct Pca {
     max_abs: f64,
     /// False when the keys are too large for the f32 screen: every group is searched.
     screen: bool,
-    /// The CPU has AVX2 and FMA: queries run [`x86::kth`].
+    /// The CPU has AVX2, FMA and POPCNT: queries run [`x86::kth`].
     avx2: bool,
     /// The nearest key of the last query a batch ended with: the first guess of the next batch
     /// (one env step after another). A hint only: any value gives the same answers.
@@ -175,8 +175,14 @@ impl Pca {
     /// Key `j` of group `g` (as prepared).
     #[inline(always)]
     fn key(&self, g: usize, j: usize) -> &[f64] {
+        self.flat_key(g * GROUP + j)
+    }
+
+    /// Key `id = g * GROUP + j` (as prepared).
+    #[inline(always)]
+    fn flat_key(&self, id: usize) -> &[f64] {
         let w = self.width;
-        &self.keys[(g * GROUP + j) * w..(g * GROUP + j + 1) * w]
+        &self.keys[id * w..(id + 1) * w]
     }
 
     /// Screen coordinates of a key (projection onto the axes, residual norm) and its centred norm.
@@ -240,7 +246,9 @@ impl Pca {
 fn has_avx2() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma")
+            && std::arch::is_x86_feature_detected!("popcnt")
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
@@ -278,7 +286,7 @@ impl Search for Pca {
         debug_assert_eq!(queries.space(), Space::SquaredL2);
         #[cfg(target_arch = "x86_64")]
         if self.avx2 {
-            // SAFETY: `avx2` is set only when the CPU has AVX2 and FMA.
+            // SAFETY: `avx2` is set only when the CPU has AVX2, FMA and POPCNT.
             return unsafe { x86::kth(self, queries, k, out) };
         }
         kth_portable(self, queries, k, out);
@@ -414,10 +422,11 @@ mod x86 {
     //! group 16 at a time, compare masks instead of branches, exact f64 distances 4 lanes wide.
 
     use std::arch::x86_64::*;
+    use std::mem::MaybeUninit;
 
     use super::{finish, KSmallest, Pca, Prepared, DIMS, GROUP, LANES, MAX_SCREEN_NORM, STACK_GROUPS};
 
-    #[target_feature(enable = "avx2,fma")]
+    #[target_feature(enable = "avx2,fma,popcnt")]
     pub(super) unsafe fn kth(pca: &Pca, queries: &Prepared<'_>, k: usize, out: &mut [f64]) {
         // scratch on the stack for experts up to STACK_GROUPS groups (one env step allocates nothing)
         let mut stack = [0f32; STACK_GROUPS];
@@ -428,6 +437,9 @@ mod x86 {
             heap.resize(pca.padded_groups, 0f32);
             &mut heap
         };
+        let mut list_stack = [MaybeUninit::<u32>::uninit(); STACK_GROUPS * (GROUP + 1) + 2 * LANES];
+        let mut list_heap = Vec::new();
+        let mut lists = Lists::new(pca, &mut list_stack, &mut list_heap);
         let mut best = KSmallest::new(if k == 1 { 0 } else { k });
         // k = 1: the previous query's nearest key (consecutive queries of a trajectory share
         // it often), a first guess that only speeds the search up
@@ -436,8 +448,7 @@ mod x86 {
         for (i, o) in out.iter_mut().enumerate() {
             let q = queries.row(i);
             best.reset(k);
-            let (coords, q_norm) = pca.project(q);
-            let q_abs = q.iter().fold(0f64, |m, x| m.max(x.abs()));
+            let (coords, q_norm, q_abs) = project(pca, q);
             let margin = pca.margin(q_norm, q_abs);
             if !(pca.screen && q_norm <= MAX_SCREEN_NORM) {
                 for g in 0..pca.groups {
@@ -452,7 +463,7 @@ mod x86 {
             p.iter_mut().zip(&coords).for_each(|(p, &c)| *p = _mm256_set1_ps(c as f32));
             let first = group_bounds(pca, &p, lbs);
             if k == 1 {
-                let (d, at) = nearest(pca, q, &p, lbs, first, margin, warm);
+                let (d, at) = nearest(pca, q, &p, lbs, first, margin, warm, &mut lists);
                 warm = Some(at);
                 *o = finish(pca.metric, d);
                 continue;
@@ -479,11 +490,123 @@ mod x86 {
         }
     }
 
-    /// k = 1: the exact nearest squared distance and the key (`g * GROUP + j`) that has it.
-    /// A first guess (the key with the smallest bound in the group with the smallest bound, and
-    /// the `warm` key) sets the threshold; then every group and key within it is checked.
+    /// [`Pca::project`] with independent accumulators (a 25-long chain of dependent FMAs would
+    /// cost more than the rest of it), and the query's largest absolute coordinate.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
+    unsafe fn project(pca: &Pca, x: &[f64]) -> ([f64; DIMS], f64, f64) {
+        const _: () = assert!(super::AXES == 8);
+        let w = pca.width.min(x.len());
+        let (xp, cp, ap) = (x.as_ptr(), pca.center.as_ptr(), pca.axes_t.as_ptr());
+        let mut acc = [_mm256_setzero_pd(); 4];
+        let mut n2 = [_mm256_setzero_pd(); 2];
+        let mut big = _mm256_setzero_pd();
+        let sign = _mm256_set1_pd(-0.0);
+        let mut l = 0;
+        while l + 4 <= w {
+            let xv = _mm256_loadu_pd(xp.add(l));
+            let v = _mm256_sub_pd(xv, _mm256_loadu_pd(cp.add(l)));
+            n2[(l / 4) % 2] = _mm256_fmadd_pd(v, v, n2[(l / 4) % 2]);
+            big = _mm256_max_pd(big, _mm256_andnot_pd(sign, xv));
+            let mut vs = [0f64; 4];
+            _mm256_storeu_pd(vs.as_mut_ptr(), v);
+            for (i, &vi) in vs.iter().enumerate() {
+                let b = _mm256_set1_pd(vi);
+                let col = ap.add((l + i) * 8);
+                let a = 2 * (i % 2);
+                acc[a] = _mm256_fmadd_pd(b, _mm256_loadu_pd(col), acc[a]);
+                acc[a + 1] = _mm256_fmadd_pd(b, _mm256_loadu_pd(col.add(4)), acc[a + 1]);
+            }
+            l += 4;
+        }
+        let mut tail_n2 = 0.0;
+        let mut tail_abs = 0f64;
+        while l < w {
+            let v = *xp.add(l) - *cp.add(l);
+            tail_n2 += v * v;
+            tail_abs = tail_abs.max((*xp.add(l)).abs());
+            let b = _mm256_set1_pd(v);
+            let col = ap.add(l * 8);
+            acc[0] = _mm256_fmadd_pd(b, _mm256_loadu_pd(col), acc[0]);
+            acc[1] = _mm256_fmadd_pd(b, _mm256_loadu_pd(col.add(4)), acc[1]);
+            l += 1;
+        }
+        let mut out = [0f64; DIMS];
+        _mm256_storeu_pd(out.as_mut_ptr(), _mm256_add_pd(acc[0], acc[2]));
+        _mm256_storeu_pd(out.as_mut_ptr().add(4), _mm256_add_pd(acc[1], acc[3]));
+        let mut parts = [0f64; 4];
+        _mm256_storeu_pd(parts.as_mut_ptr(), _mm256_add_pd(n2[0], n2[1]));
+        let n2 = (parts[0] + parts[1]) + (parts[2] + parts[3]) + tail_n2;
+        _mm256_storeu_pd(parts.as_mut_ptr(), big);
+        let q_abs = parts.iter().fold(tail_abs, |m, &v| m.max(v));
+        let p2: f64 = out[..super::AXES].iter().map(|v| v * v).sum();
+        out[super::AXES] = (n2 - p2).max(0.0).sqrt();
+        (out, n2.sqrt(), q_abs)
+    }
+
+    /// Index lists for [`nearest`]: groups, then keys (`g * GROUP + j`) that pass the screen,
+    /// each with 8 slots of slack for the 8-wide stores of [`append`]. Uninitialised: only
+    /// entries [`append`] wrote are read (an env step does not pay for zeroing 8 KiB).
+    pub(super) struct Lists<'a> {
+        groups: &'a mut [MaybeUninit<u32>],
+        keys: &'a mut [MaybeUninit<u32>],
+    }
+
+    impl<'a> Lists<'a> {
+        /// Lists for `pca`, in `stack` when it is large enough, else in `heap`.
+        pub(super) fn new(pca: &Pca, stack: &'a mut [MaybeUninit<u32>], heap: &'a mut Vec<MaybeUninit<u32>>) -> Self {
+            let (ng, nk) = (pca.padded_groups + LANES, pca.groups * GROUP + LANES);
+            let buf: &mut [MaybeUninit<u32>] = if ng + nk <= stack.len() {
+                &mut stack[..ng + nk]
+            } else {
+                heap.resize(ng + nk, MaybeUninit::uninit());
+                heap
+            };
+            let (groups, keys) = buf.split_at_mut(ng);
+            Lists { groups, keys }
+        }
+    }
+
+    /// `LANE_INDEX[m]`: the positions of the set bits of the 8-bit mask `m`, one per byte from
+    /// the lowest (a left-pack table: [`append`] turns a compare mask into a list of indices).
+    const LANE_INDEX: [u64; 256] = {
+        let mut table = [0u64; 256];
+        let mut m = 0;
+        while m < 256 {
+            let (mut n, mut b) = (0, 0);
+            while b < 8 {
+                if (m >> b) & 1 == 1 {
+                    table[m] |= (b as u64) << (8 * n);
+                    n += 1;
+                }
+                b += 1;
+            }
+            m += 1;
+        }
+        table
+    };
+
+    /// Appends `base + l` for each set bit `l` of the 8-bit `mask` to `list[*n..]`, without a
+    /// branch (it writes 8 slots and advances `*n` by the number of set bits).
+    #[inline]
+    #[target_feature(enable = "avx2,fma,popcnt")]
+    unsafe fn append(list: &mut [MaybeUninit<u32>], n: &mut usize, mask: u32, base: u32) {
+        debug_assert!(mask < 256 && *n + LANES <= list.len());
+        let lanes = _mm256_cvtepu8_epi32(_mm_cvtsi64_si128(LANE_INDEX[mask as usize] as i64));
+        let ids = _mm256_add_epi32(lanes, _mm256_set1_epi32(base as i32));
+        _mm256_storeu_si256(list.as_mut_ptr().add(*n) as *mut __m256i, ids);
+        *n += mask.count_ones() as usize;
+    }
+
+    /// k = 1: the exact nearest squared distance and the key (`g * GROUP + j`) that has it.
+    /// A first guess (the key with the smallest bound in the group with the smallest bound, and
+    /// the `warm` key) sets the threshold; then every group within it is listed, every key of
+    /// those groups within it is listed, and the listed keys' exact distances are compared.
+    /// Lists instead of nested data-dependent loops: a mispredicted branch costs more than the
+    /// screen of a whole group, and the first guess is almost always close to the answer.
+    #[inline]
+    #[target_feature(enable = "avx2,fma,popcnt")]
+    #[allow(clippy::too_many_arguments)]
     unsafe fn nearest(
         pca: &Pca,
         q: &[f64],
@@ -492,50 +615,59 @@ mod x86 {
         first: usize,
         margin: f64,
         warm: Option<usize>,
+        lists: &mut Lists<'_>,
     ) -> (f64, usize) {
         let (a0, a1) = key_bounds(pca, first, p);
-        let mut v = [0f32; GROUP];
-        _mm256_storeu_ps(v.as_mut_ptr(), a0);
-        _mm256_storeu_ps(v.as_mut_ptr().add(8), a1);
-        let mut j0 = 0;
-        for j in 1..GROUP {
-            if v[j] < v[j0] {
-                j0 = j;
-            }
-        }
-        let mut at = first * GROUP + j0;
-        let mut best = squared_l2(q, pca.key(first, j0));
+        let mut at = first * GROUP + argmin(a0, a1);
+        let mut best = squared_l2(q, pca.flat_key(at));
         if let Some(w) = warm {
-            let d = squared_l2(q, pca.key(w / GROUP, w % GROUP));
+            let d = squared_l2(q, pca.flat_key(w));
             if d < best {
                 (best, at) = (d, w);
             }
         }
-        let mut t = pca.threshold(best, margin);
+        let t = pca.threshold(best, margin);
+        let tv = _mm256_set1_ps(t);
+        let mut ng = 0;
         for c in 0..pca.padded_groups / LANES {
             let lb = _mm256_loadu_ps(lbs.as_ptr().add(c * LANES));
-            let mut mask = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(lb, _mm256_set1_ps(t))) as u32;
-            while mask != 0 {
-                let g = c * LANES + mask.trailing_zeros() as usize;
-                mask &= mask - 1;
-                if lbs[g] > t {
-                    continue;
-                }
-                let (a0, a1) = key_bounds(pca, g, p);
-                let mut keys = below(a0, a1, t);
-                while keys != 0 {
-                    let j = keys.trailing_zeros() as usize;
-                    keys &= keys - 1;
-                    let d = squared_l2(q, pca.key(g, j));
-                    if d < best {
-                        (best, at) = (d, g * GROUP + j);
-                        t = pca.threshold(best, margin);
-                        keys &= below(a0, a1, t);
-                    }
-                }
+            let mask = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(lb, tv)) as u32;
+            append(lists.groups, &mut ng, mask, (c * LANES) as u32);
+        }
+        let mut nk = 0;
+        for i in 0..ng {
+            let g = lists.groups.get_unchecked(i).assume_init() as usize;
+            let (a0, a1) = key_bounds(pca, g, p);
+            let mask = below(a0, a1, t);
+            append(lists.keys, &mut nk, mask & 0xff, (g * GROUP) as u32);
+            append(lists.keys, &mut nk, mask >> 8, (g * GROUP + LANES) as u32);
+        }
+        for i in 0..nk {
+            let id = lists.keys.get_unchecked(i).assume_init() as usize;
+            let d = squared_l2(q, pca.flat_key(id));
+            if d < best {
+                (best, at) = (d, id);
             }
         }
         (best, at)
+    }
+
+    /// The lane (0..16) of the smallest of the 16 bounds.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn argmin(a0: __m256, a1: __m256) -> usize {
+        let m = _mm256_min_ps(a0, a1);
+        let m = _mm256_min_ps(m, _mm256_permute2f128_ps::<1>(m, m));
+        let m = _mm256_min_ps(m, _mm256_shuffle_ps::<0b01_00_11_10>(m, m));
+        let m = _mm256_min_ps(m, _mm256_shuffle_ps::<0b10_11_00_01>(m, m));
+        let e0 = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_EQ_OQ>(a0, m)) as u32;
+        let e1 = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_EQ_OQ>(a1, m)) as u32;
+        let mask = e0 | (e1 << 8);
+        if mask == 0 {
+            0 // unreachable for finite bounds; lane 0 is a valid (if poor) guess
+        } else {
+            mask.trailing_zeros() as usize
+        }
     }
 
     /// The screen bounds of the 16 keys of group `g` (two vectors of 8).
@@ -576,13 +708,14 @@ mod x86 {
         let mut c_v = _mm256_setzero_si256();
         let one = _mm256_set1_epi32(1);
         for (c, (lo, hi)) in pca.boxes.iter().enumerate() {
-            let mut acc = zero;
+            let mut acc = [zero; 2];
             for d in 0..DIMS {
                 let below = _mm256_sub_ps(_mm256_loadu_ps(lo[d].as_ptr()), p[d]);
                 let above = _mm256_sub_ps(p[d], _mm256_loadu_ps(hi[d].as_ptr()));
                 let gap = _mm256_max_ps(_mm256_max_ps(below, above), zero);
-                acc = _mm256_fmadd_ps(gap, gap, acc);
+                acc[d % 2] = _mm256_fmadd_ps(gap, gap, acc[d % 2]);
             }
+            let acc = _mm256_add_ps(acc[0], acc[1]);
             _mm256_storeu_ps(lbs.as_mut_ptr().add(c * LANES), acc);
             let smaller = _mm256_castps_si256(_mm256_cmp_ps::<_CMP_LT_OQ>(acc, min_v));
             min_v = _mm256_min_ps(acc, min_v);
