@@ -79,29 +79,36 @@ impl ExpertIndex {
 
     /// Distance from each query key (row-major, [`Self::width`] columns) to its `k`-th nearest expert key.
     pub fn distances(&self, queries: &[f64]) -> Result<Vec<f64>> {
-        let n = self.check_queries(queries)?;
+        self.map_kth(queries, |d| d)
+    }
+
+    /// `f` of each query's k-th nearest distance. Chunks of queries are checked, searched and
+    /// mapped in parallel (a serial check or squash would cost a tenth of the search).
+    fn map_kth(&self, queries: &[f64], f: impl Fn(f64) -> f64 + Sync) -> Result<Vec<f64>> {
+        let n = self.check_shape(queries)?;
         let mut out = vec![0.0; n];
         let w = self.width;
         let chunk = |(c, out): (usize, &mut [f64])| -> Result<()> {
             let start = c * QUERY_CHUNK;
             let rows = &queries[start * w..(start + out.len()) * w];
+            check_finite(rows, w, "query keys").map_err(|e| e.offset_row(start))?;
             let prepared = Prepared::new(rows, w, self.config.metric, "query keys").map_err(|e| e.offset_row(start))?;
             self.search.kth(&prepared, self.config.k, out);
+            out.iter_mut().for_each(|x| *x = f(*x));
             Ok(())
         };
         if n <= QUERY_CHUNK {
             chunk((0, &mut out))?;
-        } else {
-            out.par_chunks_mut(QUERY_CHUNK).enumerate().try_for_each(chunk)?;
+        } else if out.par_chunks_mut(QUERY_CHUNK).enumerate().try_for_each(chunk).is_err() {
+            // report the first bad row, as a serial pass would (parallel chunks fail in any order)
+            out.chunks_mut(QUERY_CHUNK).enumerate().try_for_each(chunk)?;
         }
         Ok(out)
     }
 
     /// SEABO reward of each query key: `alpha * exp(-beta * d / |A|) - bias * alpha`.
     pub fn rewards(&self, queries: &[f64]) -> Result<Vec<f64>> {
-        let mut d = self.distances(queries)?;
-        d.iter_mut().for_each(|x| *x = self.config.squash(*x, self.action_dim));
-        Ok(d)
+        self.map_kth(queries, |d| self.config.squash(d, self.action_dim))
     }
 
     /// SEABO reward of one query key ([`Self::width`] values): the per-env-step path, which
@@ -161,7 +168,7 @@ impl ExpertIndex {
         self.backend
     }
 
-    fn check_queries(&self, queries: &[f64]) -> Result<usize> {
+    fn check_shape(&self, queries: &[f64]) -> Result<usize> {
         if queries.len() % self.width != 0 {
             return Err(SeaboError::Shape(format!(
                 "query keys hold {} values, which is not a whole number of rows of width {} (the expert's key width)",
@@ -169,14 +176,14 @@ impl ExpertIndex {
                 self.width
             )));
         }
-        check_finite(queries, self.width, "query keys")?;
         Ok(queries.len() / self.width)
     }
 }
 
 /// Errors on the first NaN or infinity, naming its position.
 pub(crate) fn check_finite(data: &[f64], width: usize, what: &'static str) -> Result<()> {
-    if data.iter().all(|x| x.is_finite()) {
+    // a fold without early exit, per block, so that it vectorises
+    if data.chunks(1024).all(|block| block.iter().fold(true, |ok, x| ok & x.is_finite())) {
         return Ok(());
     }
     let i = data.iter().position(|x| !x.is_finite()).expect("a non-finite value exists");
@@ -187,6 +194,9 @@ impl SeaboError {
     fn offset_row(self, start: usize) -> Self {
         match self {
             SeaboError::ZeroNorm { what, row } => SeaboError::ZeroNorm { what, row: row + start },
+            SeaboError::NonFinite { what, row, col, value } => {
+                SeaboError::NonFinite { what, row: row + start, col, value }
+            }
             e => e,
         }
     }

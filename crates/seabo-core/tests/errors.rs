@@ -46,6 +46,14 @@ fn non_finite_values() {
     let err = index.rewards(&[0.0, f64::INFINITY, 0.0]).unwrap_err();
     assert!(matches!(err, SeaboError::NonFinite { what: "query keys", row: 0, col: 1, .. }), "{err}");
     assert!(err.to_string().contains("inf"));
+    // in a batch searched in parallel chunks, the first bad row is the one named
+    let mut many = vec![0.5; 3 * 20_000];
+    many[3 * 19_000] = f64::NAN;
+    many[3 * 7_000 + 2] = f64::NEG_INFINITY;
+    for _ in 0..5 {
+        let err = index.distances(&many).unwrap_err();
+        assert!(matches!(err, SeaboError::NonFinite { row: 7_000, col: 2, .. }), "{err}");
+    }
 }
 
 #[test]

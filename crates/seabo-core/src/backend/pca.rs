@@ -39,6 +39,10 @@ const MAX_SCREEN_NORM: f64 = 1e15;
 /// Group bounds of experts up to this many groups (2048 keys) live on the stack.
 const STACK_GROUPS: usize = 128;
 
+/// [`LANES`] boxes in screen coordinates: `.0[d][l]` is the lower end of coordinate `d` of box
+/// `l`, `.1` the upper end (an empty box, e.g. padding, has both at +inf).
+type Boxes = ([[f32; LANES]; DIMS], [[f32; LANES]; DIMS]);
+
 pub(crate) struct Pca {
     metric: Metric,
     width: usize,
@@ -50,9 +54,11 @@ pub(crate) struct Pca {
     /// The axes transposed: `axes_t[l * AXES + a]` is coordinate `l` of axis `a` (zero rows for
     /// keys narrower than [`AXES`]).
     axes_t: Vec<f64>,
-    /// Group boxes in screen coordinates, [`LANES`] groups per entry: `boxes[c].0[d][l]` is the
-    /// lower end of coordinate `d` of group `c * LANES + l`, `.1` the upper end (padding: +inf).
-    boxes: Vec<([[f32; LANES]; DIMS], [[f32; LANES]; DIMS])>,
+    /// Group boxes, [`LANES`] groups per entry: `boxes[c]` lane `l` is group `c * LANES + l`.
+    boxes: Vec<Boxes>,
+    /// Boxes of the entries of `boxes` (each the union of its [`LANES`] group boxes), again
+    /// [`LANES`] per entry: `supers[e]` lane `l` bounds `boxes[e * LANES + l]`.
+    supers: Vec<Boxes>,
     /// Screen coordinates of each group's keys, `points[g][d][i]` (padding slots +inf).
     points: Vec<[[f32; GROUP]; DIMS]>,
     /// The expert keys (as prepared, not centred) in group order, `GROUP` rows per group.
@@ -127,6 +133,7 @@ impl Pca {
             center,
             axes_t,
             boxes: vec![],
+            supers: vec![],
             points: vec![],
             keys: vec![],
             fill: vec![],
@@ -167,8 +174,17 @@ impl Pca {
             }
             fill.push((end - start) as u8);
         }
-        (pca.groups, pca.padded_groups, pca.boxes, pca.points, pca.keys, pca.fill) =
-            (groups, padded, boxes, points, keys, fill);
+        let mut supers =
+            vec![([[f32::INFINITY; LANES]; DIMS], [[f32::INFINITY; LANES]; DIMS]); boxes.len().div_ceil(LANES)];
+        for (c, (lo, hi)) in boxes.iter().enumerate() {
+            let real = (groups - c * LANES).min(LANES);
+            for d in 0..DIMS {
+                supers[c / LANES].0[d][c % LANES] = lo[d][..real].iter().copied().fold(f32::INFINITY, f32::min);
+                supers[c / LANES].1[d][c % LANES] = hi[d][..real].iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            }
+        }
+        (pca.groups, pca.padded_groups, pca.boxes, pca.supers, pca.points, pca.keys, pca.fill) =
+            (groups, padded, boxes, supers, points, keys, fill);
         pca
     }
 
@@ -437,14 +453,16 @@ mod x86 {
             heap.resize(pca.padded_groups, 0f32);
             &mut heap
         };
-        let mut list_stack = [MaybeUninit::<u32>::uninit(); STACK_GROUPS * (GROUP + 1) + 2 * LANES];
+        let mut list_stack = [MaybeUninit::<u32>::uninit(); STACK_WORDS];
         let mut list_heap = Vec::new();
         let mut lists = Lists::new(pca, &mut list_stack, &mut list_heap);
         let mut best = KSmallest::new(if k == 1 { 0 } else { k });
         // k = 1: the previous query's nearest key (consecutive queries of a trajectory share
-        // it often), a first guess that only speeds the search up
-        let mut warm = Some(pca.hint.load(std::sync::atomic::Ordering::Relaxed))
-            .filter(|&h| h < pca.groups * GROUP && (h % GROUP) < pca.fill[h / GROUP] as usize);
+        // it often) is the first guess; any valid key gives the same answers
+        let mut warm = pca.hint.load(std::sync::atomic::Ordering::Relaxed);
+        if !(warm < pca.groups * GROUP && (warm % GROUP) < pca.fill[warm / GROUP] as usize) {
+            warm = 0;
+        }
         for (i, o) in out.iter_mut().enumerate() {
             let q = queries.row(i);
             best.reset(k);
@@ -461,13 +479,13 @@ mod x86 {
             }
             let mut p = [_mm256_setzero_ps(); DIMS];
             p.iter_mut().zip(&coords).for_each(|(p, &c)| *p = _mm256_set1_ps(c as f32));
-            let first = group_bounds(pca, &p, lbs);
             if k == 1 {
-                let (d, at) = nearest(pca, q, &p, lbs, first, margin, warm, &mut lists);
-                warm = Some(at);
+                let (d, at) = nearest(pca, q, &p, margin, warm, &mut lists);
+                warm = at;
                 *o = finish(pca.metric, d);
                 continue;
             }
+            let first = group_bounds(pca, &p, lbs);
             // the group with the smallest bound sets a first k-th best distance (usually within a
             // few per cent of the final one), then every group whose bound is still within it
             let mut t = pca.threshold(f64::INFINITY, margin);
@@ -485,9 +503,7 @@ mod x86 {
             }
             *o = finish(pca.metric, best.bound());
         }
-        if let Some(w) = warm {
-            pca.hint.store(w, std::sync::atomic::Ordering::Relaxed);
-        }
+        pca.hint.store(warm, std::sync::atomic::Ordering::Relaxed);
     }
 
     /// [`Pca::project`] with independent accumulators (a 25-long chain of dependent FMAs would
@@ -544,27 +560,51 @@ mod x86 {
         (out, n2.sqrt(), q_abs)
     }
 
-    /// Index lists for [`nearest`]: groups, then keys (`g * GROUP + j`) that pass the screen,
-    /// each with 8 slots of slack for the 8-wide stores of [`append`]. Uninitialised: only
-    /// entries [`append`] wrote are read (an env step does not pay for zeroing 8 KiB).
+    /// Scratch lists for [`nearest`]: the groups that pass the screen and their bounds, then
+    /// the keys (`g * GROUP + j`) and theirs, each with [`LANES`] slots of slack for the 8-wide
+    /// stores of [`append`]. Uninitialised: only entries [`append`] wrote are read (an env step
+    /// does not pay for zeroing them).
     pub(super) struct Lists<'a> {
         groups: &'a mut [MaybeUninit<u32>],
+        group_bounds: &'a mut [MaybeUninit<f32>],
         keys: &'a mut [MaybeUninit<u32>],
+        key_bounds: &'a mut [MaybeUninit<f32>],
     }
+
+    /// Words of scratch [`Lists`] needs for `pca`.
+    fn list_words(pca: &Pca) -> usize {
+        2 * (pca.padded_groups + LANES) + 2 * (pca.groups * GROUP + LANES)
+    }
+
+    /// Scratch words on the stack: enough for experts of up to [`STACK_GROUPS`] groups.
+    pub(super) const STACK_WORDS: usize = 2 * (STACK_GROUPS + LANES) + 2 * (STACK_GROUPS * GROUP + LANES);
 
     impl<'a> Lists<'a> {
         /// Lists for `pca`, in `stack` when it is large enough, else in `heap`.
-        pub(super) fn new(pca: &Pca, stack: &'a mut [MaybeUninit<u32>], heap: &'a mut Vec<MaybeUninit<u32>>) -> Self {
-            let (ng, nk) = (pca.padded_groups + LANES, pca.groups * GROUP + LANES);
-            let buf: &mut [MaybeUninit<u32>] = if ng + nk <= stack.len() {
-                &mut stack[..ng + nk]
+        pub(super) fn new(
+            pca: &Pca,
+            stack: &'a mut [MaybeUninit<u32>; STACK_WORDS],
+            heap: &'a mut Vec<MaybeUninit<u32>>,
+        ) -> Self {
+            let words = list_words(pca);
+            let buf: &mut [MaybeUninit<u32>] = if words <= STACK_WORDS {
+                &mut stack[..words]
             } else {
-                heap.resize(ng + nk, MaybeUninit::uninit());
+                heap.resize(words, MaybeUninit::uninit());
                 heap
             };
-            let (groups, keys) = buf.split_at_mut(ng);
-            Lists { groups, keys }
+            let (ng, nk) = (pca.padded_groups + LANES, pca.groups * GROUP + LANES);
+            let (groups, rest) = buf.split_at_mut(ng);
+            let (group_bounds, rest) = rest.split_at_mut(ng);
+            let (keys, key_bounds) = rest.split_at_mut(nk);
+            Lists { groups, group_bounds: as_f32(group_bounds), keys, key_bounds: as_f32(key_bounds) }
         }
+    }
+
+    /// Uninitialised u32 scratch as uninitialised f32 scratch.
+    fn as_f32(words: &mut [MaybeUninit<u32>]) -> &mut [MaybeUninit<f32>] {
+        // SAFETY: f32 and u32 have the same size and alignment, and nothing is initialised.
+        unsafe { &mut *(words as *mut [MaybeUninit<u32>] as *mut [MaybeUninit<f32>]) }
     }
 
     /// `LANE_INDEX[m]`: the positions of the set bits of the 8-bit mask `m`, one per byte from
@@ -586,61 +626,95 @@ mod x86 {
         table
     };
 
-    /// Appends `base + l` for each set bit `l` of the 8-bit `mask` to `list[*n..]`, without a
-    /// branch (it writes 8 slots and advances `*n` by the number of set bits).
+    /// Appends `base + l` to `ids[*n..]` and lane `l` of `values` to `vals[*n..]` for each set
+    /// bit `l` of the 8-bit `mask`, without a branch (it writes 8 slots of each and advances
+    /// `*n` by the number of set bits).
     #[inline]
     #[target_feature(enable = "avx2,fma,popcnt")]
-    unsafe fn append(list: &mut [MaybeUninit<u32>], n: &mut usize, mask: u32, base: u32) {
-        debug_assert!(mask < 256 && *n + LANES <= list.len());
+    unsafe fn append(
+        ids: &mut [MaybeUninit<u32>],
+        vals: &mut [MaybeUninit<f32>],
+        n: &mut usize,
+        mask: u32,
+        base: u32,
+        values: __m256,
+    ) {
+        debug_assert!(mask < 256 && *n + LANES <= ids.len() && *n + LANES <= vals.len());
         let lanes = _mm256_cvtepu8_epi32(_mm_cvtsi64_si128(LANE_INDEX[mask as usize] as i64));
-        let ids = _mm256_add_epi32(lanes, _mm256_set1_epi32(base as i32));
-        _mm256_storeu_si256(list.as_mut_ptr().add(*n) as *mut __m256i, ids);
+        let id = _mm256_add_epi32(lanes, _mm256_set1_epi32(base as i32));
+        _mm256_storeu_si256(ids.as_mut_ptr().add(*n) as *mut __m256i, id);
+        _mm256_storeu_ps(vals.as_mut_ptr().add(*n) as *mut f32, _mm256_permutevar8x32_ps(values, lanes));
         *n += mask.count_ones() as usize;
     }
 
     /// k = 1: the exact nearest squared distance and the key (`g * GROUP + j`) that has it.
-    /// A first guess (the key with the smallest bound in the group with the smallest bound, and
-    /// the `warm` key) sets the threshold; then every group within it is listed, every key of
-    /// those groups within it is listed, and the listed keys' exact distances are compared.
-    /// Lists instead of nested data-dependent loops: a mispredicted branch costs more than the
-    /// screen of a whole group, and the first guess is almost always close to the answer.
+    ///
+    /// 1. The `warm` key's exact distance sets a threshold `t`.
+    /// 2. Every group whose box is within `t` is listed with its bound, looking only into the
+    ///    entries of [`Pca::boxes`] whose union box ([`Pca::supers`]) is within `t`.
+    /// 3. The key with the smallest bound in the listed group with the smallest bound is the
+    ///    second guess (usually the answer or close to it): `t` falls to its distance.
+    /// 4. Every key of the listed groups still within `t` is listed, and their exact
+    ///    distances are compared.
+    ///
+    /// Lists (a branchless left-pack of compare masks) instead of nested data-dependent loops:
+    /// a mispredicted branch costs about as much as the screen of a whole group.
     #[inline]
     #[target_feature(enable = "avx2,fma,popcnt")]
-    #[allow(clippy::too_many_arguments)]
     unsafe fn nearest(
         pca: &Pca,
         q: &[f64],
         p: &[__m256; DIMS],
-        lbs: &[f32],
-        first: usize,
         margin: f64,
-        warm: Option<usize>,
+        warm: usize,
         lists: &mut Lists<'_>,
     ) -> (f64, usize) {
-        let (a0, a1) = key_bounds(pca, first, p);
-        let mut at = first * GROUP + argmin(a0, a1);
-        let mut best = squared_l2(q, pca.flat_key(at));
-        if let Some(w) = warm {
-            let d = squared_l2(q, pca.flat_key(w));
-            if d < best {
-                (best, at) = (d, w);
+        let mut at = warm;
+        let mut best = squared_l2(q, pca.flat_key(warm));
+        let tv = _mm256_set1_ps(pca.threshold(best, margin));
+        let mut ng = 0;
+        for (e, sup) in pca.supers.iter().enumerate() {
+            let mut chunks = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(box_bounds(sup, p), tv)) as u32;
+            while chunks != 0 {
+                let c = e * LANES + chunks.trailing_zeros() as usize;
+                chunks &= chunks - 1;
+                let lb = box_bounds(pca.boxes.get_unchecked(c), p);
+                let mask = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(lb, tv)) as u32;
+                append(lists.groups, lists.group_bounds, &mut ng, mask, (c * LANES) as u32, lb);
             }
         }
-        let t = pca.threshold(best, margin);
-        let tv = _mm256_set1_ps(t);
-        let mut ng = 0;
-        for c in 0..pca.padded_groups / LANES {
-            let lb = _mm256_loadu_ps(lbs.as_ptr().add(c * LANES));
-            let mask = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(lb, tv)) as u32;
-            append(lists.groups, &mut ng, mask, (c * LANES) as u32);
+        if ng == 0 {
+            return (best, at); // every box is beyond the warm key: it is the nearest
         }
+        let mut lowest = 0;
+        for i in 1..ng {
+            if lists.group_bounds.get_unchecked(i).assume_init()
+                < lists.group_bounds.get_unchecked(lowest).assume_init()
+            {
+                lowest = i;
+            }
+        }
+        let g0 = lists.groups.get_unchecked(lowest).assume_init() as usize;
+        let (a0, a1) = key_bounds(pca, g0, p);
+        let j0 = argmin(a0, a1);
+        let d = squared_l2(q, pca.flat_key(g0 * GROUP + j0));
+        if d < best {
+            (best, at) = (d, g0 * GROUP + j0);
+        }
+        let t = pca.threshold(best, margin);
         let mut nk = 0;
+        let mask = below(a0, a1, t) & !(1 << j0);
+        append(lists.keys, lists.key_bounds, &mut nk, mask & 0xff, (g0 * GROUP) as u32, a0);
+        append(lists.keys, lists.key_bounds, &mut nk, mask >> 8, (g0 * GROUP + LANES) as u32, a1);
         for i in 0..ng {
             let g = lists.groups.get_unchecked(i).assume_init() as usize;
+            if g == g0 || lists.group_bounds.get_unchecked(i).assume_init() > t {
+                continue;
+            }
             let (a0, a1) = key_bounds(pca, g, p);
             let mask = below(a0, a1, t);
-            append(lists.keys, &mut nk, mask & 0xff, (g * GROUP) as u32);
-            append(lists.keys, &mut nk, mask >> 8, (g * GROUP + LANES) as u32);
+            append(lists.keys, lists.key_bounds, &mut nk, mask & 0xff, (g * GROUP) as u32, a0);
+            append(lists.keys, lists.key_bounds, &mut nk, mask >> 8, (g * GROUP + LANES) as u32, a1);
         }
         for i in 0..nk {
             let id = lists.keys.get_unchecked(i).assume_init() as usize;
@@ -668,6 +742,21 @@ mod x86 {
         } else {
             mask.trailing_zeros() as usize
         }
+    }
+
+    /// The query's squared distance to each of [`LANES`] boxes (0 inside).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn box_bounds((lo, hi): &super::Boxes, p: &[__m256; DIMS]) -> __m256 {
+        let zero = _mm256_setzero_ps();
+        let mut acc = [zero; 2];
+        for d in 0..DIMS {
+            let below = _mm256_sub_ps(_mm256_loadu_ps(lo[d].as_ptr()), p[d]);
+            let above = _mm256_sub_ps(p[d], _mm256_loadu_ps(hi[d].as_ptr()));
+            let gap = _mm256_max_ps(_mm256_max_ps(below, above), zero);
+            acc[d % 2] = _mm256_fmadd_ps(gap, gap, acc[d % 2]);
+        }
+        _mm256_add_ps(acc[0], acc[1])
     }
 
     /// The screen bounds of the 16 keys of group `g` (two vectors of 8).
@@ -702,20 +791,12 @@ mod x86 {
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     unsafe fn group_bounds(pca: &Pca, p: &[__m256; DIMS], lbs: &mut [f32]) -> usize {
-        let zero = _mm256_setzero_ps();
         let mut min_v = _mm256_set1_ps(f32::INFINITY);
         let mut min_c = _mm256_setzero_si256();
         let mut c_v = _mm256_setzero_si256();
         let one = _mm256_set1_epi32(1);
-        for (c, (lo, hi)) in pca.boxes.iter().enumerate() {
-            let mut acc = [zero; 2];
-            for d in 0..DIMS {
-                let below = _mm256_sub_ps(_mm256_loadu_ps(lo[d].as_ptr()), p[d]);
-                let above = _mm256_sub_ps(p[d], _mm256_loadu_ps(hi[d].as_ptr()));
-                let gap = _mm256_max_ps(_mm256_max_ps(below, above), zero);
-                acc[d % 2] = _mm256_fmadd_ps(gap, gap, acc[d % 2]);
-            }
-            let acc = _mm256_add_ps(acc[0], acc[1]);
+        for (c, b) in pca.boxes.iter().enumerate() {
+            let acc = box_bounds(b, p);
             _mm256_storeu_ps(lbs.as_mut_ptr().add(c * LANES), acc);
             let smaller = _mm256_castps_si256(_mm256_cmp_ps::<_CMP_LT_OQ>(acc, min_v));
             min_v = _mm256_min_ps(acc, min_v);
