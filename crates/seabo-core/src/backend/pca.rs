@@ -561,23 +561,22 @@ mod x86 {
     }
 
     /// Scratch lists for [`nearest`]: the groups that pass the screen and their bounds, then
-    /// the keys (`g * GROUP + j`) and theirs, each with [`LANES`] slots of slack for the 8-wide
-    /// stores of [`append`]. Uninitialised: only entries [`append`] wrote are read (an env step
+    /// the keys (`g * GROUP + j`), each with [`LANES`] slots of slack for the 8-wide stores of
+    /// [`append`]. Uninitialised: only entries [`append`] wrote are read (an env step
     /// does not pay for zeroing them).
     pub(super) struct Lists<'a> {
         groups: &'a mut [MaybeUninit<u32>],
         group_bounds: &'a mut [MaybeUninit<f32>],
         keys: &'a mut [MaybeUninit<u32>],
-        key_bounds: &'a mut [MaybeUninit<f32>],
     }
 
     /// Words of scratch [`Lists`] needs for `pca`.
     fn list_words(pca: &Pca) -> usize {
-        2 * (pca.padded_groups + LANES) + 2 * (pca.groups * GROUP + LANES)
+        2 * (pca.padded_groups + LANES) + pca.groups * GROUP + LANES
     }
 
     /// Scratch words on the stack: enough for experts of up to [`STACK_GROUPS`] groups.
-    pub(super) const STACK_WORDS: usize = 2 * (STACK_GROUPS + LANES) + 2 * (STACK_GROUPS * GROUP + LANES);
+    pub(super) const STACK_WORDS: usize = 2 * (STACK_GROUPS + LANES) + STACK_GROUPS * GROUP + LANES;
 
     impl<'a> Lists<'a> {
         /// Lists for `pca`, in `stack` when it is large enough, else in `heap`.
@@ -593,11 +592,10 @@ mod x86 {
                 heap.resize(words, MaybeUninit::uninit());
                 heap
             };
-            let (ng, nk) = (pca.padded_groups + LANES, pca.groups * GROUP + LANES);
+            let ng = pca.padded_groups + LANES;
             let (groups, rest) = buf.split_at_mut(ng);
-            let (group_bounds, rest) = rest.split_at_mut(ng);
-            let (keys, key_bounds) = rest.split_at_mut(nk);
-            Lists { groups, group_bounds: as_f32(group_bounds), keys, key_bounds: as_f32(key_bounds) }
+            let (group_bounds, keys) = rest.split_at_mut(ng);
+            Lists { groups, group_bounds: as_f32(group_bounds), keys }
         }
     }
 
@@ -626,12 +624,21 @@ mod x86 {
         table
     };
 
-    /// Appends `base + l` to `ids[*n..]` and lane `l` of `values` to `vals[*n..]` for each set
-    /// bit `l` of the 8-bit `mask`, without a branch (it writes 8 slots of each and advances
-    /// `*n` by the number of set bits).
+    /// Appends `base + l` to `ids[*n..]` for each set bit `l` of the 8-bit `mask`, without a
+    /// branch (it writes 8 slots and advances `*n` by the number of set bits).
     #[inline]
     #[target_feature(enable = "avx2,fma,popcnt")]
-    unsafe fn append(
+    unsafe fn append(ids: &mut [MaybeUninit<u32>], n: &mut usize, mask: u32, base: u32) {
+        debug_assert!(mask < 256 && *n + LANES <= ids.len());
+        let id = _mm256_add_epi32(lanes(mask), _mm256_set1_epi32(base as i32));
+        _mm256_storeu_si256(ids.as_mut_ptr().add(*n) as *mut __m256i, id);
+        *n += mask.count_ones() as usize;
+    }
+
+    /// [`append`], and lane `l` of `values` to `vals[*n..]` beside each `base + l`.
+    #[inline]
+    #[target_feature(enable = "avx2,fma,popcnt")]
+    unsafe fn append_with(
         ids: &mut [MaybeUninit<u32>],
         vals: &mut [MaybeUninit<f32>],
         n: &mut usize,
@@ -639,12 +646,16 @@ mod x86 {
         base: u32,
         values: __m256,
     ) {
-        debug_assert!(mask < 256 && *n + LANES <= ids.len() && *n + LANES <= vals.len());
-        let lanes = _mm256_cvtepu8_epi32(_mm_cvtsi64_si128(LANE_INDEX[mask as usize] as i64));
-        let id = _mm256_add_epi32(lanes, _mm256_set1_epi32(base as i32));
-        _mm256_storeu_si256(ids.as_mut_ptr().add(*n) as *mut __m256i, id);
-        _mm256_storeu_ps(vals.as_mut_ptr().add(*n) as *mut f32, _mm256_permutevar8x32_ps(values, lanes));
-        *n += mask.count_ones() as usize;
+        debug_assert!(*n + LANES <= vals.len());
+        _mm256_storeu_ps(vals.as_mut_ptr().add(*n) as *mut f32, _mm256_permutevar8x32_ps(values, lanes(mask)));
+        append(ids, n, mask, base);
+    }
+
+    /// The set lanes of the 8-bit `mask`, packed from lane 0 (the rest are 0).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn lanes(mask: u32) -> __m256i {
+        _mm256_cvtepu8_epi32(_mm_cvtsi64_si128(LANE_INDEX[mask as usize & 0xff] as i64))
     }
 
     /// k = 1: the exact nearest squared distance and the key (`g * GROUP + j`) that has it.
@@ -680,7 +691,7 @@ mod x86 {
                 chunks &= chunks - 1;
                 let lb = box_bounds(pca.boxes.get_unchecked(c), p);
                 let mask = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(lb, tv)) as u32;
-                append(lists.groups, lists.group_bounds, &mut ng, mask, (c * LANES) as u32, lb);
+                append_with(lists.groups, lists.group_bounds, &mut ng, mask, (c * LANES) as u32, lb);
             }
         }
         if ng == 0 {
@@ -704,8 +715,8 @@ mod x86 {
         let t = pca.threshold(best, margin);
         let mut nk = 0;
         let mask = below(a0, a1, t) & !(1 << j0);
-        append(lists.keys, lists.key_bounds, &mut nk, mask & 0xff, (g0 * GROUP) as u32, a0);
-        append(lists.keys, lists.key_bounds, &mut nk, mask >> 8, (g0 * GROUP + LANES) as u32, a1);
+        append(lists.keys, &mut nk, mask & 0xff, (g0 * GROUP) as u32);
+        append(lists.keys, &mut nk, mask >> 8, (g0 * GROUP + LANES) as u32);
         for i in 0..ng {
             let g = lists.groups.get_unchecked(i).assume_init() as usize;
             if g == g0 || lists.group_bounds.get_unchecked(i).assume_init() > t {
@@ -713,8 +724,8 @@ mod x86 {
             }
             let (a0, a1) = key_bounds(pca, g, p);
             let mask = below(a0, a1, t);
-            append(lists.keys, lists.key_bounds, &mut nk, mask & 0xff, (g * GROUP) as u32, a0);
-            append(lists.keys, lists.key_bounds, &mut nk, mask >> 8, (g * GROUP + LANES) as u32, a1);
+            append(lists.keys, &mut nk, mask & 0xff, (g * GROUP) as u32);
+            append(lists.keys, &mut nk, mask >> 8, (g * GROUP + LANES) as u32);
         }
         for i in 0..nk {
             let id = lists.keys.get_unchecked(i).assume_init() as usize;
