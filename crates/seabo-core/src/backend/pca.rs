@@ -697,13 +697,13 @@ mod x86 {
         if ng == 0 {
             return (best, at); // every box is beyond the warm key: it is the nearest
         }
-        let mut lowest = 0;
-        for i in 1..ng {
-            if lists.group_bounds.get_unchecked(i).assume_init()
-                < lists.group_bounds.get_unchecked(lowest).assume_init()
-            {
-                lowest = i;
-            }
+        // selects, not a branch (a mispredicted one costs more than this whole loop)
+        let (mut lowest, mut low) = (0, f32::INFINITY);
+        for i in 0..ng {
+            let b = lists.group_bounds.get_unchecked(i).assume_init();
+            let lower = b < low;
+            lowest = if lower { i } else { lowest };
+            low = if lower { b } else { low };
         }
         let g0 = lists.groups.get_unchecked(lowest).assume_init() as usize;
         let (a0, a1) = key_bounds(pca, g0, p);
