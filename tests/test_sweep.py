@@ -151,6 +151,11 @@ def test_sweep_interrupted_killed_and_resumed(env, tmp_path):
         killed = {r for r, (done, ck) in killed.items() if ck and not done}
         tries = {r: len((sw / r / "attempts.jsonl").read_text().splitlines()) for r in finished}
 
+        # a driver that saw its workers die wrote error.txt into their runs (this one was killed
+        # first): stand in for it, the resumed runs must not keep a stale error
+        for r in killed:
+            (sw / r / "error.txt").write_text("WorkerCrashedError: the worker died unexpectedly\n")
+
         # 3. Rerun to the end, in-process.
         res = sweep.sweep(spec_file, out=sw, progress=False)
     finally:
@@ -160,6 +165,7 @@ def test_sweep_interrupted_killed_and_resumed(env, tmp_path):
             except (ProcessLookupError, PermissionError):
                 pass
     assert not res.failed, res.failed
+    assert not list(sw.rglob("error.txt"))
     assert res.skipped == len(finished)
     assert len(res.runs) == 8
     grid = json.loads((sw / "sweep.json").read_text())["points"]

@@ -583,6 +583,7 @@ def sweep(
                 rd = sweep_dir / p["name"]
                 try:
                     res = ray.get(ref)
+                    (rd / "error.txt").unlink(missing_ok=True)  # an earlier attempt's, now resumed
                     result.runs.append({"point": p, "run_dir": str(rd), "result": res})
                 except Exception as e:  # a failed run: report it, run the others
                     cause = getattr(e, "cause", None) or e
