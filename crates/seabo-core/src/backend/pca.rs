@@ -444,18 +444,21 @@ mod x86 {
 
     #[target_feature(enable = "avx2,fma,popcnt")]
     pub(super) unsafe fn kth(pca: &Pca, queries: &Prepared<'_>, k: usize, out: &mut [f64]) {
-        // scratch on the stack for experts up to STACK_GROUPS groups (one env step allocates nothing)
+        // scratch on the stack for experts up to STACK_GROUPS groups (one env step allocates
+        // nothing): index lists for k = 1, every group's bound for k > 1
+        let mut list_stack = [MaybeUninit::<u32>::uninit(); STACK_WORDS];
+        let mut list_heap = Vec::new();
+        let mut lists = (k == 1).then(|| Lists::new(pca, &mut list_stack, &mut list_heap));
         let mut stack = [0f32; STACK_GROUPS];
         let mut heap = Vec::new();
-        let lbs: &mut [f32] = if pca.padded_groups <= STACK_GROUPS {
+        let lbs: &mut [f32] = if k == 1 {
+            &mut []
+        } else if pca.padded_groups <= STACK_GROUPS {
             &mut stack[..pca.padded_groups]
         } else {
             heap.resize(pca.padded_groups, 0f32);
             &mut heap
         };
-        let mut list_stack = [MaybeUninit::<u32>::uninit(); STACK_WORDS];
-        let mut list_heap = Vec::new();
-        let mut lists = Lists::new(pca, &mut list_stack, &mut list_heap);
         let mut best = KSmallest::new(if k == 1 { 0 } else { k });
         // k = 1: the previous query's nearest key (consecutive queries of a trajectory share
         // it often) is the first guess; any valid key gives the same answers
@@ -479,8 +482,8 @@ mod x86 {
             }
             let mut p = [_mm256_setzero_ps(); DIMS];
             p.iter_mut().zip(&coords).for_each(|(p, &c)| *p = _mm256_set1_ps(c as f32));
-            if k == 1 {
-                let (d, at) = nearest(pca, q, &p, margin, warm, &mut lists);
+            if let Some(lists) = lists.as_mut() {
+                let (d, at) = nearest(pca, q, &p, margin, warm, lists);
                 warm = at;
                 *o = finish(pca.metric, d);
                 continue;
