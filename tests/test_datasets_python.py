@@ -101,17 +101,18 @@ signal.signal(signal.SIGINT, signal.default_int_handler)  # Python's own, as in 
 import seabo.datasets as sd
 from seabo import cli
 entry, phase, src, expert = sys.argv[1:5]
-# computing: 60 expert episodes of the source make the search take seconds; writing: one expert
+# computing: 60 expert episodes of the source and the brute-force backend make the search take
+# ~10 s (the default screen takes well under the 1.5 s before SIGINT); writing: one expert
 # episode (fast search), then 455 arrow episodes to write
-exp, n = (src, 60) if phase == "computing" else (expert, 1)
+exp, n, backend = (src, 60, "brute") if phase == "computing" else (expert, 1, "auto")
 print("started", flush=True)
 try:
     if entry == "annotate":
         sd.annotate(src, expert=exp, out_id="seabo-bench/hopper/interrupted-v0", expert_episodes=n, format="arrow",
-                    progress=False)
+                    progress=False, backend=backend)
     else:
         cli.main(["annotate", src, "--expert", exp, "--expert-episodes", str(n), "--format", "arrow",
-                  "--out", "seabo-bench/hopper/interrupted-v0", "--quiet"])
+                  "--out", "seabo-bench/hopper/interrupted-v0", "--quiet", "--backend", backend])
     print("finished", flush=True)
 except KeyboardInterrupt:
     print("KeyboardInterrupt", flush=True)
@@ -162,7 +163,7 @@ def test_ctrl_c_in_python_raises_keyboard_interrupt_and_later_calls_work(tmp_pat
     out, err = p.communicate(timeout=120)
     lines = out.splitlines()
     assert p.returncode == 0, err
-    if lines[0] == "finished":
+    if "finished" in lines:
         pytest.skip("the annotate finished before SIGINT arrived")
     assert lines[0] == "KeyboardInterrupt", (out, err)
     assert "interrupted" in err or entry == "annotate", err

@@ -61,8 +61,10 @@ def test_hnsw_recall_on_hopper_keys(medium_keys):
     d = -np.log(r) * 6.0
     assert np.all(d >= d_exact * (1 - 1e-9)), "an approximate distance is below the exact one"
     recall = np.mean(np.abs(d - d_exact) <= 1e-9 * (1 + d_exact))
-    # measured 0.90: medium-v0's queries lie off the expert's data, where a graph misses more
-    assert recall >= 0.85, recall
+    # medium-v0's queries lie off the expert's data, where a graph misses more. hnsw_rs inserts in
+    # parallel, so the graph (and the recall) differs from build to build: measured 0.832 to 0.899
+    # over 6 builds
+    assert recall >= 0.78, recall
     # the parameters survive pickling
     again = pickle.loads(pickle.dumps(ann))
     assert again.backend == "hnsw" and again.config == ann.config
