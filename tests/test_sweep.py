@@ -206,6 +206,32 @@ def test_sweep_interrupted_killed_and_resumed(env, tmp_path):
     assert [(p["x"], p["y"]) for p in rep["probability_of_improvement"]] == [("iql-seabo", "iql")]
 
 
+def test_a_run_killed_before_its_first_checkpoint_starts_over(env, tmp_path):
+    """A run directory holding a started run but no checkpoint (its worker was killed before
+    the first one) cannot be resumed: `run_point` (what each Ray task calls; here without Ray)
+    starts it over instead of failing on "already holds a run"."""
+    import seabo
+
+    points = sweep.expand(_spec(seeds=1, datasets=["seabo-bench/hopper/medium-v0"]))
+    p = next(q for q in points if q["name"].endswith("/iql/seed0"))
+    p = {**p, "flags": {**p["flags"], "steps": 300}}
+    rd = tmp_path / p["name"]
+    seabo.train(p["dataset"], out=rd, quiet=True, **p["flags"])
+    for name in ("checkpoint.safetensors", "result.json"):
+        (rd / name).unlink(missing_ok=True)
+    assert (rd / "run.json").exists() and not sweep._has_checkpoint(rd)
+
+    res = sweep.run_point(str(rd), p)
+    assert res["steps"] == 300
+    assert (rd / "result.json").exists() and sweep._has_checkpoint(rd)
+    attempts = [json.loads(line) for line in (rd / "attempts.jsonl").read_text().splitlines()]
+    assert [a["resume"] for a in attempts] == [False]
+    steps = [
+        r["step"] for r in map(json.loads, (rd / "metrics.jsonl").read_text().splitlines()) if r["kind"] == "train"
+    ]
+    assert steps == sorted(set(steps)) and steps[-1] == 300  # one run's log, not two
+
+
 def test_bad_sweep_files_fail_before_anything_starts(env, tmp_path, capsys, monkeypatch):
     out = tmp_path / "never"
     cases = [
@@ -293,3 +319,23 @@ def test_ctrl_c_that_ray_turns_into_its_own_error_still_exits_130(monkeypatch, t
     monkeypatch.setattr(sw, "sweep", broken)
     with pytest.raises(RuntimeError, match="a real bug"):
         sw.main([str(tmp_path / "x.toml")])
+
+
+def test_without_address_a_sweep_starts_a_cluster_of_its_own(env, tmp_path, monkeypatch):
+    """`ray.init()` with no address joins a local cluster already running (say, another sweep's)
+    and shares its CPUs; a sweep without --address asks Ray for a new local one, and passes
+    --address through as given."""
+    seen = []
+
+    def init(address=None, **kw):
+        seen.append(address)
+        raise ConnectionError("stop here")
+
+    monkeypatch.setattr(ray, "is_initialized", lambda: False)
+    monkeypatch.setattr(ray, "init", init)
+    spec_file = tmp_path / "tiny.toml"
+    spec_file.write_text(SPEC)
+    for address in [None, "10.0.0.5:6379"]:
+        with pytest.raises(ConnectionError, match="stop here"):
+            sweep.sweep(spec_file, out=tmp_path / f"sw{len(seen)}", address=address, progress=False)
+    assert seen == ["local", "10.0.0.5:6379"]

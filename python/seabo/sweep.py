@@ -63,6 +63,8 @@ RESULT_FILE = "result.json"
 ATTEMPTS_FILE = "attempts.jsonl"
 LOCK_FILE = ".sweep.lock"
 CHECKPOINT_NAMES = ("checkpoint.iql", "checkpoint.safetensors")
+# what an unfinished run without a checkpoint leaves (seabo.train's files), cleared to start it over
+PARTIAL_RUN_FILES = ("run.json", "metrics.jsonl", "learning_curve.png")
 
 INSTALL_HINT = 'seabo sweep runs on Ray: pip install "seabo[sweep]"  (or: pip install ray)'
 
@@ -416,6 +418,9 @@ def run_point(run_dir: str, point: dict, env: dict | None = None) -> dict:
         if not (rd / POINT_FILE).exists():
             _write_json(rd / POINT_FILE, point)
         resume = _has_checkpoint(rd)
+        if not resume:  # killed before its first checkpoint: nothing to resume, start it over
+            for name in PARTIAL_RUN_FILES:
+                (rd / name).unlink(missing_ok=True)
         with open(rd / ATTEMPTS_FILE, "a") as f:
             f.write(
                 json.dumps(
@@ -572,7 +577,10 @@ def sweep(
             kw: dict[str, Any] = dict(include_dashboard=False, log_to_driver=False, logging_level=logging.ERROR)
             if address is None:
                 kw["object_store_memory"] = 256 * 1024**2  # runs return small dicts only
-            ray.init(address=address, **kw)
+            # "local": a cluster of this sweep's own. ray.init() without an address would join
+            # any local cluster already running (another sweep's), share its CPUs, and lose its
+            # runs when that one stops
+            ray.init(address=address or "local", **kw)
         while queue or inflight:
             while queue and (not max_parallel or len(inflight) < max_parallel):
                 p = queue.pop(0)
