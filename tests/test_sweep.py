@@ -322,8 +322,8 @@ def test_ctrl_c_that_ray_turns_into_its_own_error_still_exits_130(monkeypatch, t
 
 
 def test_without_address_a_sweep_starts_a_cluster_of_its_own(env, tmp_path, monkeypatch):
-    """`ray.init()` with no address joins a local cluster already running (say, another sweep's)
-    and shares its CPUs; a sweep without --address asks Ray for a new local one, and passes
+    """`ray.init()` with no address joins the cluster RAY_ADDRESS names or the last one `ray
+    start` started; a sweep without --address asks Ray for a new local one, and passes
     --address through as given."""
     seen = []
 

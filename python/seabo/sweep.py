@@ -577,9 +577,8 @@ def sweep(
             kw: dict[str, Any] = dict(include_dashboard=False, log_to_driver=False, logging_level=logging.ERROR)
             if address is None:
                 kw["object_store_memory"] = 256 * 1024**2  # runs return small dicts only
-            # "local": a cluster of this sweep's own. ray.init() without an address would join
-            # any local cluster already running (another sweep's), share its CPUs, and lose its
-            # runs when that one stops
+            # "local": a cluster of this sweep's own. ray.init() without an address joins the
+            # cluster RAY_ADDRESS names, or the last one `ray start` started on this machine
             ray.init(address=address or "local", **kw)
         while queue or inflight:
             while queue and (not max_parallel or len(inflight) < max_parallel):
