@@ -447,7 +447,7 @@ mod x86 {
         // scratch on the stack for experts up to STACK_GROUPS groups (one env step allocates
         // nothing): index lists for k = 1, every group's bound for k > 1
         let mut list_stack = [MaybeUninit::<u32>::uninit(); STACK_WORDS];
-        let mut list_heap = Vec::new();
+        let mut list_heap = HEAP.with_borrow_mut(std::mem::take);
         let mut lists = (k == 1).then(|| Lists::new(pca, &mut list_stack, &mut list_heap));
         let mut stack = [0f32; STACK_GROUPS];
         let mut heap = Vec::new();
@@ -507,6 +507,14 @@ mod x86 {
             *o = finish(pca.metric, best.bound());
         }
         pca.hint.store(warm, std::sync::atomic::Ordering::Relaxed);
+        drop(lists);
+        HEAP.with_borrow_mut(|h| *h = list_heap);
+    }
+
+    thread_local! {
+        /// The heap scratch of [`Lists`] (experts above [`STACK_GROUPS`] groups), kept between
+        /// calls: one env step against a whole-dataset expert would otherwise allocate megabytes.
+        static HEAP: std::cell::RefCell<Vec<MaybeUninit<u32>>> = const { std::cell::RefCell::new(Vec::new()) };
     }
 
     /// [`Pca::project`] with independent accumulators (a 25-long chain of dependent FMAs would
