@@ -5,7 +5,7 @@ use rayon::prelude::*;
 use crate::backend::{self, Prepared, Search};
 use crate::config::{KeyMode, SeaboConfig, SearchBackend};
 use crate::error::{Result, SeaboError};
-use crate::keys::{build_keys, key_width, Transitions};
+use crate::keys::{append_keys, build_keys, key_width, Transitions};
 
 /// The expert's keys behind a nearest-neighbour backend (exact unless `hnsw` is named), plus the squashing config.
 ///
@@ -41,6 +41,13 @@ impl std::fmt::Debug for ExpertIndex {
 /// Queries per rayon task: large enough to amortise scheduling, small enough to balance 2..64 cores.
 /// A batch of at most this many queries runs on the calling thread (no hand-off to the pool).
 const QUERY_CHUNK: usize = 2048;
+
+/// The queries of a batch: a key matrix, or transitions whose keys are built per chunk.
+#[derive(Clone, Copy)]
+enum Queries<'a> {
+    Keys(&'a [f64]),
+    Transitions(Transitions<'a>),
+}
 
 impl ExpertIndex {
     /// Builds an index over `keys` (row-major, `width` columns). `action_dim` is `|A|` in the reward.
@@ -79,18 +86,31 @@ impl ExpertIndex {
 
     /// Distance from each query key (row-major, [`Self::width`] columns) to its `k`-th nearest expert key.
     pub fn distances(&self, queries: &[f64]) -> Result<Vec<f64>> {
-        self.map_kth(queries, |d| d)
+        self.map_kth(Queries::Keys(queries), |d| d)
     }
 
-    /// `f` of each query's k-th nearest distance. Chunks of queries are checked, searched and
-    /// mapped in parallel (a serial check or squash would cost a tenth of the search).
-    fn map_kth(&self, queries: &[f64], f: impl Fn(f64) -> f64 + Sync) -> Result<Vec<f64>> {
-        let n = self.check_shape(queries)?;
-        let mut out = vec![0.0; n];
+    /// `f` of each query's k-th nearest distance. Chunks of queries are checked (their keys
+    /// built, for transitions), searched and mapped in parallel: a serial check, key matrix or
+    /// squash would cost a tenth of the search.
+    fn map_kth(&self, queries: Queries<'_>, f: impl Fn(f64) -> f64 + Sync) -> Result<Vec<f64>> {
         let w = self.width;
+        let n = match queries {
+            Queries::Keys(keys) => self.check_shape(keys)?,
+            Queries::Transitions(t) => self.check_transitions(&t)?,
+        };
+        let mut out = vec![0.0; n];
         let chunk = |(c, out): (usize, &mut [f64])| -> Result<()> {
             let start = c * QUERY_CHUNK;
-            let rows = &queries[start * w..(start + out.len()) * w];
+            let built;
+            let rows = match queries {
+                Queries::Keys(keys) => &keys[start * w..(start + out.len()) * w],
+                Queries::Transitions(t) => {
+                    let mut keys = Vec::with_capacity(out.len() * w);
+                    append_keys(self.config.mode, &t, start..start + out.len(), &mut keys);
+                    built = keys;
+                    &built[..]
+                }
+            };
             check_finite(rows, w, "query keys").map_err(|e| e.offset_row(start))?;
             let prepared = Prepared::new(rows, w, self.config.metric, "query keys").map_err(|e| e.offset_row(start))?;
             self.search.kth(&prepared, self.config.k, out);
@@ -108,7 +128,7 @@ impl ExpertIndex {
 
     /// SEABO reward of each query key: `alpha * exp(-beta * d / |A|) - bias * alpha`.
     pub fn rewards(&self, queries: &[f64]) -> Result<Vec<f64>> {
-        self.map_kth(queries, |d| self.config.squash(d, self.action_dim))
+        self.map_kth(Queries::Keys(queries), |d| self.config.squash(d, self.action_dim))
     }
 
     /// SEABO reward of one query key ([`Self::width`] values): the per-env-step path, which
@@ -126,6 +146,16 @@ impl ExpertIndex {
 
     /// SEABO reward of each transition, keys built per `config.mode`.
     pub fn rewards_for_transitions(&self, t: &Transitions<'_>) -> Result<Vec<f64>> {
+        self.map_kth(Queries::Transitions(*t), |d| self.config.squash(d, self.action_dim))
+    }
+
+    /// [`Self::distances`] of transitions' keys, built chunk by chunk (no key matrix).
+    pub fn distances_for_transitions(&self, t: &Transitions<'_>) -> Result<Vec<f64>> {
+        self.map_kth(Queries::Transitions(*t), |d| d)
+    }
+
+    /// The number of query transitions, after checking their widths against the expert's.
+    fn check_transitions(&self, t: &Transitions<'_>) -> Result<usize> {
         let width = key_width(self.config.mode, t.obs_dim, t.action_dim);
         if width != self.width {
             return Err(SeaboError::WidthMismatch {
@@ -140,7 +170,7 @@ impl ExpertIndex {
                 self.action_dim, t.action_dim
             )));
         }
-        self.rewards(&build_keys(self.config.mode, t)?)
+        t.len(self.config.mode)
     }
 
     /// The config the index was built with.

@@ -74,20 +74,21 @@ pub fn key_width(mode: KeyMode, obs_dim: usize, action_dim: usize) -> usize {
 /// ```
 pub fn build_keys(mode: KeyMode, t: &Transitions<'_>) -> Result<Vec<f64>> {
     let n = t.len(mode)?;
+    let mut keys = Vec::with_capacity(n * key_width(mode, t.obs_dim, t.action_dim));
+    append_keys(mode, t, 0..n, &mut keys);
+    Ok(keys)
+}
+
+/// Appends the keys of transitions `rows` to `out` (`t` already checked by [`Transitions::len`]).
+pub(crate) fn append_keys(mode: KeyMode, t: &Transitions<'_>, rows: std::ops::Range<usize>, out: &mut Vec<f64>) {
     let (od, ad) = (t.obs_dim, t.action_dim);
-    let width = key_width(mode, od, ad);
-    let mut keys = Vec::with_capacity(n * width);
-    for i in 0..n {
-        let s = &t.observations[i * od..(i + 1) * od];
-        let s2 = &t.next_observations[i * od..(i + 1) * od];
-        keys.extend_from_slice(s);
-        match mode {
-            KeyMode::Sas | KeyMode::Sa => keys.extend_from_slice(&t.actions[i * ad..(i + 1) * ad]),
-            KeyMode::Ss => {}
+    for i in rows {
+        out.extend_from_slice(&t.observations[i * od..(i + 1) * od]);
+        if mode != KeyMode::Ss {
+            out.extend_from_slice(&t.actions[i * ad..(i + 1) * ad]);
         }
         if mode != KeyMode::Sa {
-            keys.extend_from_slice(s2);
+            out.extend_from_slice(&t.next_observations[i * od..(i + 1) * od]);
         }
     }
-    Ok(keys)
 }

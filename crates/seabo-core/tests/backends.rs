@@ -330,3 +330,25 @@ fn auto_never_picks_hnsw() {
         }
     }
 }
+
+/// Rewards and distances of transitions (keys built chunk by chunk inside the search) equal
+/// those of the key matrix `build_keys` makes, bit for bit, in every mode, across many chunks.
+#[test]
+fn transitions_and_their_key_matrix_agree() {
+    let (n, od, ad) = (9000, 11, 3);
+    let wave = |len: usize, f: f64| -> Vec<f64> { (0..len).map(|i| (i as f64 * f).sin() * 2.0).collect() };
+    let (obs, act, next) = (wave(n * od, 0.013), wave(n * ad, 0.071), wave(n * od, 0.017));
+    let t = Transitions { observations: &obs, actions: &act, next_observations: &next, obs_dim: od, action_dim: ad };
+    let e = Transitions {
+        observations: &obs[..300 * od],
+        actions: &act[..300 * ad],
+        next_observations: &next[..300 * od],
+        ..t
+    };
+    for mode in [KeyMode::Sas, KeyMode::Sa, KeyMode::Ss] {
+        let index = ExpertIndex::from_transitions(&e, SeaboConfig { mode, ..SeaboConfig::default() }).unwrap();
+        let keys = build_keys(mode, &t).unwrap();
+        assert_eq!(index.rewards_for_transitions(&t).unwrap(), index.rewards(&keys).unwrap(), "{mode:?}");
+        assert_eq!(index.distances_for_transitions(&t).unwrap(), index.distances(&keys).unwrap(), "{mode:?}");
+    }
+}

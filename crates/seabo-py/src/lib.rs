@@ -145,7 +145,8 @@ fn make_config(
     Ok(config)
 }
 
-/// Builds key rows from (observations, actions, next_observations) per `mode`.
+/// Builds key rows from (observations, actions, next_observations) per `mode`; returns them,
+/// their width and the action dimension.
 fn keys_of(
     mode: KeyMode,
     obs: &Matrix,
@@ -154,6 +155,20 @@ fn keys_of(
     action_dim: Option<usize>,
     who: &str,
 ) -> PyResult<(Vec<f64>, usize, usize)> {
+    let t = transitions_of(mode, obs, act, next, action_dim, who)?;
+    let keys = build_keys(mode, &t).map_err(|e| PyValueError::new_err(format!("{who}: {e}")))?;
+    Ok((keys, key_width(mode, t.obs_dim, t.action_dim), t.action_dim))
+}
+
+/// The transitions (observations, actions, next_observations) hold, checked to agree.
+fn transitions_of<'m>(
+    mode: KeyMode,
+    obs: &'m Matrix,
+    act: Option<&'m Matrix>,
+    next: &'m Matrix,
+    action_dim: Option<usize>,
+    who: &str,
+) -> PyResult<Transitions<'m>> {
     if obs.rows() != next.rows() || act.is_some_and(|a| a.rows() != obs.rows()) {
         return Err(PyValueError::new_err(format!(
             "{who}: arrays disagree on the number of transitions: {} observations, {} actions, {} next_observations",
@@ -177,15 +192,13 @@ fn keys_of(
         }
         (None, _) => return Err(PyValueError::new_err(format!("{who}: mode {mode:?} needs actions").to_lowercase())),
     };
-    let t = Transitions {
+    Ok(Transitions {
         observations: obs.slice(),
         actions: act.map(|a| a.slice()).unwrap_or(&[]),
         next_observations: next.slice(),
         obs_dim: obs.cols(),
         action_dim,
-    };
-    let keys = build_keys(mode, &t).map_err(|e| PyValueError::new_err(format!("{who}: {e}")))?;
-    Ok((keys, key_width(mode, obs.cols(), action_dim), action_dim))
+    })
 }
 
 /// SEABO reward annotator: an index over one expert's transitions.
@@ -273,7 +286,7 @@ impl Annotator {
         actions: Option<&Bound<'py, PyAny>>,
         next_observations: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        self.query(py, observations, actions, next_observations, ExpertIndex::rewards)
+        self.query(py, observations, actions, next_observations, ExpertIndex::rewards_for_transitions)
     }
 
     /// Distance of each transition's key to its k-th nearest expert key (float64).
@@ -285,7 +298,7 @@ impl Annotator {
         actions: Option<&Bound<'py, PyAny>>,
         next_observations: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        self.query(py, observations, actions, next_observations, ExpertIndex::distances)
+        self.query(py, observations, actions, next_observations, ExpertIndex::distances_for_transitions)
     }
 
     /// SEABO reward of one transition given as 1-D arrays: the per-step call of the Gymnasium
@@ -428,33 +441,24 @@ impl Annotator {
     }
 
     /// Builds the queries' keys and runs `kernel` on them with the GIL released.
+    /// `kernel` over transitions given as arrays; their keys are built chunk by chunk inside
+    /// the search (no key matrix: 1M Hopper transitions would need 200 MB for one).
     fn query<'py>(
         &self,
         py: Python<'py>,
         obs: &Bound<'py, PyAny>,
         act: Option<&Bound<'py, PyAny>>,
         next: &Bound<'py, PyAny>,
-        kernel: fn(&ExpertIndex, &[f64]) -> seabo_core::Result<Vec<f64>>,
+        kernel: fn(&ExpertIndex, &Transitions<'_>) -> seabo_core::Result<Vec<f64>>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let keys = self.query_keys(obs, act, next)?;
-        let out = py.detach(|| kernel(&self.index, &keys)).map_err(value_error)?;
-        Ok(PyArray1::from_vec(py, out))
-    }
-
-    fn query_keys(
-        &self,
-        obs: &Bound<'_, PyAny>,
-        act: Option<&Bound<'_, PyAny>>,
-        next: &Bound<'_, PyAny>,
-    ) -> PyResult<Vec<f64>> {
         let obs = Matrix::new(obs, "observations")?;
         let act = optional_matrix(act, "actions")?;
         let next = Matrix::new(next, "next_observations")?;
         let mode = self.index.config().mode;
-        let (keys, width, action_dim) =
-            keys_of(mode, &obs, act.as_ref(), &next, Some(self.index.action_dim()), "queries")?;
-        self.check_query_widths(width, action_dim)?;
-        Ok(keys)
+        let t = transitions_of(mode, &obs, act.as_ref(), &next, Some(self.index.action_dim()), "queries")?;
+        self.check_query_widths(key_width(mode, t.obs_dim, t.action_dim), t.action_dim)?;
+        let out = py.detach(|| kernel(&self.index, &t)).map_err(value_error)?;
+        Ok(PyArray1::from_vec(py, out))
     }
 
     /// Errors when queries' keys or actions are not as wide as the expert's.
