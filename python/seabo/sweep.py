@@ -62,6 +62,7 @@ POINT_FILE = "point.json"
 RESULT_FILE = "result.json"
 ATTEMPTS_FILE = "attempts.jsonl"
 LOCK_FILE = ".sweep.lock"
+ERROR_FILE = "error.txt"
 CHECKPOINT_NAMES = ("checkpoint.iql", "checkpoint.safetensors")
 # what an unfinished run without a checkpoint leaves (seabo.train's files), cleared to start it over
 PARTIAL_RUN_FILES = ("run.json", "metrics.jsonl", "learning_curve.png")
@@ -590,13 +591,13 @@ def sweep(
                 rd = sweep_dir / p["name"]
                 try:
                     res = ray.get(ref)
-                    (rd / "error.txt").unlink(missing_ok=True)  # an earlier attempt's, now resumed
+                    (rd / ERROR_FILE).unlink(missing_ok=True)  # an earlier attempt's, now resumed
                     result.runs.append({"point": p, "run_dir": str(rd), "result": res})
                 except Exception as e:  # a failed run: report it, run the others
                     cause = getattr(e, "cause", None) or e
                     msg = f"{type(cause).__name__}: {cause}"
                     rd.mkdir(parents=True, exist_ok=True)
-                    (rd / "error.txt").write_text(msg + "\n")
+                    (rd / ERROR_FILE).write_text(msg + "\n")
                     result.failed.append({"point": p, "run_dir": str(rd), "error": msg})
                     bar.write(f"run {p['name']} failed: {msg.splitlines()[0] if msg else ''}")
                 bar.finish(p)

@@ -101,13 +101,12 @@ impl ExpertIndex {
         let mut out = vec![0.0; n];
         let chunk = |(c, out): (usize, &mut [f64])| -> Result<()> {
             let start = c * QUERY_CHUNK;
-            let built;
+            let mut built = Vec::new(); // the chunk's keys, for transitions
             let rows = match queries {
                 Queries::Keys(keys) => &keys[start * w..(start + out.len()) * w],
                 Queries::Transitions(t) => {
-                    let mut keys = Vec::with_capacity(out.len() * w);
-                    append_keys(self.config.mode, &t, start..start + out.len(), &mut keys);
-                    built = keys;
+                    built.reserve_exact(out.len() * w);
+                    append_keys(self.config.mode, &t, start..start + out.len(), &mut built);
                     &built[..]
                 }
             };

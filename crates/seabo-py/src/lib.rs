@@ -440,9 +440,9 @@ impl Annotator {
         Ok(Self { index, keys })
     }
 
-    /// Builds the queries' keys and runs `kernel` on them with the GIL released.
-    /// `kernel` over transitions given as arrays; their keys are built chunk by chunk inside
-    /// the search (no key matrix: 1M Hopper transitions would need 200 MB for one).
+    /// Runs `kernel` on transitions given as arrays, with the GIL released. Their keys are built
+    /// chunk by chunk inside the search (no key matrix: 1M Hopper transitions would need 200 MB),
+    /// and the kernel checks their widths against the expert's.
     fn query<'py>(
         &self,
         py: Python<'py>,
@@ -456,7 +456,6 @@ impl Annotator {
         let next = Matrix::new(next, "next_observations")?;
         let mode = self.index.config().mode;
         let t = transitions_of(mode, &obs, act.as_ref(), &next, Some(self.index.action_dim()), "queries")?;
-        self.check_query_widths(key_width(mode, t.obs_dim, t.action_dim), t.action_dim)?;
         let out = py.detach(|| kernel(&self.index, &t)).map_err(value_error)?;
         Ok(PyArray1::from_vec(py, out))
     }

@@ -36,7 +36,8 @@ const LANES: usize = 8;
 /// Keys whose centred norm exceeds this are not screened in f32 (the margin would overflow);
 /// their groups are all searched exactly.
 const MAX_SCREEN_NORM: f64 = 1e15;
-/// Group bounds of experts up to this many groups (2048 keys) live on the stack.
+/// The per-query scratch (group bounds, index lists) of experts up to this many groups (2048
+/// keys) lives on the stack.
 const STACK_GROUPS: usize = 128;
 
 /// [`LANES`] boxes in screen coordinates: `.0[d][l]` is the lower end of coordinate `d` of box
