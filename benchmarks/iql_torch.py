@@ -1,7 +1,7 @@
 """A PyTorch IQL update, written the way common PyTorch IQL code is (CORL's `iql.py`):
 separate twin critics, value net and deterministic actor (256-256 ReLU MLPs), three Adam
 optimisers, cosine schedule on the actor, Polyak targets. The math matches seabo-learn's
-update; used as the peer in `bench_iql.py`."""
+update; used as the peer in `bench_update.py`."""
 
 import copy
 

@@ -2,7 +2,7 @@
 one critic module holding twin Q networks (256-256 ReLU MLPs), one Adam each (3e-4), target policy
 smoothing (noise 0.2, clip 0.5), the actor and the Polyak targets every second step, the actor
 loss `-lambda * Q1.mean() + mse(pi, a)` with `lambda = alpha / |Q1|.mean()` detached. The math
-matches seabo-learn's TD3+BC update; used as the peer in `bench_td3bc.py`."""
+matches seabo-learn's TD3+BC update; used as the peer in `bench_update.py --learner td3bc`."""
 
 import copy
 

@@ -1,12 +1,14 @@
-//! Times IQL gradient steps at Hopper shapes; prints one JSON line.
-//! `cargo run --release -p seabo-learn --example bench_update -- [steps] [batch] [actor] [backend]`
-//! (`actor`: deterministic or gaussian; `backend`: fused or burn).
-//! Threads: `RAYON_NUM_THREADS`.
+//! Times gradient steps of one learner at Hopper shapes (obs 11, action 3); prints one JSON
+//! line. `cargo run --release -p seabo-learn --example bench_update -- [learner] [steps]
+//! [batch] [backend] [actor]` (`learner`: iql or td3bc; `backend`: fused or burn; `actor`, for
+//! IQL: deterministic or gaussian). For TD3+BC give an even number of steps: half of them
+//! update the actor too (policy delay 2). Threads: `RAYON_NUM_THREADS`.
 
 use std::time::Instant;
 
 use rand::{Rng, SeedableRng};
-use seabo_learn::{ActorKind, Batch, GradientBackend, IqlAgent, IqlConfig};
+use seabo_learn::td3bc::{Td3BcAgent, Td3BcConfig};
+use seabo_learn::{ActorKind, Batch, GradientBackend, IqlAgent, IqlConfig, Learner};
 
 /// The allocator the `seabo` binary and the Python extension use.
 #[global_allocator]
@@ -14,19 +16,25 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let steps: usize = args.get(1).map(|s| s.parse().expect("steps")).unwrap_or(300);
-    let batch_size: usize = args.get(2).map(|s| s.parse().expect("batch")).unwrap_or(256);
-    let actor = match args.get(3).map(String::as_str) {
-        Some("gaussian") => ActorKind::Gaussian,
-        _ => ActorKind::Deterministic,
-    };
-    let (backend, name) = match args.get(4).map(String::as_str) {
+    let arg = |i: usize| args.get(i).map(String::as_str);
+    let steps: usize = arg(2).map(|s| s.parse().expect("steps")).unwrap_or(300);
+    let batch_size: usize = arg(3).map(|s| s.parse().expect("batch")).unwrap_or(256);
+    let (backend, name) = match arg(4) {
         Some("burn") => (GradientBackend::Burn, "seabo-learn (burn autodiff)"),
         _ => (GradientBackend::Fused, "seabo-learn (fused)"),
     };
     let (o, a) = (11, 3);
-    let cfg = IqlConfig { batch_size, actor, backend, ..IqlConfig::default() };
-    let mut agent = IqlAgent::new(cfg, o, a, 1_000_000, 0).unwrap();
+    let mut agent: Box<dyn Learner> = match arg(1) {
+        Some("td3bc") => {
+            let cfg = Td3BcConfig { batch_size, backend, ..Td3BcConfig::default() };
+            Box::new(Td3BcAgent::new(cfg, o, a, 0).unwrap())
+        }
+        _ => {
+            let actor = if arg(5) == Some("gaussian") { ActorKind::Gaussian } else { ActorKind::Deterministic };
+            let cfg = IqlConfig { batch_size, actor, backend, ..IqlConfig::default() };
+            Box::new(IqlAgent::new(cfg, o, a, 1_000_000, 0).unwrap())
+        }
+    };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let mut batches = Vec::new();
     for _ in 0..16 {

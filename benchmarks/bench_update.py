@@ -1,11 +1,14 @@
 #!/usr/bin/env python3
-"""IQL gradient steps per second at Hopper shapes (obs 11, action 3, batch 256): seabo-learn
-(Rust; its fused backend and its burn-autodiff backend) next to a PyTorch implementation of
-the same update, same number of threads, in one run.
+"""Gradient steps per second of one learner at Hopper shapes (obs 11, action 3, batch 256):
+seabo-learn (Rust; its fused backend and its burn-autodiff backend) next to a PyTorch
+implementation of the same update, same number of threads, in one run.
 
-    CARGO_TARGET_DIR=... python benchmarks/bench_iql.py [--threads 2] [--steps 300]
+    CARGO_TARGET_DIR=... python benchmarks/bench_update.py [--learner iql|td3bc] [--threads 2]
 
-Builds the Rust side with `cargo build --release -p seabo-learn --example bench_update`.
+The PyTorch peers: `iql_torch.py` (IQL written as CORL's `iql.py` is) and `td3bc_torch.py` (the
+TD3+BC authors' update). For TD3+BC every timed block has an even number of steps, so half of
+them also update the actor and the targets (policy delay 2). Builds the Rust side with
+`cargo build --release -p seabo-learn --example bench_update`.
 """
 
 import argparse
@@ -17,9 +20,10 @@ import sys
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
+TITLES = {"iql": "IQL", "td3bc": "TD3+BC"}
 
 
-def rust(steps, threads, batch, reps, backend):
+def rust(learner, steps, threads, batch, reps, backend):
     target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
     subprocess.run(
         ["cargo", "build", "--release", "-q", "-p", "seabo-learn", "--example", "bench_update"], cwd=ROOT, check=True
@@ -29,7 +33,7 @@ def rust(steps, threads, batch, reps, backend):
     best = None
     for _ in range(reps):
         out = subprocess.run(
-            [str(exe), str(steps), str(batch), "deterministic", backend],
+            [str(exe), learner, str(steps), str(batch), backend, "deterministic"],
             env=env,
             check=True,
             capture_output=True,
@@ -40,15 +44,23 @@ def rust(steps, threads, batch, reps, backend):
     return best["steps_per_s"], best["impl"]
 
 
-def torch_rate(steps, threads, batch, reps):
-    import torch
-
+def torch_agent(learner):
     sys.path.insert(0, str(ROOT / "benchmarks"))
+    if learner == "td3bc":
+        from td3bc_torch import TorchTD3BC
+
+        return TorchTD3BC(11, 3)
     from iql_torch import TorchIQL
+
+    return TorchIQL(11, 3)
+
+
+def torch_rate(learner, steps, threads, batch, reps):
+    import torch
 
     torch.set_num_threads(threads)
     torch.manual_seed(0)
-    agent = TorchIQL(11, 3)
+    agent = torch_agent(learner)
     g = torch.Generator().manual_seed(1)
     batches = [
         (
@@ -73,14 +85,22 @@ def torch_rate(steps, threads, batch, reps):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--learner", choices=sorted(TITLES), default="iql")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--batch", type=int, default=256)
     ap.add_argument("--reps", type=int, default=3, help="timed repetitions; the best is reported")
+    ap.add_argument("--backends", default="fused,burn", help="seabo-learn backends to time")
     a = ap.parse_args()
-    rows = [rust(a.steps, a.threads, a.batch, a.reps, b) for b in ("fused", "burn")]
-    t, tv = torch_rate(a.steps, a.threads, a.batch, a.reps)
-    print(f"IQL update, Hopper shapes, batch {a.batch}, {a.threads} thread(s), best of {a.reps} x {a.steps} steps")
+    steps = a.steps + a.steps % 2 if a.learner == "td3bc" else a.steps
+    load0 = os.getloadavg()[0]
+    rows = [rust(a.learner, steps, a.threads, a.batch, a.reps, b) for b in a.backends.split(",") if b]
+    t, tv = torch_rate(a.learner, steps, a.threads, a.batch, a.reps)
+    load1 = os.getloadavg()[0]
+    print(
+        f"{TITLES[a.learner]} update, Hopper shapes, batch {a.batch}, {a.threads} thread(s), best of {a.reps} x"
+        f" {steps} steps (1-min load average {load0:.2f} at the start, {load1:.2f} at the end)"
+    )
     print(f"{'implementation':<28}{'steps/s':>10}{'ms/step':>10}{'vs torch':>10}")
     for r, name in rows:
         print(f"{name:<28}{r:>10.1f}{1000 / r:>10.2f}{r / t:>9.2f}x")
