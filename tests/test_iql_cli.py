@@ -141,7 +141,8 @@ def test_bad_inputs_are_named(root, tmp_path):
     assert p.returncode == 1 and "expectile" in p.stderr
     p = run(["eval", tmp_path / "nothing-here"], root, check=False)
     assert p.returncode == 1 and "not a seabo run directory" in p.stderr
-    # a GPU backend this build was compiled without names the cargo feature to turn on
+    # a GPU backend this build was compiled without names the cargo feature to turn on (given
+    # through the old flag name, which stays an alias of --gradient-backend)
     p = run(
         [
             "train",
@@ -178,7 +179,7 @@ def test_burn_backend_trains_like_the_fused_one(root, tmp_path):
                 "--no-eval",
                 "--hidden-size",
                 32,
-                "--iql-backend",
+                "--gradient-backend",
                 backend,
                 "--out",
                 out,

@@ -44,7 +44,7 @@ impl GradientBackend {
             Err(LearnError::Config(format!(
                 "this build has no `{feature}` backend: rebuild with the cargo feature `{feature}` \
                  (e.g. `cargo install --path crates/seabo-cli --features {feature}`), or use \
-                 --iql-backend fused"
+                 --gradient-backend fused"
             )))
         };
         match self {
@@ -408,16 +408,6 @@ impl TrainConfig {
         Ok(cfg)
     }
 
-    /// Reads a TOML file (see [`TrainConfig::from_toml_str`]).
-    pub fn from_toml_file(path: &std::path::Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .map_err(crate::error::io_err(format!("reading config {}", path.display())))?;
-        Self::from_toml_str(&text).map_err(|e| match e {
-            LearnError::Config(m) => LearnError::Config(format!("{}: {m}", path.display())),
-            other => other,
-        })
-    }
-
     /// Serialises to TOML.
     pub fn to_toml_string(&self) -> String {
         toml::to_string_pretty(self).expect("TrainConfig always serialises")
@@ -426,6 +416,7 @@ impl TrainConfig {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
 
     #[test]
     fn backends_parse_and_gpu_ones_name_their_feature() {
@@ -438,10 +429,9 @@ mod tests {
         #[cfg(not(feature = "cuda"))]
         {
             let e = GradientBackend::Cuda.device().unwrap_err().to_string();
-            assert!(e.contains("cargo feature `cuda`") && e.contains("--iql-backend fused"), "{e}");
+            assert!(e.contains("cargo feature `cuda`") && e.contains("--gradient-backend fused"), "{e}");
         }
     }
-    use super::*;
 
     #[test]
     fn defaults_are_the_papers() {

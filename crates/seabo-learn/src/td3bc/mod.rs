@@ -580,25 +580,6 @@ impl Td3BcAgent {
         self.seed
     }
 
-    /// Deterministic actions of the *target* actor and `min(Q1, Q2)` of the online critics,
-    /// both at normalised observations; for inspection and tests.
-    pub fn q_values(&self, observations: &[f32], actions: &[f32]) -> Vec<f32> {
-        let rows = actions.len() / self.action_dim;
-        let (o, a) = (self.obs_dim, self.action_dim);
-        let mut x = Vec::with_capacity(rows * (o + a));
-        for r in 0..rows {
-            x.extend_from_slice(&observations[r * o..(r + 1) * o]);
-            x.extend_from_slice(&actions[r * a..(r + 1) * a]);
-        }
-        let q = |k: usize| {
-            let mut acts = Acts::default();
-            let m = &self.nets[k];
-            forward(m.dims(), m.view(), Mat::row_major(&x, rows, o + a), 1, &mut acts);
-            acts.out
-        };
-        q(Q1).iter().zip(q(Q2)).map(|(a, b)| a.min(b)).collect()
-    }
-
     /// The critics' gradients into `self.ws` (fused) or `self.critic_grads` (burn), and
     /// `[critic loss, mean Q1(s, a)]`.
     fn critic_gradients(&mut self, batch: &Batch, noise: &[f32]) -> Result<[f64; 2]> {
