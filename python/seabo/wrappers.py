@@ -64,11 +64,6 @@ def _leaves(space: gym.Space, path: tuple = ()):
         )
 
 
-def leaf_names(space: gym.Space) -> list[str]:
-    """The leaf paths of an observation space (``"a/b"``, tuple entries by index), in flatten order."""
-    return ["/".join(p) for p, _ in _leaves(space)]
-
-
 def flatten_batch(space: gym.Space, x) -> np.ndarray:
     """A batch of observations (a leading axis on every leaf) flattened to ``(n, flatdim)``,
     row by row equal to ``gymnasium.spaces.flatten(space, x[i])``."""
@@ -214,16 +209,11 @@ def load_expert(expert: Any, episodes: int = 1):
     )
 
 
-def make_annotator(
-    expert: Any, env: gym.Env | gym.vector.VectorEnv, episodes: int = 1, key_leaves: Any = DEFAULT_KEY_LEAVES, **config
-) -> Annotator:
-    """An :class:`Annotator` over the expert, after checking its widths against the env's spaces.
-    For Dict / Tuple observations the expert's observations are flattened and cut to the
-    :func:`key_columns` of ``key_leaves``; :func:`observation_key` does the same to the env's."""
-    return _make_annotator(expert, env, episodes, key_leaves, **config)[0]
-
-
 def _make_annotator(expert, env, episodes, key_leaves, **config):
+    """``(annotator, observation space, key columns)`` for a wrapper of ``env``: the expert's
+    widths checked against the env's spaces, and for Dict / Tuple observations its observations
+    flattened and cut to the :func:`key_columns` of ``key_leaves`` (:func:`observation_key`
+    does the same to the env's)."""
     obs_space = getattr(env, "single_observation_space", env.observation_space)
     act_space = getattr(env, "single_action_space", env.action_space)
     if not isinstance(act_space, gym.spaces.Box):
