@@ -72,6 +72,13 @@ def test_annotate_errors_are_python_exceptions(tmp_path, monkeypatch):
         sd.annotate("nope/nope-v0", expert=EXPERT, out_id="seabo-bench/hopper/y-v0", progress=False)
     with pytest.raises(ValueError, match="k must be"):
         sd.annotate(EXPERT, expert=EXPERT, out_id="seabo-bench/hopper/y-v0", progress=False, k=0)
+    # the hnsw backend's parameters are config keys like any other, recorded in the provenance
+    rep = sd.annotate(
+        EXPERT, expert=EXPERT, out_id="seabo-bench/hopper/h-v0", progress=False, backend="hnsw", hnsw_ef_search=77
+    )
+    assert rep["config"]["backend"] == "hnsw" and rep["config"]["hnsw_ef_search"] == 77
+    assert sd.derived_id(EXPERT, "self") == sd.derived_id(EXPERT, "self", backend="auto")
+    assert sd.derived_id(EXPERT, "self", backend="hnsw") != sd.derived_id(EXPERT, "self", backend="hnsw", hnsw_m=8)
 
 
 @needs_core

@@ -30,21 +30,26 @@ __all__ = [
     "observation_layout",
 ]
 
-_CONFIG_KEYS = ("alpha", "beta", "k", "mode", "metric", "divide_by_action_dim", "bias", "backend")
+_HNSW_KEYS = ("hnsw_m", "hnsw_ef_construction", "hnsw_ef_search")
 
 
 def seabo_config(**config: Any) -> dict:
-    """The full SEABO config (paper defaults filled in); unknown keys raise ``TypeError``."""
-    unknown = set(config) - set(_CONFIG_KEYS)
-    if unknown:
-        raise TypeError(f"unknown SEABO config keys {sorted(unknown)}; expected some of {list(_CONFIG_KEYS)}")
+    """The full SEABO config (paper defaults filled in); unknown keys raise ``TypeError``. The
+    ``hnsw`` backend's parameters appear only when given, so the :func:`derived_id` of every
+    other config stays what it was before that backend existed."""
     from seabo import _core
 
     defaults = _core._seabo_defaults()  # SeaboConfig::default(), the one source
-    out = {k: defaults[k] for k in _CONFIG_KEYS}
+    unknown = set(config) - set(defaults)
+    if unknown:
+        raise TypeError(f"unknown SEABO config keys {sorted(unknown)}; expected some of {list(defaults)}")
+    out = {k: v for k, v in defaults.items() if k not in _HNSW_KEYS}
     out.update(config)
     out["alpha"], out["beta"], out["bias"] = float(out["alpha"]), float(out["beta"]), float(out["bias"])
     out["k"] = int(out["k"])
+    for k in _HNSW_KEYS:
+        if k in out:
+            out[k] = int(out[k])
     out["mode"], out["metric"], out["backend"] = (
         str(out["mode"]).lower(),
         str(out["metric"]).lower(),
@@ -109,7 +114,8 @@ def annotate(
 ) -> dict:
     """Writes ``out_id``: ``dataset_id`` with SEABO rewards against ``expert`` (an id, a path, or
     ``"self"``); everything else identical. Returns the report (a dict). Config keys: alpha, beta,
-    k, mode, metric, divide_by_action_dim, bias, backend. ``key_leaves`` (Dict / Tuple
+    k, mode, metric, divide_by_action_dim, bias, backend, hnsw_m, hnsw_ef_construction,
+    hnsw_ef_search. ``key_leaves`` (Dict / Tuple
     observations): ``"auto"`` (every leaf but a top-level ``desired_goal``), ``"all"``, or leaf
     paths, as ``seabo annotate --key-leaves``. ``format``: hdf5, arrow or parquet."""
     from seabo import _core

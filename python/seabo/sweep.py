@@ -505,6 +505,15 @@ def _plan(spec, out, check_datasets=True):
     return data, path, points, sweep_dir
 
 
+def _count(name: str, given: Any, from_file: Any) -> int | None:
+    """``given`` (an argument) or else ``from_file`` (the sweep file's field), checked to be an
+    integer >= 1; ``None`` when neither is set."""
+    value = given if given is not None else from_file
+    if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+        raise SweepError(f"{name} must be an integer >= 1, got {value!r}")
+    return value
+
+
 def sweep(
     spec: str | os.PathLike | dict,
     *,
@@ -527,10 +536,8 @@ def sweep(
     Raises ``SweepError`` (a ``ValueError``) for a bad sweep file, before anything runs.
     """
     data, path, points, sweep_dir = _plan(spec, out)
-    threads = int(threads_per_run or data.get("threads_per_run", 1))
-    if threads < 1:
-        raise SweepError("threads_per_run must be >= 1")
-    max_parallel = max_parallel or data.get("max_parallel")
+    threads = _count("threads_per_run", threads_per_run, data.get("threads_per_run", 1))
+    max_parallel = _count("max_parallel", max_parallel, data.get("max_parallel"))
     if not dry_run:
         _import_ray()  # say what to install before writing anything
     sweep_dir.mkdir(parents=True, exist_ok=True)
@@ -582,7 +589,7 @@ def sweep(
             # cluster RAY_ADDRESS names, or the last one `ray start` started on this machine
             ray.init(address=address or "local", **kw)
         while queue or inflight:
-            while queue and (not max_parallel or len(inflight) < max_parallel):
+            while queue and (max_parallel is None or len(inflight) < max_parallel):
                 p = queue.pop(0)
                 inflight[task.remote(str(sweep_dir / p["name"]), p, env)] = p
             done, _ = ray.wait(list(inflight), num_returns=1, timeout=1.0)

@@ -22,21 +22,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
-from seabo._core import Annotator
+from seabo._core import Annotator, _seabo_defaults
 
-CONFIG_KEYS = (
-    "alpha",
-    "beta",
-    "k",
-    "mode",
-    "metric",
-    "divide_by_action_dim",
-    "bias",
-    "backend",
-    "hnsw_m",
-    "hnsw_ef_construction",
-    "hnsw_ef_search",
-)
+#: The SEABO config keys (every field of the kernel's ``SeaboConfig``, in its order).
+CONFIG_KEYS = tuple(_seabo_defaults())
 
 #: The default of ``key_leaves``: every observation leaf but a top-level ``desired_goal``. A
 #: goal-conditioned dataset (Minari's D4RL pointmaze / antmaze, Gymnasium-Robotics ``GoalEnv``s)
@@ -214,6 +203,9 @@ def _make_annotator(expert, env, episodes, key_leaves, **config):
     widths checked against the env's spaces, and for Dict / Tuple observations its observations
     flattened and cut to the :func:`key_columns` of ``key_leaves`` (:func:`observation_key`
     does the same to the env's)."""
+    unknown = sorted(set(config) - set(CONFIG_KEYS))
+    if unknown:
+        raise ValueError(f"unknown SEABO config keys {unknown}; expected some of {list(CONFIG_KEYS)}")
     obs_space = getattr(env, "single_observation_space", env.observation_space)
     act_space = getattr(env, "single_action_space", env.action_space)
     if not isinstance(act_space, gym.spaces.Box):
@@ -231,7 +223,7 @@ def _make_annotator(expert, env, episodes, key_leaves, **config):
         raise ValueError(f"expert actions have shape {a.shape} but the env's actions are {act_space.shape}")
     if cols is not None:
         s, s2 = s[:, cols], s2[:, cols]
-    annotator = Annotator(s, a, s2, **{k: v for k, v in config.items() if k in CONFIG_KEYS})
+    annotator = Annotator(s, a, s2, **config)
     return annotator, obs_space, cols
 
 
@@ -260,7 +252,9 @@ class SEABOReward(gym.Wrapper, gym.utils.RecordConstructorArgs):
         key_leaves: which observation leaves enter the key (Dict / Tuple observations):
             ``"auto"`` (every leaf but a top-level ``desired_goal``, see :data:`DEFAULT_KEY_LEAVES`),
             ``"all"``, or leaf paths such as ``["observation", "achieved_goal"]``.
-        **config: ``alpha``, ``beta``, ``k``, ``mode``, ``metric``, ``divide_by_action_dim``, ``bias``, ``backend``.
+        **config: the :data:`CONFIG_KEYS` (``alpha``, ``beta``, ``k``, ``mode``, ``metric``,
+            ``divide_by_action_dim``, ``bias``, ``backend``, ``hnsw_m``, ``hnsw_ef_construction``,
+            ``hnsw_ef_search``); others raise ``ValueError``.
 
     The observations the env returns are unchanged (a Dict stays a Dict).
     """
