@@ -11,7 +11,7 @@ import shutil
 import subprocess
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
-SHARED = REPO.parent / "shared" / "minari"
+SHARED = pathlib.Path(os.environ.get("SEABO_SHARED", REPO.parent / "shared")).resolve() / "minari"
 
 
 _BIN = None

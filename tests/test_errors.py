@@ -37,6 +37,10 @@ CLI_CASES = [
     (["train", MEDIUM, "--steps", "5", "--no-eval", "--set", "iql.nope=1", "--out", "{tmp}/b"], "iql.nope"),
     (["train", MEDIUM, "--steps", "5", "--no-eval", "--beta=-1", "--expert", EXPERT, "--out", "{tmp}/c"], "beta"),
     (["train", "--resume", "{tmp}/never"], "not a seabo run directory"),
+    (["train", "--resume", "{tmp}/never", "--steps", "5"], "`steps` cannot change it"),
+    (["train", MEDIUM, "--resume", "{tmp}/never"], "cannot be used with"),
+    (["train", MEDIUM, "--steps", "5", "--eval-episodes", "0", "--out", "{tmp}/d"], "eval.episodes must be at least 1"),
+    (["eval", "{tmp}/never", "--episodes", "0"], "--episodes"),
     (["eval", "{tmp}/never"], "not a seabo run directory"),
     (["convert", "{tmp}/missing.hdf5", "--out", "tt/z-v0"], "missing.hdf5"),
 ]
@@ -70,3 +74,7 @@ def test_python_errors_read_once(root, tmp_path, monkeypatch):
         with pytest.raises(Exception) as info:
             case()
         assert_reads_once(str(info.value))
+    # bad options are ValueErrors, the reward kernel's (beta) as much as the learner's
+    for case in cases[:2]:
+        with pytest.raises(ValueError):
+            case()

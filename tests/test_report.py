@@ -190,9 +190,12 @@ def test_against_rliable():
         _, ci = rly.get_interval_estimates(
             {"x": x}, lambda s, theirs=theirs: np.array([theirs(s)]), reps=5_000, random_state=np.random.RandomState(0)
         )
-        # different random draws: the percentile CIs agree to Monte-Carlo error
+        # different random draws: the percentile CIs agree to Monte-Carlo error. rliable's own
+        # draws are not fixed by random_state (arch ignores it): over repeated calls its IQM
+        # endpoints here spread with a standard deviation of ~1.5% of the width, ours ~0.8%;
+        # 10% of the width is ~6 standard deviations of the difference
         width = ci["x"][1, 0] - ci["x"][0, 0]
-        assert abs(lo - ci["x"][0, 0]) < 0.06 * width and abs(hi - ci["x"][1, 0]) < 0.06 * width
+        assert abs(lo - ci["x"][0, 0]) < 0.1 * width and abs(hi - ci["x"][1, 0]) < 0.1 * width
     assert stats.point(stats.probability_of_improvement, x, y) == pytest.approx(
         metrics.probability_of_improvement(x, y)
     )

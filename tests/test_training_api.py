@@ -114,7 +114,7 @@ def test_old_checkpoints_and_missing_runs_give_clear_errors(tmp_path):
 
     (tmp_path / "old").mkdir()
     (tmp_path / "old" / "checkpoint.iql").write_bytes(b"SEABO-IQL/1\n")
-    with pytest.raises(ValueError, match="before 0.2"):
+    with pytest.raises(ValueError, match="old checkpoint.iql format.*train the run again"):
         seabo.load_policy(tmp_path / "old")
     with pytest.raises(ValueError, match="not a seabo run directory"):
         seabo.evaluate(tmp_path / "nothing")
@@ -216,6 +216,13 @@ def test_tensorboard_event_files_hold_the_evaluation_scalars(root, tmp_path):
     ]
     assert [s for s, _ in evals] == [s for s, _ in logged] == [20, 40]
     assert all(abs(a - b) < 1e-3 for (_, a), (_, b) in zip(evals, logged))
+    # without evaluation the logger still gets its Python (the binary panicked here, exit 101)
+    quiet = tmp_path / "tb-no-eval"
+    run_json(["train", MEDIUM, "--steps", 20, "--log-every", 10, "--hidden-size", 16, "--no-eval", "--tensorboard",
+              "--out", quiet], root)  # fmt: skip
+    acc = event_accumulator.EventAccumulator(str(quiet / "tensorboard"))
+    acc.Reload()
+    assert [e.step for e in acc.Scalars("train/critic_loss")] == [10, 20]
 
 
 def _wandb_records(path):

@@ -137,7 +137,7 @@ def annotate(
     return json.loads(report)
 
 
-def _matches(path: pathlib.Path, dataset_id: str, expert: str, sel: dict, config: dict) -> bool:
+def _matches(path: pathlib.Path, expert: str, sel: dict, config: dict) -> bool:
     try:
         meta = json.loads((path / "data" / "metadata.json").read_text())
     except (OSError, ValueError):
@@ -177,7 +177,7 @@ def load_dataset(
     sel = _selection(expert_episodes, expert_ids)
     out_id = derived_id(dataset_id, expert, expert_episodes, expert_ids, key_leaves=key_leaves, **config)
     path = pathlib.Path(get_dataset_path()) / out_id
-    if not (path.exists() and _matches(path, dataset_id, expert, sel, cfg)):
+    if not (path.exists() and _matches(path, expert, sel, cfg)):
         annotate(
             dataset_id,
             expert,

@@ -8,9 +8,10 @@
 2. Relabels ``mixed-v0`` with SEABO rewards from one expert episode (``seabo annotate``) and
    reports how they agree with the true rewards (``seabo info --expert --plot``).
 3. Trains, with seabo's Rust IQL, IQL on the SEABO rewards, IQL on the true rewards, and
-   behaviour cloning (`algo="bc"`: IQL's actor loss with uniform weights), evaluates each in HalfCheetah-v5,
-   and prints a table of normalized scores (0 = random actions, 100 = the scripted expert)
-   with the time each took; writes ``learning_curves.png`` and ``seabo_vs_true.png``.
+   behaviour cloning (`algo="bc"`: TD3+BC's actor on the squared error to the dataset's
+   actions), evaluates each in HalfCheetah-v5, and prints a table of normalized scores
+   (0 = random actions, 100 = the scripted expert) with the time each took; writes
+   ``learning_curves.png`` and ``seabo_vs_true.png``.
 
 Usage: python -m seabo.demo [--out DIR] [--quick] [--steps N] [--seed S]
 """

@@ -6,7 +6,7 @@ and the ``seabo`` command carry the very same specs.
 
 Example:
     >>> import seabo.envs
-    >>> [s["base_id"] for s in seabo.envs.specs()][:2]
+    >>> sorted(s["base_id"] for s in seabo.envs.specs() if s["base_id"].endswith("-v5"))[:2]
     ['Ant-v5', 'HalfCheetah-v5']
 """
 

@@ -35,24 +35,10 @@ from pathlib import Path
 import numpy as np
 
 from seabo import stats
-
-SWEEP_FILE = "sweep.json"
+from seabo.sweep import POINT_FILE, RESULT_FILE, SWEEP_FILE, _read_jsonl
 
 
 # --- finding runs -----------------------------------------------------------------------------------
-
-
-def _read_jsonl(path: Path) -> list[dict]:
-    out = []
-    try:
-        for line in path.read_text().splitlines():
-            try:
-                out.append(json.loads(line))
-            except ValueError:
-                pass
-    except FileNotFoundError:
-        pass
-    return out
 
 
 def _point_of_plain_run(rd: Path) -> dict:
@@ -93,10 +79,10 @@ def collect_runs(paths: list[str | Path]) -> tuple[list[dict], list[str]]:
         seen.add(rd)
         if point is None:
             try:
-                point = json.loads((rd / "point.json").read_text())
+                point = json.loads((rd / POINT_FILE).read_text())
             except (FileNotFoundError, ValueError):
                 point = _point_of_plain_run(rd)
-        finished = (rd / "result.json").exists() or not (rd / "point.json").exists()
+        finished = (rd / RESULT_FILE).exists() or not (rd / POINT_FILE).exists()
         evals = [r for r in _read_jsonl(rd / "metrics.jsonl") if r.get("kind") == "eval"]
         runs.append({"run_dir": str(rd), "point": point, "evals": evals, "finished": finished})
 
@@ -106,16 +92,16 @@ def collect_runs(paths: list[str | Path]) -> tuple[list[dict], list[str]]:
             missing = 0
             for pt in spec["points"]:
                 rd = p / pt["name"]
-                if (rd / "result.json").exists():
+                if (rd / RESULT_FILE).exists():
                     add(rd, pt)
                 else:
                     missing += 1
             if missing:
                 notes.append(f"{p}: {missing} of {len(spec['points'])} runs are not finished and left out")
-        elif (p / "metrics.jsonl").exists() or (p / "point.json").exists():
+        elif (p / "metrics.jsonl").exists() or (p / POINT_FILE).exists():
             add(p, None)
         elif p.is_dir():
-            found = sorted({q.parent for q in p.rglob("metrics.jsonl")} | {q.parent for q in p.rglob("point.json")})
+            found = sorted({q.parent for q in p.rglob("metrics.jsonl")} | {q.parent for q in p.rglob(POINT_FILE)})
             if not found:
                 notes.append(f"{p}: no runs found")
             for rd in found:

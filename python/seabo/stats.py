@@ -1,5 +1,5 @@
 """Reliable statistics over runs and tasks (Agarwal et al., 2021, "Deep RL at the Edge of the
-Statistical Precipice"), with numpy and scipy only: aggregate mean, median, interquartile mean
+Statistical Precipice"), with numpy only: aggregate mean, median, interquartile mean
 (IQM) and optimality gap, the probability of improvement, score distributions (performance
 profiles), and their stratified-bootstrap confidence intervals.
 
@@ -33,7 +33,6 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-Tasks = Sequence[np.ndarray]
 #: A batched statistic: per-task arrays of shape (R, n_task) -> shape (R,) or (R, k).
 Statistic = Callable[[Sequence[np.ndarray]], np.ndarray]
 
@@ -60,12 +59,12 @@ def _as_tasks(scores) -> list[np.ndarray]:
 
 def mean(tasks: Sequence[np.ndarray]) -> np.ndarray:
     """Mean over tasks of each task's mean score (rliable's ``aggregate_mean``)."""
-    return np.mean(np.stack([t.mean(axis=1) for t in tasks], axis=1), axis=1)
+    return np.mean(task_means(tasks), axis=1)
 
 
 def median(tasks: Sequence[np.ndarray]) -> np.ndarray:
     """Median over tasks of each task's mean score (rliable's ``aggregate_median``)."""
-    return np.median(np.stack([t.mean(axis=1) for t in tasks], axis=1), axis=1)
+    return np.median(task_means(tasks), axis=1)
 
 
 def iqm(tasks: Sequence[np.ndarray]) -> np.ndarray:
@@ -136,6 +135,8 @@ def bootstrap(
     """``reps`` stratified-bootstrap replicates of ``stat``: in each, every task's runs (of each
     score group independently) are drawn with replacement, as many as the task has. Returns an
     array of shape (reps,) or (reps, k)."""
+    if reps < 1:
+        raise ValueError(f"reps must be >= 1, got {reps}")
     groups = [_as_tasks(s) for s in (scores, *more)]
     if len(groups) > 1 and len({len(g) for g in groups}) != 1:
         raise ValueError("every score group needs the same tasks")

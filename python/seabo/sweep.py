@@ -63,9 +63,10 @@ RESULT_FILE = "result.json"
 ATTEMPTS_FILE = "attempts.jsonl"
 LOCK_FILE = ".sweep.lock"
 ERROR_FILE = "error.txt"
-CHECKPOINT_NAMES = ("checkpoint.iql", "checkpoint.safetensors")
-# what an unfinished run without a checkpoint leaves (seabo.train's files), cleared to start it over
-PARTIAL_RUN_FILES = ("run.json", "metrics.jsonl", "learning_curve.png")
+CHECKPOINT_FILE = "checkpoint.safetensors"
+# what an unfinished run without a checkpoint leaves (seabo.train's files), cleared to start it
+# over; an old-format checkpoint.iql cannot be resumed either
+PARTIAL_RUN_FILES = ("run.json", "metrics.jsonl", "learning_curve.png", "checkpoint.iql")
 
 INSTALL_HINT = 'seabo sweep runs on Ray: pip install "seabo[sweep]"  (or: pip install ray)'
 
@@ -113,30 +114,14 @@ def train_fields() -> dict[str, str]:
     """Every ``seabo.train`` keyword a sweep may set, mapped to its kind: ``"switch"`` (true or
     false), ``"value"`` (a number, string or list), ``"table"`` (``set``) or ``"any"``. Read
     from the Rust side itself: its run options (``_core._run_options()``, what
-    ``seabo.run_options()`` lists) where the extension has them, else the option list of
-    ``seabo train --help`` (rendered by the same clap parser ``seabo.train`` uses)."""
+    ``seabo.run_options()`` lists), plus ``seabo.train``'s own keywords."""
     global _FIELDS_CACHE
     if _FIELDS_CACHE is not None:
         return _FIELDS_CACHE
     from seabo import _core
 
-    fields: dict[str, str] = {}
-    getter = getattr(_core, "_run_options", None)
-    if getter is not None:
-        for name in dict(getter()):
-            fields[name] = "any"
-        fields.update({k: v for k, v in _PY_KEYWORDS.items() if k not in fields})
-    else:
-        try:
-            _core._train(["seabo", "train", "--help"])
-            text = ""
-        except (ValueError, TypeError) as e:  # clap's DisplayHelp comes back as the error's text
-            text = str(e)
-        for m in re.finditer(r"^\s*(?:-\w, )?--([a-z][a-z0-9-]*)(?:[ =]<[^>]+>)?", text, re.M):
-            fields[m.group(1).replace("-", "_")] = "value" if "<" in m.group(0) else "switch"
-        if "steps" not in fields:
-            raise RuntimeError("could not read the fields of `seabo train --help`:\n" + text[:2000])
-        fields["expert"] = "value"
+    fields: dict[str, str] = {name: "any" for name in dict(_core._run_options())}
+    fields.update({k: v for k, v in _PY_KEYWORDS.items() if k not in fields})
     _FIELDS_CACHE = fields
     return fields
 
@@ -382,7 +367,7 @@ def _read_jsonl(path: Path) -> list[dict]:
 
 
 def _has_checkpoint(run_dir: Path) -> bool:
-    return any((run_dir / n).exists() for n in CHECKPOINT_NAMES)
+    return (run_dir / CHECKPOINT_FILE).exists()
 
 
 def last_step(run_dir: Path) -> int:
@@ -643,34 +628,15 @@ def _cancel(ray, refs) -> None:
                 pass
 
 
-def _default_steps() -> int:
-    """``TrainConfig::default().steps`` where the extension says it, else the paper's 1M."""
-    try:
-        from seabo import _core
-
-        return int(_find_key(json.loads(_core._train_defaults()), "steps") or 1_000_000)
-    except Exception:
-        return 1_000_000
-
-
-def _find_key(d: Any, key: str):
-    if isinstance(d, dict):
-        if key in d:
-            return d[key]
-        for v in d.values():
-            r = _find_key(v, key)
-            if r is not None:
-                return r
-    return None
-
-
 class _Progress:
     """A tqdm bar over the sweep's gradient steps (so the ETA counts partial runs), with the
     finished/all runs in its text; falls back to plain lines without tqdm."""
 
     def __init__(self, points, todo, sweep_dir, enabled=True):
         self.sweep_dir = sweep_dir
-        default = _default_steps()
+        from seabo.training import train_defaults
+
+        default = int(train_defaults()["steps"])  # TrainConfig::default().steps
         self.steps = {p["name"]: int(p["flags"].get("steps", default)) for p in points}
         self.total_runs = len(points)
         self.finished = len(points) - len(todo)

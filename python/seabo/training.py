@@ -16,7 +16,6 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
-from collections.abc import Callable
 
 import numpy as np
 
@@ -146,6 +145,11 @@ class Policy:
         return self.layers[-1][0].shape[0]
 
     def __call__(self, obs) -> np.ndarray:
+        if isinstance(obs, dict):
+            raise ValueError(
+                "the policy takes flat observations: flatten a Dict one first "
+                "(gymnasium.spaces.flatten(env.observation_space, obs), or gymnasium.wrappers.FlattenObservation)"
+            )
         x = np.asarray(obs, dtype=np.float64)
         single = x.ndim == 1
         x = np.atleast_2d(x)
@@ -164,7 +168,7 @@ class Policy:
         return a[0] if single else a
 
 
-def load_policy(run_dir: str | os.PathLike, *, action_space=None) -> Callable[[np.ndarray], np.ndarray]:
+def load_policy(run_dir: str | os.PathLike, *, action_space=None) -> Policy:
     """The policy of a run directory as a :class:`Policy` (numpy observation(s) -> action(s)).
 
     Reads ``checkpoint.safetensors`` (tensors ``actor.0.weight`` ... in PyTorch's layout)
@@ -210,7 +214,10 @@ def read_checkpoint(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dic
     if not path.exists():
         old = path.with_name("checkpoint.iql")
         if old.exists():
-            raise ValueError(f"{old} is a checkpoint of seabo before 0.2, which this version does not read")
+            raise ValueError(
+                f"{old} is in the old checkpoint.iql format (seabo's before safetensors checkpoints), which "
+                "this version does not read: train the run again"
+            )
         raise FileNotFoundError(f"{path}: no checkpoint (is this a seabo run directory?)")
     with safe_open(str(path), framework="np") as f:
         header = json.loads((f.metadata() or {}).get("seabo", "{}"))

@@ -51,7 +51,7 @@ impl BoxSpace {
     /// Parses Minari's serialized space (`{"type": "Box", "dtype": ..., "shape": ...}`).
     /// Dict, Tuple, Discrete, Text and image spaces give [`DataError::Unsupported`].
     pub fn parse(serialized: &str, what: &str) -> Result<Self> {
-        // Python's json writes bounds as bare Infinity/NaN, which strict JSON lacks; the bounds are not needed here
+        // Python's json writes bounds as bare Infinity/NaN, which strict JSON lacks ([`BoxSpace::bounds`] reads them)
         let strict = serialized.replace("-Infinity", "null").replace("Infinity", "null").replace("NaN", "null");
         let v: Value = serde_json::from_str(&strict)
             .map_err(|e| DataError::Invalid(format!("the {what} in metadata.json is not valid JSON: {e}")))?;
@@ -90,6 +90,32 @@ impl BoxSpace {
     /// Values per row.
     pub fn dim(&self) -> usize {
         self.shape.iter().product()
+    }
+
+    /// The `(low, high)` bounds, flattened to [`BoxSpace::dim`] values each (a scalar bound is
+    /// repeated), when the serialized space gives both and every one is finite with
+    /// `low < high`; `None` otherwise (D4RL files, unbounded spaces).
+    pub fn bounds(&self) -> Option<(Vec<f64>, Vec<f64>)> {
+        let strict = self.serialized.replace("-Infinity", "null").replace("Infinity", "null").replace("NaN", "null");
+        let v: Value = serde_json::from_str(&strict).ok()?;
+        let flat = |key: &str| -> Option<Vec<f64>> {
+            fn push(v: &Value, out: &mut Vec<f64>) -> Option<()> {
+                match v {
+                    Value::Array(a) => a.iter().try_for_each(|x| push(x, out)),
+                    x => x.as_f64().map(|f| out.push(f)),
+                }
+            }
+            let mut out = Vec::new();
+            push(v.get(key)?, &mut out)?;
+            match out.len() {
+                1 => Some(vec![out[0]; self.dim()]),
+                n if n == self.dim() => Some(out),
+                _ => None,
+            }
+        };
+        let (low, high) = (flat("low")?, flat("high")?);
+        let ok = low.iter().zip(&high).all(|(l, h)| l.is_finite() && h.is_finite() && l < h);
+        ok.then_some((low, high))
     }
 }
 

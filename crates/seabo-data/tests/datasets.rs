@@ -238,6 +238,22 @@ fn truncated_and_corrupt_hdf5_are_reported() {
 }
 
 #[test]
+fn box_bounds_are_read_when_finite() {
+    let b = |json: &str| BoxSpace::parse(json, "action space").unwrap().bounds();
+    let two = r#"{"type": "Box", "dtype": "float32", "shape": [2], "low": [-0.4, -3.0], "high": [0.4, 3.0]}"#;
+    assert_eq!(b(two), Some((vec![-0.4, -3.0], vec![0.4, 3.0])));
+    let nested =
+        r#"{"type": "Box", "dtype": "float32", "shape": [2, 1], "low": [[-1.0], [0.0]], "high": [[1.0], [2.0]]}"#;
+    assert_eq!(b(nested), Some((vec![-1.0, 0.0], vec![1.0, 2.0])));
+    let scalar = r#"{"type": "Box", "dtype": "float32", "shape": [3], "low": -2.0, "high": 2.0}"#;
+    assert_eq!(b(scalar), Some((vec![-2.0; 3], vec![2.0; 3])));
+    let open = r#"{"type": "Box", "dtype": "float32", "shape": [2], "low": [-Infinity, -1.0], "high": [1.0, 1.0]}"#;
+    assert_eq!(b(open), None);
+    assert_eq!(b(r#"{"type": "Box", "dtype": "float32", "shape": [2]}"#), None);
+    assert_eq!(BoxSpace::unbounded(3, DType::F32).bounds(), None);
+}
+
+#[test]
 fn unsupported_spaces_are_named() {
     let e = BoxSpace::parse(r#"{"type": "Dict", "subspaces": {}}"#, "observation space").unwrap_err().to_string();
     assert!(e.contains("Dict") && e.contains("only Box"), "{e}");

@@ -59,9 +59,14 @@ pub struct CheckpointHeader {
 }
 
 impl CheckpointHeader {
-    /// The observation normalisation.
-    pub fn obs_norm(&self) -> ObsNorm {
-        ObsNorm { stats: self.obs_mean.clone().zip(self.obs_std.clone()) }
+    /// The observation normalisation, checked against `obs_dim` (a header with a mean but no
+    /// standard deviation, or the reverse, is refused rather than read as "none").
+    pub fn obs_norm(&self) -> Result<ObsNorm> {
+        match (&self.obs_mean, &self.obs_std) {
+            (None, None) => Ok(ObsNorm::default()),
+            (Some(m), Some(s)) => ObsNorm::new(m.clone(), s.clone(), self.obs_dim),
+            _ => Err(LearnError::Config("the header has only one of obs_mean and obs_std".into())),
+        }
     }
 }
 
@@ -78,7 +83,8 @@ impl Checkpoint {
     pub fn learner(&self) -> Result<Box<dyn Learner>> {
         let h = &self.header;
         let mut learner = crate::train::new_learner(&h.config, h.obs_dim, h.action_dim)?;
-        learner.set_obs_norm(h.obs_norm());
+        let norm = h.obs_norm().map_err(|e| LearnError::Format(format!("the checkpoint's header: {e}")))?;
+        learner.set_obs_norm(norm);
         learner.import(&self.arrays, h.step)?;
         Ok(learner)
     }
@@ -123,8 +129,8 @@ pub fn path_in(run_dir: &Path) -> Result<PathBuf> {
     if !p.exists() && run_dir.join(OLD_CHECKPOINT_FILE).exists() {
         return Err(LearnError::Checkpoint {
             path: run_dir.join(OLD_CHECKPOINT_FILE),
-            reason: "this checkpoint is in the format of seabo before 0.2 (checkpoint.iql), which this \
-                     version does not read: train the run again"
+            reason: "this checkpoint is in the old checkpoint.iql format (seabo's before safetensors \
+                     checkpoints), which this version does not read: train the run again"
                 .into(),
         });
     }
@@ -136,7 +142,7 @@ pub fn load(path: &Path) -> Result<Checkpoint> {
     let bad = |reason: String| LearnError::Checkpoint { path: path.to_path_buf(), reason };
     let bytes = std::fs::read(path).map_err(io_err(format!("opening checkpoint {}", path.display())))?;
     if bytes.starts_with(b"SEABO-IQL/1\n") {
-        return Err(bad("a checkpoint of the format before 0.2 (checkpoint.iql), which this version does not read: train the run again".into()));
+        return Err(bad("a checkpoint in the old checkpoint.iql format (seabo's before safetensors checkpoints), which this version does not read: train the run again".into()));
     }
     let (_, meta) = SafeTensors::read_metadata(&bytes).map_err(|e| bad(format!("not a safetensors file ({e})")))?;
     let json = meta.metadata().as_ref().and_then(|m| m.get(METADATA_KEY)).ok_or_else(|| {

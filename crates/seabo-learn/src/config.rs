@@ -356,6 +356,11 @@ impl TrainConfig {
         if self.log_every == 0 {
             return Err(LearnError::Config("log_every must be at least 1".into()));
         }
+        if self.eval.episodes == 0 {
+            return Err(LearnError::Config(
+                "eval.episodes must be at least 1 (to train without evaluating, pass --no-eval)".into(),
+            ));
+        }
         if self.eval.lockstep == Some(0) {
             return Err(LearnError::Config("eval.lockstep must be at least 1".into()));
         }
@@ -467,6 +472,8 @@ mod tests {
         assert!(e.contains("expectile"), "{e}");
         let e = TrainConfig::from_toml_str("[iql]\nactor_dropout = 1.0\n").unwrap_err().to_string();
         assert!(e.contains("actor_dropout must be in [0, 1), got 1"), "{e}");
+        let e = TrainConfig::from_toml_str("[eval]\nepisodes = 0\n").unwrap_err().to_string();
+        assert!(e.contains("eval.episodes must be at least 1"), "{e}");
         let e = TrainConfig::from_toml_str("stepz = 3\n").unwrap_err().to_string();
         assert!(e.contains("stepz"), "{e}");
     }

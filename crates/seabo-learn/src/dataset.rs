@@ -32,6 +32,10 @@ pub struct OfflineDataset {
     pub ref_min_score: Option<f64>,
     /// Return of an expert policy, for normalised scores.
     pub ref_max_score: Option<f64>,
+    /// The action space's finite `(low, high)` bounds, `action_dim` each, when the dataset
+    /// records them: the learners see actions mapped from them onto `[-1, 1]`, the range the
+    /// evaluation maps back from. `None` (D4RL files, arrays) takes actions as in `[-1, 1]`.
+    pub action_bounds: Option<(Vec<f64>, Vec<f64>)>,
 }
 
 impl OfflineDataset {
@@ -70,6 +74,15 @@ impl OfflineDataset {
                 return bad(format!("{name} has {got} values, expected {want} for {n} transitions"));
             }
         }
+        if let Some((lo, hi)) = &self.action_bounds {
+            let finite = lo.iter().zip(hi).all(|(l, h)| l.is_finite() && h.is_finite() && l < h);
+            if lo.len() != self.action_dim || hi.len() != self.action_dim || !finite {
+                return bad(format!(
+                    "action_bounds must be {} finite (low, high) pairs with low < high",
+                    self.action_dim
+                ));
+            }
+        }
         for (name, v) in [
             ("observations", &self.observations),
             ("next_observations", &self.next_observations),
@@ -102,42 +115,6 @@ impl OfflineDataset {
     /// Undiscounted return of every episode.
     pub fn episode_returns(&self) -> Vec<f64> {
         self.episode_ranges().iter().map(|&(a, b)| self.rewards[a..b].iter().sum()).collect()
-    }
-
-    /// The episode with the highest return, as a dataset of its own.
-    pub fn best_episode(&self) -> OfflineDataset {
-        let ranges = self.episode_ranges();
-        let returns = self.episode_returns();
-        let best = (0..ranges.len())
-            .max_by(|&a, &b| returns[a].total_cmp(&returns[b]))
-            .expect("validated datasets have an episode");
-        self.subset(ranges[best].0, ranges[best].1)
-    }
-
-    /// Transitions `start..end` as a dataset of their own (metadata copied).
-    pub fn subset(&self, start: usize, end: usize) -> OfflineDataset {
-        let (o, a) = (self.obs_dim, self.action_dim);
-        OfflineDataset {
-            env_id: self.env_id.clone(),
-            obs_dim: o,
-            action_dim: a,
-            observations: self.observations[start * o..end * o].to_vec(),
-            actions: self.actions[start * a..end * a].to_vec(),
-            rewards: self.rewards[start..end].to_vec(),
-            next_observations: self.next_observations[start * o..end * o].to_vec(),
-            terminations: self.terminations[start..end].to_vec(),
-            truncations: self.truncations[start..end].to_vec(),
-            ref_min_score: self.ref_min_score,
-            ref_max_score: self.ref_max_score,
-        }
-    }
-
-    /// `100 * (ret - ref_min) / (ref_max - ref_min)`, when the dataset has reference scores.
-    pub fn normalized_score(&self, ret: f64) -> Option<f64> {
-        match (self.ref_min_score, self.ref_max_score) {
-            (Some(lo), Some(hi)) if hi != lo => Some(100.0 * (ret - lo) / (hi - lo)),
-            _ => None,
-        }
     }
 
     /// Per-dimension mean and standard deviation of the observations (std floored at 1e-3).
@@ -203,18 +180,16 @@ pub(crate) mod tests {
             truncations: vec![false, false, false, false, true],
             ref_min_score: Some(0.0),
             ref_max_score: Some(20.0),
+            action_bounds: None,
         }
     }
 
     #[test]
-    fn episodes_returns_and_best() {
+    fn episodes_and_returns() {
         let d = two_episodes();
         d.validate().unwrap();
         assert_eq!(d.episode_ranges(), vec![(0, 3), (3, 5)]);
         assert_eq!(d.episode_returns(), vec![3.0, 12.0]);
-        let best = d.best_episode();
-        assert_eq!(best.observations, vec![10.0, 11.0]);
-        assert_eq!(d.normalized_score(10.0), Some(50.0));
     }
 
     #[test]
@@ -236,5 +211,7 @@ pub(crate) mod tests {
         let mut d = two_episodes();
         d.rewards[2] = f64::NAN;
         assert!(d.validate().unwrap_err().to_string().contains("rewards"));
+        let d = OfflineDataset { action_bounds: Some((vec![1.0], vec![1.0])), ..two_episodes() };
+        assert!(d.validate().unwrap_err().to_string().contains("action_bounds"));
     }
 }

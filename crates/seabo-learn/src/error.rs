@@ -14,12 +14,10 @@ pub enum LearnError {
     /// The dataset is malformed (array lengths disagree, non-finite values, no transitions…).
     #[error("invalid dataset: {0}")]
     Dataset(String),
-    /// The action space is not a continuous Box (e.g. Discrete), which IQL here cannot learn.
-    #[error("unsupported action space: {0} (IQL here needs continuous Box actions in [-1, 1])")]
+    /// The action space is not a bounded continuous Box (e.g. Discrete), which the learners
+    /// cannot act in.
+    #[error("unsupported action space: {0} (the learners need bounded continuous Box actions)")]
     ActionSpace(String),
-    /// The expert dataset does not match the dataset to relabel.
-    #[error("expert does not match the dataset: {0}")]
-    ExpertMismatch(String),
     /// The SEABO reward kernel refused its input.
     #[error(transparent)]
     Seabo(#[from] seabo_core::SeaboError),

@@ -19,7 +19,8 @@ pub trait Evaluator {
     }
 }
 
-/// Mean and standard deviation of `xs` (0 for fewer than two values).
+/// Mean and (population) standard deviation of `xs`; the standard deviation is 0 for one
+/// value, and the mean NaN for none.
 pub fn mean_std(xs: &[f64]) -> (f64, f64) {
     if xs.is_empty() {
         return (f64::NAN, 0.0);

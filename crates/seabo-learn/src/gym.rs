@@ -111,7 +111,6 @@ pub struct GymEvaluator {
     /// Per episode of the last evaluation: reached its goal (`None`: the env never says).
     successes: Option<Vec<bool>>,
     recipe: EnvRecipe,
-    env_id: String,
     lockstep: usize,
     obs_dim: usize,
     action_low: Vec<f64>,
@@ -162,7 +161,8 @@ impl GymEvaluator {
             }
             if olow.len() != obs_dim {
                 return Err(LearnError::Eval(format!(
-                    "`{env_id}` has {} observation dimensions, the policy {obs_dim}",
+                    "`{env_id}` has {} observation dimensions, the policy {obs_dim}: pass the env id \
+                     the run was trained in (--env-id)",
                     olow.len()
                 )));
             }
@@ -172,18 +172,12 @@ impl GymEvaluator {
             Ok(GymEvaluator {
                 successes: None,
                 recipe: recipe.clone(),
-                env_id: env_id.to_string(),
                 lockstep: lockstep.max(1),
                 obs_dim,
                 action_low: low,
                 action_high: high,
             })
         })
-    }
-
-    /// The environment id.
-    pub fn env_id(&self) -> &str {
-        &self.env_id
     }
 }
 

@@ -2,7 +2,8 @@
 //!
 //! The learners of seabo side by side, on shared networks ([`nets`]), one trainer
 //! ([`train`]), checkpoints ([`checkpoint`], safetensors) and Gymnasium evaluation: Implicit
-//! Q-Learning (Kostrikov et al., 2021) as the SEABO authors ran it, and behaviour cloning.
+//! Q-Learning (Kostrikov et al., 2021) and TD3+BC (Fujimoto & Gu, 2021) as the SEABO authors
+//! ran them, and behaviour cloning.
 //! [`run`] is the run pipeline that `seabo train`, `seabo.train()` and sweeps share: a typed
 //! [`RunRequest`] (dataset, reward source, learner config, evaluation, run directory) in, a
 //! run directory out.

@@ -383,6 +383,7 @@ pub fn to_offline(ds: &Dataset, env_id: &str) -> OfflineDataset {
         truncations,
         ref_min_score: num("ref_min_score"),
         ref_max_score: num("ref_max_score"),
+        action_bounds: ds.action_space.bounds(),
     }
 }
 
@@ -482,6 +483,8 @@ pub fn run(req: &RunRequest, resume: bool, hooks: &RunHooks) -> Result<RunReport
     }
     let mut evaluator = if req.evaluate { Some(make_evaluator(req, &loaded)?) } else { None };
     std::fs::create_dir_all(run_dir).map_err(io_err(format!("creating {}", run_dir.display())))?;
+    // before run.json: a logger that cannot start (tensorboardX missing) leaves no run behind
+    let mut logger = make_logger(req)?;
     let mut record = RunRecord {
         seabo_version: env!("CARGO_PKG_VERSION").to_string(),
         request: req.clone(),
@@ -503,7 +506,6 @@ pub fn run(req: &RunRequest, resume: bool, hooks: &RunHooks) -> Result<RunReport
     let wall_before = record.wall_time_s;
     let options =
         TrainOptions { resume, progress: hooks.progress, stop_after: hooks.stop_after, should_stop: hooks.should_stop };
-    let mut logger = make_logger(req)?;
     let result = crate::train::train(
         &loaded.data,
         &loaded.rewards,
@@ -544,11 +546,17 @@ pub fn run(req: &RunRequest, resume: bool, hooks: &RunHooks) -> Result<RunReport
     })
 }
 
-/// Continues the run stored in `run_dir` (its `run.json` request).
-pub fn resume(run_dir: &Path, hooks: &RunHooks) -> Result<RunReport> {
+/// The request of the run stored in `run_dir` (its `run.json`), pointed at `run_dir` (the
+/// folder may have moved since).
+pub fn resume_request(run_dir: &Path) -> Result<RunRequest> {
     let mut req = RunRecord::load(run_dir)?.request;
     req.run_dir = run_dir.to_path_buf();
-    run(&req, true, hooks)
+    Ok(req)
+}
+
+/// Continues the run stored in `run_dir` (its `run.json` request).
+pub fn resume(run_dir: &Path, hooks: &RunHooks) -> Result<RunReport> {
+    run(&resume_request(run_dir)?, true, hooks)
 }
 
 #[cfg(feature = "python")]
@@ -614,6 +622,9 @@ pub fn evaluate(
     lockstep: Option<usize>,
     env_id: Option<&str>,
 ) -> Result<EvalRecord> {
+    if episodes == 0 {
+        return Err(LearnError::Config("episodes must be at least 1".into()));
+    }
     let record = RunRecord::load(run_dir)?;
     let env = match env_id {
         Some(id) => EnvRecipe::Id(id.to_string()),

@@ -118,6 +118,27 @@ pub fn new_learner(cfg: &TrainConfig, obs_dim: usize, action_dim: usize) -> Resu
     })
 }
 
+/// The dataset's actions as the learners see them: mapped from the action space's bounds onto
+/// `[-1, 1]` (dimensions bounded by exactly `[-1, 1]` are left as they are, bit for bit), then
+/// clamped; without bounds, only clamped.
+fn unit_actions(d: &OfflineDataset) -> Vec<f32> {
+    let a_dim = d.action_dim.max(1);
+    d.actions
+        .iter()
+        .enumerate()
+        .map(|(i, &a)| {
+            let a = match &d.action_bounds {
+                Some((lo, hi)) if (lo[i % a_dim], hi[i % a_dim]) != (-1.0, 1.0) => {
+                    let (lo, hi) = (lo[i % a_dim], hi[i % a_dim]);
+                    2.0 * (a - lo) / (hi - lo) - 1.0
+                }
+                _ => a,
+            };
+            a.clamp(-1.0, 1.0) as f32
+        })
+        .collect()
+}
+
 /// Training arrays in the layout the agent reads.
 struct TrainData {
     n: usize,
@@ -135,7 +156,7 @@ impl TrainData {
     fn new(d: &OfflineDataset, rewards: &[f64], norm: &ObsNorm) -> Self {
         let observations = norm.apply(&d.observations, d.obs_dim);
         let next_observations = norm.apply(&d.next_observations, d.obs_dim);
-        let actions: Vec<f32> = d.actions.iter().map(|&a| a.clamp(-1.0, 1.0) as f32).collect();
+        let actions = unit_actions(d);
         let rewards: Vec<f32> = rewards.iter().map(|&r| r as f32).collect();
         let not_done: Vec<f32> = d.terminations.iter().map(|&t| if t { 0.0 } else { 1.0 }).collect();
         // FNV-1a over every value the sampler can return.
@@ -255,7 +276,10 @@ pub fn train(
         if !ckpt_path.exists() {
             return Err(LearnError::Checkpoint {
                 path: ckpt_path,
-                reason: "nothing to resume: the run directory has no checkpoint".into(),
+                reason: "nothing to resume: the run directory has no checkpoint (the run stopped before its \
+                         first one, which comes after --checkpoint-every steps); delete the directory \
+                         and train again, or choose another --out"
+                    .into(),
             });
         }
         Some(checkpoint::load(&ckpt_path)?)
@@ -281,7 +305,8 @@ pub fn train(
     };
     if learner.obs_dim() != dataset.obs_dim || learner.action_dim() != dataset.action_dim {
         return Err(LearnError::Config(format!(
-            "the checkpoint's learner is {}/{} wide, the dataset {}/{}",
+            "the checkpoint's learner is {}/{} (observation/action) wide, the dataset {}/{}: this run \
+             directory was trained on another dataset; choose another --out",
             learner.obs_dim(),
             learner.action_dim(),
             dataset.obs_dim,
@@ -461,4 +486,30 @@ pub fn evaluate_run(
         obs_noise,
         (c.header.ref_min_score, c.header.ref_max_score),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn actions_are_mapped_from_their_bounds_onto_the_unit_box() {
+        let d = OfflineDataset {
+            action_dim: 2,
+            actions: vec![0.4, -3.0, -0.2, 1.5, 0.1, 9.0],
+            action_bounds: Some((vec![-0.4, -3.0], vec![0.4, 3.0])),
+            ..OfflineDataset::default()
+        };
+        let want = [1.0, -1.0, -0.5, 0.5, 0.25, 1.0];
+        for (got, want) in unit_actions(&d).iter().zip(want) {
+            assert!((got - want).abs() < 1e-6, "{got} vs {want}");
+        }
+        // [-1, 1] bounds and no bounds: the values as they are (clamped), bit for bit
+        let raw = vec![1e-9, -0.3, 2.0, -0.7];
+        let unit = OfflineDataset { action_dim: 2, actions: raw.clone(), ..OfflineDataset::default() };
+        let want: Vec<f32> = raw.iter().map(|a| a.clamp(-1.0, 1.0) as f32).collect();
+        assert_eq!(unit_actions(&unit), want);
+        let bounded = OfflineDataset { action_bounds: Some((vec![-1.0; 2], vec![1.0; 2])), ..unit };
+        assert_eq!(unit_actions(&bounded), want);
+    }
 }

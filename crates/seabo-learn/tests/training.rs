@@ -204,7 +204,7 @@ fn bad_inputs_give_clear_errors() {
     assert!(e.contains("not a safetensors file"), "{e}");
     std::fs::write(tmp.join("old.iql"), b"SEABO-IQL/1\n....").unwrap();
     let e = checkpoint::load(&tmp.join("old.iql")).err().unwrap().to_string();
-    assert!(e.contains("format before 0.2") && e.contains("train the run again"), "{e}");
+    assert!(e.contains("old checkpoint.iql format") && e.contains("train the run again"), "{e}");
     assert!(IqlAgent::new(IqlConfig::default(), 0, 3, 10, 0).is_err());
 }
 

@@ -8,14 +8,15 @@ use pyo3::exceptions::{PyFileExistsError, PyKeyboardInterrupt, PyRuntimeError, P
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use seabo_learn::overlay::{self, Setting, OPTIONS};
-use seabo_learn::run::{DatasetRef, RunHooks, RunRecord, RunSpec};
+use seabo_learn::run::{DatasetRef, RunHooks, RunSpec};
 use seabo_learn::LearnError;
 
 fn learn_error(e: LearnError) -> PyErr {
     let msg = seabo_data::error::chain(&e);
     match e {
         e if e.is_interrupted() => PyKeyboardInterrupt::new_err(msg),
-        LearnError::Config(_) => PyValueError::new_err(msg),
+        // a bad SEABO option (beta=-1) is a bad option like any other
+        LearnError::Config(_) | LearnError::Seabo(_) => PyValueError::new_err(msg),
         LearnError::RunExists(_) => PyFileExistsError::new_err(msg),
         _ => PyRuntimeError::new_err(msg),
     }
@@ -98,9 +99,7 @@ fn _train(
                     "resume= continues a run as it was started: pass no other arguments",
                 ));
             }
-            let mut req = RunRecord::load(&dir).map_err(learn_error)?.request;
-            req.run_dir = dir;
-            (req, true)
+            (seabo_learn::run::resume_request(&dir).map_err(learn_error)?, true)
         }
         None => {
             let (Some(dataset), Some(out)) = (dataset, out) else {

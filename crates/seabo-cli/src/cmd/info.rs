@@ -138,7 +138,8 @@ pub fn run(a: &Args) -> Result<()> {
             100.0 * (f(r, "mean") - lo) / (hi - lo)
         );
     }
-    if let Some(p) = out["seabo"].as_object() {
+    let p = &out["seabo"]; // a Value: a key another writer left out prints as null
+    if p.is_object() {
         println!(
             "seabo     relabelled from {} (expert {} episodes {})",
             p["source_dataset_id"], p["expert_dataset_id"], p["expert_episode_ids"]

@@ -15,17 +15,17 @@ use crate::args::OutputArgs;
 #[derive(Debug, clap::Args)]
 pub struct TrainArgs {
     /// The dataset: a Minari id (under $MINARI_DATASETS_PATH), a dataset folder, or a D4RL .hdf5 file. Not needed with --resume.
-    #[arg(required_unless_present = "resume")]
+    #[arg(required_unless_present = "resume", conflicts_with = "resume")]
     pub dataset: Option<String>,
     /// Train on SEABO rewards against this expert (a dataset id, a path, or "self" for the
     /// dataset's own best episodes); without it, on the dataset's rewards (BC: none).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "resume")]
     pub expert: Option<String>,
     /// Use the best N episodes (by return) of the expert [default: 1].
-    #[arg(long, value_name = "N", conflicts_with = "expert_ids")]
+    #[arg(long, value_name = "N", conflicts_with = "expert_ids", conflicts_with = "resume")]
     pub expert_episodes: Option<usize>,
     /// Use these expert episode ids, e.g. 0,5,7.
-    #[arg(long, value_name = "IDS", value_delimiter = ',')]
+    #[arg(long, value_name = "IDS", value_delimiter = ',', conflicts_with = "resume")]
     pub expert_ids: Option<Vec<usize>>,
     /// Run directory (run.json, metrics.jsonl, checkpoint.safetensors, learning_curve.png).
     #[arg(long, required_unless_present = "resume", conflicts_with = "resume")]
@@ -34,16 +34,16 @@ pub struct TrainArgs {
     #[arg(long, value_name = "RUN_DIR")]
     pub resume: Option<PathBuf>,
     /// Learner preset of a task family, applied before --config and the flags (see below).
-    #[arg(long, value_name = "NAME", help = preset_help())]
+    #[arg(long, value_name = "NAME", help = preset_help(), conflicts_with = "resume")]
     pub preset: Option<String>,
     /// TOML file with any TrainConfig fields (applied after --preset, before the flags).
-    #[arg(long, value_name = "FILE")]
+    #[arg(long, value_name = "FILE", conflicts_with = "resume")]
     pub config: Option<PathBuf>,
     /// Gymnasium id of a D4RL input's environment (e.g. Hopper-v5); also the evaluation env.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "resume")]
     pub env_id: Option<String>,
     /// For D4RL files without `timeouts`: end episodes after this many steps.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "resume")]
     pub max_episode_steps: Option<usize>,
     /// Do not evaluate in Gymnasium (no Python needed).
     #[arg(long)]
@@ -134,9 +134,9 @@ impl FromArgMatches for ConfigFlags {
 pub struct EvalArgs {
     /// A run directory made by `seabo train`.
     pub run_dir: PathBuf,
-    /// Episodes [default: 10].
-    #[arg(long, default_value_t = 10)]
-    pub episodes: usize,
+    /// Episodes to run (at least 1).
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..))]
+    pub episodes: u64,
     /// Seed of the first episode (episode i uses seed + i).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -180,13 +180,20 @@ pub fn train(a: &TrainArgs) -> Result<RunReport> {
     let hooks = RunHooks::interruptible(!(a.output.quiet || a.output.json));
     let (req, resume) = match &a.resume {
         Some(dir) => {
-            let mut req = RunRecord::load(dir)?.request;
-            req.run_dir = dir.clone();
-            (req, true)
+            if let Some(s) = a.options.settings.first() {
+                anyhow::bail!(
+                    "--resume continues {} as its run.json records it; `{}` cannot change it: \
+                     train into a new --out instead",
+                    dir.display(),
+                    s.key
+                );
+            }
+            (seabo_learn::run::resume_request(dir)?, true)
         }
         None => (spec(a).resolve()?, false),
     };
-    if req.evaluate && !a.no_eval {
+    // evaluation and the TensorBoard / W&B loggers all run in the embedded Python
+    if (req.evaluate && !a.no_eval) || req.config.tensorboard || req.config.wandb.is_some() {
         init_embedded_python(a.python.as_deref())?;
     }
     let req = seabo_learn::RunRequest { evaluate: req.evaluate && !a.no_eval, ..req };
@@ -239,8 +246,15 @@ fn describe(e: &seabo_learn::EvalRecord) -> String {
 pub fn run_eval(a: &EvalArgs) -> Result<()> {
     RunRecord::load(&a.run_dir)?; // a wrong directory is named before Python starts
     init_embedded_python(a.python.as_deref())?;
-    let rec = seabo_learn::run::evaluate(&a.run_dir, a.episodes, a.seed, a.obs_noise, a.lockstep, a.env_id.as_deref())
-        .with_context(|| format!("cannot evaluate {}", a.run_dir.display()))?;
+    let rec = seabo_learn::run::evaluate(
+        &a.run_dir,
+        a.episodes as usize,
+        a.seed,
+        a.obs_noise,
+        a.lockstep,
+        a.env_id.as_deref(),
+    )
+    .with_context(|| format!("cannot evaluate {}", a.run_dir.display()))?;
     if a.output.json {
         println!("{}", serde_json::to_string(&rec)?);
     } else {
