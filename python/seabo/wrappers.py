@@ -15,6 +15,7 @@ Example:
 from __future__ import annotations
 
 import dataclasses
+import heapq
 import os
 from typing import Any
 
@@ -140,15 +141,15 @@ class Expert(tuple):
 
 
 def _from_minari(dataset, episodes: int, source: str):
-    eps = list(dataset.iterate_episodes())
-    if not eps:
-        raise ValueError(f"expert dataset {source!r} has no episodes")
     space = dataset.observation_space
     try:
         list(_leaves(space))
     except ValueError as e:
         raise ValueError(f"expert dataset {source!r}: {e}") from None
-    best = sorted(eps, key=lambda e: float(np.sum(e.rewards)), reverse=True)[: max(1, episodes)]
+    # the best episodes by return (ties: the earlier first), holding no more than those in memory
+    best = heapq.nlargest(max(1, episodes), dataset.iterate_episodes(), key=lambda e: float(np.sum(e.rewards)))
+    if not best:
+        raise ValueError(f"expert dataset {source!r} has no episodes")
     flat = [flatten_batch(space, e.observations) for e in best]
     s = np.concatenate([f[:-1] for f in flat])
     a = np.concatenate([np.asarray(e.actions).reshape(len(e.actions), -1) for e in best])
