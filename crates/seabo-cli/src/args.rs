@@ -79,18 +79,9 @@ impl RewardArgs {
 }
 
 /// The `envs/*.toml` spec of the environment `dataset` was recorded in (its metadata's
-/// `env_spec`, or `--env-id` for D4RL files), if seabo registers one. Reads metadata only.
+/// `env_spec`, else `--env-id`), if seabo registers one: [`seabo_learn::run::recorded_env_spec`].
 pub fn env_spec_of(dataset: &str, d4rl: &D4rlArgs) -> Result<Option<seabo_envs::EnvSpec>> {
-    let env_id = match seabo_data::resolve(dataset)? {
-        seabo_data::Source::Minari { data_dir, .. } => {
-            seabo_learn::run::env_id_of(&seabo_data::store::read_metadata(&data_dir)?)
-        }
-        seabo_data::Source::D4rl { .. } => d4rl.env_id.clone(),
-    };
-    Ok(match env_id {
-        Some(id) => seabo_envs::for_env(&id)?,
-        None => None,
-    })
+    Ok(seabo_learn::run::recorded_env_spec(dataset, d4rl.env_id.as_deref())?)
 }
 
 /// Which expert episodes to search against.

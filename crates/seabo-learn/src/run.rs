@@ -221,16 +221,20 @@ impl RunSpec {
 /// The SEABO config of the env spec (`envs/*.toml`) the dataset was recorded in, if seabo
 /// registers one.
 fn env_seabo_config(dataset: &DatasetRef) -> Result<Option<SeaboConfig>> {
-    let env_id = match dataset.env_id.clone() {
-        Some(id) => Some(id),
-        None => match seabo_data::resolve(&dataset.source)? {
-            seabo_data::Source::Minari { data_dir, .. } => env_id_of(&seabo_data::store::read_metadata(&data_dir)?),
-            seabo_data::Source::D4rl { .. } => None,
-        },
+    Ok(recorded_env_spec(&dataset.source, dataset.env_id.as_deref())?.map(|s| s.seabo))
+}
+
+/// The env spec (`envs/*.toml`) of the environment the dataset `source` was recorded in, if
+/// seabo registers one: the environment its metadata names (`env_spec`), else `env_id` (the
+/// `--env-id` a D4RL file needs). `seabo annotate`, `seabo info` and training all ask this, so
+/// one dataset gets the same SEABO defaults everywhere. Reads metadata only.
+pub fn recorded_env_spec(source: &str, env_id: Option<&str>) -> Result<Option<seabo_envs::EnvSpec>> {
+    let recorded = match seabo_data::resolve(source)? {
+        seabo_data::Source::Minari { data_dir, .. } => env_id_of(&seabo_data::store::read_metadata(&data_dir)?),
+        seabo_data::Source::D4rl { .. } => None,
     };
-    let Some(id) = env_id else { return Ok(None) };
-    let spec = seabo_envs::for_env(&id).map_err(|e| LearnError::Config(e.to_string()))?;
-    Ok(spec.map(|s| s.seabo))
+    let Some(id) = recorded.or_else(|| env_id.map(str::to_string)) else { return Ok(None) };
+    seabo_envs::for_env(&id).map_err(|e| LearnError::Config(e.to_string()))
 }
 
 /// The Gymnasium id named by a Minari `metadata.json` (its `env_spec`, a JSON string or object).

@@ -39,12 +39,7 @@ pub fn run(a: &Args) -> Result<()> {
     let terminated = ds.episodes.iter().filter(|e| e.terminations.last().copied().unwrap_or(false)).count();
     let truncated = ds.episodes.iter().filter(|e| e.truncations.last().copied().unwrap_or(false)).count();
     let best = returns.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map(|(i, _)| i);
-    let env_id = ds
-        .metadata
-        .get("env_spec")
-        .and_then(Value::as_str)
-        .and_then(|s| serde_json::from_str::<Value>(s).ok())
-        .and_then(|v| v.get("id").and_then(Value::as_str).map(str::to_string));
+    let env_id = seabo_learn::run::env_id_of(&ds.metadata);
     let mut out = json!({
         "dataset_id": ds.id,
         "format": ds.metadata.get("data_format"),
