@@ -108,11 +108,7 @@ impl ExpertArgs {
             }
             return Ok(None);
         };
-        let select = match (&self.expert_ids, self.expert_episodes) {
-            (Some(ids), _) => ExpertSelect::Ids(ids.clone()),
-            (None, Some(n)) => ExpertSelect::Best(n),
-            (None, None) => ExpertSelect::Best(1),
-        };
+        let select = ExpertSelect::from_flags(self.expert_ids.clone(), self.expert_episodes);
         let dataset = if e == "self" { None } else { Some(e.clone()) };
         Ok(Some(ExpertSpec { dataset, select }))
     }

@@ -3,8 +3,9 @@
 use crate::error::{DataError, Result};
 use crate::model::Dataset;
 
-/// Which episodes form the expert.
-#[derive(Debug, Clone, PartialEq)]
+/// Which episodes form the expert (serialized as `{"best": n}` or `{"ids": [...]}`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum ExpertSelect {
     /// The `n` best-return episodes (ties: lower id first).
     Best(usize),
@@ -15,6 +16,17 @@ pub enum ExpertSelect {
 impl Default for ExpertSelect {
     fn default() -> Self {
         ExpertSelect::Best(1)
+    }
+}
+
+impl ExpertSelect {
+    /// The selection of the `--expert-ids` / `--expert-episodes` flags (and their keywords):
+    /// the ids when given, else the best `n` (default 1).
+    pub fn from_flags(ids: Option<Vec<usize>>, n: Option<usize>) -> Self {
+        match ids {
+            Some(ids) => ExpertSelect::Ids(ids),
+            None => ExpertSelect::Best(n.unwrap_or(1)),
+        }
     }
 }
 

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use seabo_core::SeaboConfig;
-use seabo_data::{D4rlOptions, Dataset, KeyLeaves, Progress};
+use seabo_data::{D4rlOptions, Dataset, ExpertSelect, KeyLeaves, Progress};
 use serde::{Deserialize, Serialize};
 
 use crate::config::{Algo, TrainConfig};
@@ -43,41 +43,25 @@ impl DatasetRef {
     }
 }
 
-/// Which expert episodes.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum ExpertEpisodes {
-    /// The `n` best-return episodes.
-    Best(usize),
-    /// These episode ids.
-    Ids(Vec<usize>),
-}
-
 /// The expert SEABO searches against.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ExpertRef {
     /// Another dataset (id, path or D4RL file), or `None` for the dataset's own episodes.
     pub dataset: Option<String>,
     /// Which of its episodes.
-    pub episodes: ExpertEpisodes,
+    pub episodes: ExpertSelect,
 }
 
 impl ExpertRef {
     fn spec(&self) -> seabo_data::ExpertSpec {
-        seabo_data::ExpertSpec {
-            dataset: self.dataset.clone(),
-            select: match &self.episodes {
-                ExpertEpisodes::Best(n) => seabo_data::ExpertSelect::Best(*n),
-                ExpertEpisodes::Ids(ids) => seabo_data::ExpertSelect::Ids(ids.clone()),
-            },
-        }
+        seabo_data::ExpertSpec { dataset: self.dataset.clone(), select: self.episodes.clone() }
     }
     fn describe(&self) -> String {
         let of = self.dataset.as_deref().unwrap_or("the dataset itself");
         match &self.episodes {
-            ExpertEpisodes::Best(1) => format!("best episode of {of}"),
-            ExpertEpisodes::Best(n) => format!("best {n} episodes of {of}"),
-            ExpertEpisodes::Ids(ids) => format!("episodes {ids:?} of {of}"),
+            ExpertSelect::Best(1) => format!("best episode of {of}"),
+            ExpertSelect::Best(n) => format!("best {n} episodes of {of}"),
+            ExpertSelect::Ids(ids) => format!("episodes {ids:?} of {of}"),
         }
     }
 }
@@ -199,10 +183,7 @@ impl RunSpec {
             (Some(e), _) => Rewards::Seabo {
                 expert: ExpertRef {
                     dataset: (e != "self").then(|| e.clone()),
-                    episodes: match (&self.expert_ids, self.expert_episodes) {
-                        (Some(ids), _) => ExpertEpisodes::Ids(ids.clone()),
-                        (None, n) => ExpertEpisodes::Best(n.unwrap_or(1)),
-                    },
+                    episodes: ExpertSelect::from_flags(self.expert_ids.clone(), self.expert_episodes),
                 },
                 config: seabo,
                 key_leaves,

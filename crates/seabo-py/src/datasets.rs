@@ -101,11 +101,7 @@ fn _annotate_dataset(
         Some(s) => serde_json::from_str(&s).map_err(|e| PyValueError::new_err(format!("invalid SEABO config: {e}")))?,
         None => SeaboConfig::default(),
     };
-    let select = match (expert_ids, expert_episodes) {
-        (Some(ids), _) => ExpertSelect::Ids(ids),
-        (None, Some(n)) => ExpertSelect::Best(n),
-        (None, None) => ExpertSelect::Best(1),
-    };
+    let select = ExpertSelect::from_flags(expert_ids, expert_episodes);
     let format = format.map(|f| f.parse::<Format>()).transpose().map_err(data_error)?;
     let opts = AnnotateOptions {
         dataset,
