@@ -123,7 +123,12 @@ fn read_parquet(path: &Path) -> Result<(Arc<Schema>, Vec<RecordBatch>)> {
         corrupt_kind(path, FileKind::Parquet, format!("not a readable Parquet file ({e}); is it truncated?"))
     })?;
     let schema = builder.schema().clone();
-    let reader = builder.build().map_err(|e| corrupt_kind(path, FileKind::Parquet, format!("cannot read it ({e})")))?;
+    // one record batch per file (the crate caps the size at the file's rows): with the default
+    // 1024 rows an episode of 1024+ steps came back split, and its infos were refused
+    let reader = builder
+        .with_batch_size(usize::MAX)
+        .build()
+        .map_err(|e| corrupt_kind(path, FileKind::Parquet, format!("cannot read it ({e})")))?;
     let batches = reader
         .collect::<std::result::Result<Vec<_>, _>>()
         .map_err(|e| corrupt_kind(path, FileKind::Parquet, format!("cannot read a record batch ({e})")))?;

@@ -48,7 +48,8 @@ fn same_except_rewards(a: &Dataset, b: &Dataset) {
 #[test]
 fn hdf5_arrow_and_parquet_round_trip_everything() {
     let dir = tempfile::tempdir().unwrap();
-    let ds = synthetic("tt/a-v0", &[5, 9, 1], 3, 2, 7);
+    // 1100 steps: longer than the Parquet reader's default record batch (1024 rows)
+    let ds = synthetic("tt/a-v0", &[5, 1100, 1], 3, 2, 7);
     for (fmt, id) in [(Format::Hdf5, "tt/h-v0"), (Format::Arrow, "tt/a-v0"), (Format::Parquet, "tt/p-v0")] {
         write(&ds, dir.path(), id, fmt);
         let back = load(dir.path(), id);
@@ -57,7 +58,7 @@ fn hdf5_arrow_and_parquet_round_trip_everything() {
             assert_eq!(x.rewards, y.rewards);
         }
         assert_eq!(back.metadata["data_format"], fmt.name());
-        assert_eq!(back.metadata["total_steps"], 15);
+        assert_eq!(back.metadata["total_steps"], 1106);
         assert!(dir.path().join("tt/namespace_metadata.json").exists());
     }
 }
