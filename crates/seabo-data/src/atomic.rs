@@ -99,8 +99,9 @@ pub struct Staging {
 }
 
 impl Staging {
-    /// Creates `.seabo-tmp-<name>-<pid>-<n>` next to `target`, after checking that `target`
-    /// does not exist (unless `force`) and removing stale temporary folders of dead processes.
+    /// Creates `.seabo-tmp-<name>-<pid>-<n>@<host>` next to `target`, after checking that
+    /// `target` does not exist (unless `force`) and removing stale temporary folders of dead
+    /// processes of this host.
     pub fn new(target: &Path, id: &str, force: bool) -> Result<Self> {
         if target.exists() && !force {
             return Err(DataError::Exists { id: id.to_string(), path: target.to_path_buf() });
@@ -113,7 +114,7 @@ impl Staging {
         let pid = std::process::id();
         let nanos =
             std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.subsec_nanos()).unwrap_or(0);
-        let tmp = parent.join(format!("{TMP_PREFIX}{name}-{pid}-{nanos}"));
+        let tmp = parent.join(format!("{TMP_PREFIX}{name}-{pid}-{nanos}@{}", host().unwrap_or_default()));
         std::fs::create_dir(&tmp).io("cannot create a temporary folder in", parent)?;
         Ok(Self { tmp, target: target.to_path_buf(), id: id.to_string(), force, committed: false })
     }
@@ -175,17 +176,35 @@ fn remove_tree(dir: &Path) {
     let _ = std::fs::remove_dir_all(dir);
 }
 
-/// Removes `.seabo-tmp-*-<pid>-*` folders whose process is gone (left by a killed run).
+/// This machine's host name (Linux; `None` elsewhere, where nothing is reaped either).
+fn host() -> Option<String> {
+    std::fs::read_to_string("/proc/sys/kernel/hostname").ok().map(|h| h.trim().to_string())
+}
+
+/// Removes `.seabo-tmp-*-<pid>-*@<host>` folders of this host whose process is gone (left by
+/// a killed run). A folder of another host is left alone: on a dataset root shared by a
+/// cluster its pid says nothing here, and its writer may still be running.
 fn remove_stale(parent: &Path) {
+    if !Path::new("/proc/self").exists() {
+        return;
+    }
     let Ok(rd) = std::fs::read_dir(parent) else { return };
+    let here = host();
     for e in rd.flatten() {
         let name = e.file_name().to_string_lossy().to_string();
         let Some(rest) = name.strip_prefix(TMP_PREFIX) else { continue };
+        // folders of seabo before the host suffix count as this host's
+        let (rest, host) = match rest.rsplit_once('@') {
+            Some((r, h)) => (r, Some(h)),
+            None => (rest, None),
+        };
+        if host.is_some_and(|h| Some(h) != here.as_deref()) {
+            continue;
+        }
         let mut parts = rest.rsplitn(3, '-');
         let _nanos = parts.next();
         let Some(pid) = parts.next().and_then(|p| p.parse::<u32>().ok()) else { continue };
-        if pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists() && Path::new("/proc/self").exists()
-        {
+        if pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists() {
             let _ = std::fs::remove_dir_all(e.path());
         }
     }
@@ -263,12 +282,22 @@ mod tests {
     }
 
     #[test]
-    fn stale_folders_of_dead_processes_are_removed() {
+    fn stale_folders_of_dead_processes_of_this_host_are_removed() {
         let dir = tempfile::tempdir().unwrap();
-        let stale = dir.path().join(format!("{TMP_PREFIX}x-v0-999999999-5"));
-        std::fs::create_dir(&stale).unwrap();
+        let here = host().unwrap_or_default();
+        let legacy = dir.path().join(format!("{TMP_PREFIX}x-v0-999999999-5"));
+        let ours = dir.path().join(format!("{TMP_PREFIX}x-v0-999999999-6@{here}"));
+        // another node of a cluster writing into a shared root: its pid means nothing here
+        let theirs = dir.path().join(format!("{TMP_PREFIX}x-v0-999999999-7@{here}-elsewhere"));
+        for d in [&legacy, &ours, &theirs] {
+            std::fs::create_dir(d).unwrap();
+        }
         let s = Staging::new(&dir.path().join("y-v0"), "y-v0", false).unwrap();
-        assert!(!stale.exists());
+        assert!(s.path().to_string_lossy().ends_with(&format!("@{here}")));
+        if Path::new("/proc/self").exists() {
+            assert!(!legacy.exists() && !ours.exists());
+        }
+        assert!(theirs.exists(), "another host's staging folder is left alone");
         drop(s);
     }
 }
