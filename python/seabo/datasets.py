@@ -108,6 +108,7 @@ def annotate(
     format: str | None = None,
     force: bool = False,
     env_id: str | None = None,
+    max_episode_steps: int | None = None,
     progress: bool = True,
     key_leaves: Any = "auto",
     **config: Any,
@@ -115,9 +116,10 @@ def annotate(
     """Writes ``out_id``: ``dataset_id`` with SEABO rewards against ``expert`` (an id, a path, or
     ``"self"``); everything else identical. Returns the report (a dict). Config keys: alpha, beta,
     k, mode, metric, divide_by_action_dim, bias, backend, hnsw_m, hnsw_ef_construction,
-    hnsw_ef_search. ``key_leaves`` (Dict / Tuple
-    observations): ``"auto"`` (every leaf but a top-level ``desired_goal``), ``"all"``, or leaf
-    paths, as ``seabo annotate --key-leaves``. ``format``: hdf5, arrow or parquet."""
+    hnsw_ef_search. ``key_leaves`` (Dict / Tuple observations): ``"auto"`` (every leaf but a
+    top-level ``desired_goal``), ``"all"``, or leaf paths, as ``seabo annotate --key-leaves``.
+    ``format``: hdf5, arrow or parquet. For a D4RL ``.hdf5`` input, ``env_id`` names its
+    environment and ``max_episode_steps`` ends its episodes when the file has no ``timeouts``."""
     from seabo import _core
 
     sel = _selection(expert_episodes, expert_ids)
@@ -130,6 +132,7 @@ def annotate(
         format=format,
         force=force,
         env_id=env_id,
+        max_episode_steps=max_episode_steps,
         progress=progress,
         config_json=json.dumps(seabo_config(**config)),
         key_leaves=_key_leaves(key_leaves),

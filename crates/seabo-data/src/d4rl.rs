@@ -144,6 +144,15 @@ pub fn read(path: &Path, opts: &D4rlOptions) -> Result<Dataset> {
         return Err(corrupt(path, "the file holds no rows"));
     }
     let max_steps = opts.max_episode_steps.or_else(|| opts.env_id.as_deref().and_then(known).map(|(k, _)| k.max_steps));
+    if timeouts.is_none() && max_steps.is_none() {
+        // ending episodes at terminals alone would join every time-limited episode to the next
+        return Err(DataError::Invalid(format!(
+            "{}: the D4RL file has no \"timeouts\" array, so the episodes its time limit cut cannot be \
+             told apart: pass --max-episode-steps N (1000 for MuJoCo locomotion) or the --env-id of a \
+             known environment (e.g. Hopper-v5)",
+            path.display()
+        )));
+    }
     let timeout_at = |i: usize, step: usize| -> bool {
         match &timeouts {
             Some(t) => t[i],

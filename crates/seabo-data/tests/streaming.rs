@@ -188,6 +188,11 @@ fn chunked_conversion_equals_the_source_in_every_format() {
 
 /// A D4RL file of `lens` episodes (the last row of each a timeout), obs width 3, actions 2.
 fn write_d4rl(path: &Path, lens: &[usize]) {
+    write_d4rl_with(path, lens, true);
+}
+
+/// [`write_d4rl`], with or without its `timeouts` array.
+fn write_d4rl_with(path: &Path, lens: &[usize], with_timeouts: bool) {
     let n: usize = lens.iter().sum();
     let mut s = 5u64;
     let obs: Vec<f64> = (0..n * 3).map(|_| common::rng(&mut s)).collect();
@@ -207,7 +212,24 @@ fn write_d4rl(path: &Path, lens: &[usize]) {
     f.new_dataset::<f32>().shape([n, 2]).create("actions").unwrap().write_raw(&act).unwrap();
     f.new_dataset::<f32>().shape([n]).create("rewards").unwrap().write_raw(&rew).unwrap();
     f.new_dataset::<bool>().shape([n]).create("terminals").unwrap().write_raw(&terminals).unwrap();
-    f.new_dataset::<bool>().shape([n]).create("timeouts").unwrap().write_raw(&timeouts).unwrap();
+    if with_timeouts {
+        f.new_dataset::<bool>().shape([n]).create("timeouts").unwrap().write_raw(&timeouts).unwrap();
+    }
+}
+
+#[test]
+fn a_d4rl_file_without_timeouts_needs_an_episode_length() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("old.hdf5");
+    write_d4rl_with(&file, &[40, 40, 40], false);
+    let path = file.to_str().unwrap();
+    // terminals alone would make one 120-step episode of three
+    let e = seabo_data::load(path, &D4rlOptions::default(), &Progress::hidden()).unwrap_err().to_string();
+    assert!(e.contains("no \"timeouts\"") && e.contains("--max-episode-steps"), "{e}");
+    let by_length = D4rlOptions { max_episode_steps: Some(40), ..D4rlOptions::default() };
+    let ds = seabo_data::load(path, &by_length, &Progress::hidden()).unwrap();
+    // 40 rows an episode; the last one's successor is not in the file (no next_observations)
+    assert_eq!(ds.episodes.iter().map(|e| e.steps()).collect::<Vec<_>>(), vec![39, 39, 39]);
 }
 
 #[test]

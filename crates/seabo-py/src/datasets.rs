@@ -78,7 +78,7 @@ fn note_installed_minari(py: Python<'_>) {
 /// Relabels `dataset` with SEABO rewards into the new Minari dataset `out_id`; returns the
 /// report as a JSON string. `expert` is a dataset id/path or `"self"`.
 #[pyfunction]
-#[pyo3(signature = (dataset, expert, out_id, *, expert_episodes=None, expert_ids=None, format=None, force=false, root=None, env_id=None, progress=true, config_json=None, key_leaves=None))]
+#[pyo3(signature = (dataset, expert, out_id, *, expert_episodes=None, expert_ids=None, format=None, force=false, root=None, env_id=None, max_episode_steps=None, progress=true, config_json=None, key_leaves=None))]
 #[allow(clippy::too_many_arguments)]
 fn _annotate_dataset(
     py: Python<'_>,
@@ -91,6 +91,7 @@ fn _annotate_dataset(
     force: bool,
     root: Option<PathBuf>,
     env_id: Option<String>,
+    max_episode_steps: Option<usize>,
     progress: bool,
     config_json: Option<String>,
     key_leaves: Option<String>,
@@ -111,7 +112,7 @@ fn _annotate_dataset(
         format,
         force,
         root,
-        d4rl: D4rlOptions { env_id, max_episode_steps: None },
+        d4rl: D4rlOptions { env_id, max_episode_steps },
         key_leaves,
     };
     let progress = if progress { Progress::stderr() } else { Progress::hidden() };
