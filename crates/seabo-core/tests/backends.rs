@@ -267,6 +267,63 @@ fn pca_screen_handles_huge_keys() {
 }
 
 #[test]
+fn every_exact_backend_answers_keys_beyond_f32() {
+    let width = 12;
+    for scale in [1e20, 1e40] {
+        let expert: Vec<f64> = trajectory(100, width, 0.0, 0.1, 5).iter().map(|x| x * scale).collect();
+        let mut queries: Vec<f64> = trajectory(30, width, 0.2, 0.3, 6).iter().map(|x| x * scale).collect();
+        queries.extend_from_slice(&expert[..width]); // a query equal to an expert key: distance 0
+        for k in [1, 2] {
+            let want = naive_kth(&expert, &queries, width, Metric::Euclidean, k);
+            for backend in [SearchBackend::Kdtree, SearchBackend::Brute, SearchBackend::Pca] {
+                let cfg = SeaboConfig { k, backend, ..SeaboConfig::default() };
+                let got = ExpertIndex::new(&expert, width, 2, cfg).unwrap().distances(&queries).unwrap();
+                for (g, w) in got.iter().zip(&want) {
+                    assert!((g - w).abs() <= 1e-12 * w.abs(), "{backend:?} k={k} at {scale:e}: {g} vs {w}");
+                }
+            }
+        }
+    }
+    // squared distances that overflow f64: the k-th neighbour is at +inf (reward 0), not at 0
+    let far: Vec<f64> = trajectory(40, width, 0.0, 0.1, 7).iter().map(|x| x * 1e160).collect();
+    let queries: Vec<f64> = far.iter().map(|x| -x).collect();
+    for backend in [SearchBackend::Kdtree, SearchBackend::Brute, SearchBackend::Pca] {
+        let cfg = SeaboConfig { k: 2, backend, ..SeaboConfig::default() };
+        let r = ExpertIndex::new(&far, width, 2, cfg).unwrap().rewards(&queries).unwrap();
+        assert!(r.iter().all(|&r| r == 0.0), "{backend:?}: {r:?}");
+    }
+    // hnsw (f32 inside) neither panics nor returns NaN on keys past f32::MAX
+    let huge: Vec<f64> = trajectory(60, width, 0.0, 0.1, 8).iter().map(|x| x * 1e39).collect();
+    let cfg = SeaboConfig { backend: SearchBackend::Hnsw, ..SeaboConfig::default() };
+    let d = ExpertIndex::new(&huge, width, 2, cfg).unwrap().distances(&huge).unwrap();
+    assert!(d.iter().all(|d| !d.is_nan()), "{d:?}");
+}
+
+#[test]
+fn auto_leaves_very_wide_keys_to_the_brute_force() {
+    // the principal axes of 300-wide keys would cost an O(w^3) eigen-solve per build
+    let wide = trajectory(100, 300, 0.0, 0.1, 9);
+    let index = ExpertIndex::new(&wide, 300, 2, SeaboConfig::default()).unwrap();
+    assert_eq!(index.backend(), SearchBackend::Brute);
+    let narrow = trajectory(100, 25, 0.0, 0.1, 9);
+    assert_eq!(ExpertIndex::new(&narrow, 25, 2, SeaboConfig::default()).unwrap().backend(), SearchBackend::Pca);
+}
+
+#[test]
+fn cosine_handles_tiny_and_huge_rows() {
+    let width = 4;
+    let expert = vec![1.0, 2.0, 3.0, 4.0, -1.0, 0.5, 0.0, 2.0];
+    for scale in [1e-200, 1e200] {
+        let queries: Vec<f64> = expert.iter().map(|x| x * scale).collect();
+        for backend in [SearchBackend::Kdtree, SearchBackend::Brute] {
+            let cfg = SeaboConfig { metric: Metric::Cosine, backend, ..SeaboConfig::default() };
+            let d = ExpertIndex::new(&expert, width, 2, cfg).unwrap().distances(&queries).unwrap();
+            assert!(d.iter().all(|d| d.abs() < 1e-7), "{backend:?} at {scale:e}: {d:?}");
+        }
+    }
+}
+
+#[test]
 fn pca_refuses_manhattan() {
     let expert = trajectory(50, 10, 0.0, 0.1, 7);
     let cfg = SeaboConfig { backend: SearchBackend::Pca, metric: Metric::Manhattan, ..SeaboConfig::default() };

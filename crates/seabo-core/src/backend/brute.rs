@@ -10,6 +10,7 @@
 //! squared-L2 batches of a few queries, where the GEMM's set-up would cost more than the search.
 
 use super::kth::KSmallest;
+use super::pca::MAX_SCREEN_NORM;
 use super::{exact, finish, Prepared, Search, Space};
 use crate::config::Metric;
 
@@ -100,6 +101,9 @@ impl Brute {
         if queries.len() <= SCAN_BATCH && !self.columns.is_empty() {
             return self.kth_scan(queries, k, out, l2_row);
         }
+        if self.beyond_f32(queries) {
+            return self.kth_exact(queries, k, out);
+        }
         let w = self.width;
         let tile_cap = EXPERT_TILE.min(self.len);
         let mut q32 = vec![0f32; ROW_BLOCK * w];
@@ -185,6 +189,27 @@ impl Brute {
 
     /// Exact f64 scan over the column-major expert: `row(q, columns, acc)` fills the raw
     /// distance of `q` to every expert row.
+    /// Whether the expert or a query is so far from the expert's mean (centred norm above
+    /// [`MAX_SCREEN_NORM`]) that the f32 GEMM screen would overflow.
+    fn beyond_f32(&self, queries: &Prepared<'_>) -> bool {
+        let far = |row: &[f64]| {
+            let n2: f64 = row.iter().zip(&self.center).map(|(x, c)| (x - c) * (x - c)).sum();
+            !(n2.sqrt() <= MAX_SCREEN_NORM)
+        };
+        self.max_norm > MAX_SCREEN_NORM || (0..queries.len()).any(|i| far(queries.row(i)))
+    }
+
+    /// Every query against every expert key, exactly in f64 (keys beyond the f32 screen).
+    fn kth_exact(&self, queries: &Prepared<'_>, k: usize, out: &mut [f64]) {
+        let space = queries.space();
+        let mut ks = KSmallest::new(k);
+        for (i, o) in out.iter_mut().enumerate() {
+            ks.clear();
+            (0..self.len).for_each(|j| ks.push(exact(space, queries.row(i), self.expert.row(j))));
+            *o = finish(self.metric, ks.bound());
+        }
+    }
+
     fn kth_scan(&self, queries: &Prepared<'_>, k: usize, out: &mut [f64], row: fn(&[f64], &[f64], &mut [f64])) {
         let mut acc = vec![0f64; self.len];
         let mut ks = KSmallest::new(k);

@@ -49,13 +49,19 @@ pub(crate) struct Hnsw {
 /// Layers of the graph (hnsw_rs caps it at 16; 1M keys with M = 16 reach about 5).
 const MAX_LAYER: usize = 16;
 
+/// `x` in f32, finite: a value past f32::MAX would become inf, and inf - inf a NaN distance,
+/// on which hnsw_rs panics.
+fn to_f32(x: f64) -> f32 {
+    (x as f32).clamp(-f32::MAX, f32::MAX)
+}
+
 impl Hnsw {
     pub(crate) fn new(expert: Prepared<'static>, params: Params) -> Result<Self> {
         if !(2..=256).contains(&params.m) {
             return Err(SeaboError::InvalidConfig(format!("hnsw_m must be between 2 and 256, got {}", params.m)));
         }
         let len = expert.len();
-        let rows32: Vec<Vec<f32>> = (0..len).map(|i| expert.row(i).iter().map(|&x| x as f32).collect()).collect();
+        let rows32: Vec<Vec<f32>> = (0..len).map(|i| expert.row(i).iter().map(|&x| to_f32(x)).collect()).collect();
         let data: Vec<(&[f32], usize)> = rows32.iter().enumerate().map(|(i, r)| (r.as_slice(), i)).collect();
         let ef_c = params.ef_construction.max(1);
         let index = match expert.space() {
@@ -86,7 +92,7 @@ impl Search for Hnsw {
         for (i, o) in out.iter_mut().enumerate() {
             let q = queries.row(i);
             q32.clear();
-            q32.extend(q.iter().map(|&x| x as f32));
+            q32.extend(q.iter().map(|&x| to_f32(x)));
             let found = match &self.index {
                 Index::L2(g) => g.search(&q32, want, want),
                 Index::L1(g) => g.search(&q32, want, want),

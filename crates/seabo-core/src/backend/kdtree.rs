@@ -47,16 +47,20 @@ impl<const K: usize> Search for KdTree<K> {
             let raw = match (space, k) {
                 (Space::SquaredL2, 1) => query.nearest_one::<SquaredEuclidean<f64>>().execute().distance,
                 (Space::L1, 1) => query.nearest_one::<Manhattan<f64>>().execute().distance,
-                (Space::SquaredL2, _) => kth_of(query.nearest_n::<SquaredEuclidean<f64>>(n).execute()),
-                (Space::L1, _) => kth_of(query.nearest_n::<Manhattan<f64>>(n).execute()),
+                (Space::SquaredL2, _) => kth_of(query.nearest_n::<SquaredEuclidean<f64>>(n).execute(), k),
+                (Space::L1, _) => kth_of(query.nearest_n::<Manhattan<f64>>(n).execute(), k),
             };
             *o = finish(self.metric, raw);
         }
     }
 }
 
-/// The largest of the k nearest distances, i.e. the k-th nearest.
-fn kth_of<P, T>(items: Vec<kiddo::QueryResultItem<P, T, f64>>) -> f64 {
+/// The largest of the k nearest distances, i.e. the k-th nearest; +inf when kiddo found fewer
+/// than `k` (it leaves out keys whose squared distance overflows to inf).
+fn kth_of<P, T>(items: Vec<kiddo::QueryResultItem<P, T, f64>>, k: usize) -> f64 {
+    if items.len() < k {
+        return f64::INFINITY;
+    }
     items.into_iter().map(|it| it.distance).fold(0.0, f64::max)
 }
 

@@ -42,9 +42,15 @@ impl<'a> Prepared<'a> {
             Metric::Cosine => {
                 let mut owned = rows.to_vec();
                 for (i, row) in owned.chunks_exact_mut(width).enumerate() {
-                    let norm = row.iter().map(|x| x * x).sum::<f64>().sqrt();
-                    if norm == 0.0 {
-                        return Err(SeaboError::ZeroNorm { what, row: i });
+                    let mut norm = row.iter().map(|x| x * x).sum::<f64>().sqrt();
+                    if !norm.is_normal() || norm < 1e-150 {
+                        // the squares under- or overflowed: scale by the largest entry first
+                        let top = row.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+                        if top == 0.0 {
+                            return Err(SeaboError::ZeroNorm { what, row: i });
+                        }
+                        row.iter_mut().for_each(|x| *x /= top);
+                        norm = row.iter().map(|x| x * x).sum::<f64>().sqrt();
                     }
                     row.iter_mut().for_each(|x| *x /= norm);
                 }
@@ -107,6 +113,9 @@ pub(crate) trait Search: Send + Sync {
 /// Experts up to this size may get the principal-axes screen from `auto` (it scans every
 /// group's box per query, so its cost grows with the expert; the KD-tree takes larger ones).
 pub(crate) const PCA_MAX_AUTO: usize = 200_000;
+/// `auto` takes the principal-axes screen only for keys up to this wide: its build (a w x w
+/// covariance and a Jacobi eigen-solve, O(w^3) a sweep) would cost more than it saves beyond.
+pub(crate) const PCA_MAX_AUTO_WIDTH: usize = 256;
 /// `auto` takes the principal-axes screen only when its axes hold at least this share of the
 /// expert keys' variance (else the bound prunes little and the GEMM screen is faster).
 pub(crate) const PCA_MIN_EXPLAINED: f64 = 0.9;
@@ -125,7 +134,7 @@ pub(crate) fn choose(requested: SearchBackend, metric: Metric, width: usize, exp
                 } else {
                     SearchBackend::Kdtree
                 }
-            } else if expert_len >= 32 {
+            } else if expert_len >= 32 && width <= PCA_MAX_AUTO_WIDTH {
                 SearchBackend::Pca
             } else {
                 SearchBackend::Brute

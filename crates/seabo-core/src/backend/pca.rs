@@ -35,7 +35,7 @@ const GROUP: usize = 16;
 const LANES: usize = 8;
 /// Keys whose centred norm exceeds this are not screened in f32 (the margin would overflow);
 /// their groups are all searched exactly.
-const MAX_SCREEN_NORM: f64 = 1e15;
+pub(super) const MAX_SCREEN_NORM: f64 = 1e15;
 /// The per-query scratch (group bounds, index lists) of experts up to this many groups (2048
 /// keys) lives on the stack.
 const STACK_GROUPS: usize = 128;
@@ -252,11 +252,10 @@ impl Pca {
         // computed exact distances are within (w + 2) u64 relative of the true ones
         let t = best * (1.0 + (self.width as f64 + 2.0) * f64::EPSILON) + margin;
         let t32 = t as f32;
-        if (t32 as f64) < t {
-            t32.next_up()
-        } else {
-            t32
-        }
+        let t32 = if (t32 as f64) < t { t32.next_up() } else { t32 };
+        // never +inf: padding groups, bounds and keys hold +inf and must stay excluded (a
+        // threshold past f32::MAX, from keys near 1e20, let them through); real bounds are finite
+        t32.min(f32::MAX)
     }
 }
 
