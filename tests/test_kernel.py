@@ -143,12 +143,17 @@ def test_nan_and_inf():
     s, a, s2 = _expert()
     bad = s.copy()
     bad[3, 2] = np.nan
-    with pytest.raises(ValueError, match="non-finite value .* row 3, column 2"):
+    with pytest.raises(ValueError, match=r"expert observations contain a non-finite value .* row 3, column 2"):
         seabo.Annotator(bad, a, s2)
+    bad_a = a.copy()
+    bad_a[4, 1] = np.nan
+    with pytest.raises(ValueError, match=r"expert actions contain a non-finite value .* row 4, column 1"):
+        seabo.Annotator(s, bad_a, s2)
     ann = seabo.Annotator(s, a, s2)
     bad_a = a.copy()
     bad_a[0, 0] = np.inf
-    with pytest.raises(ValueError, match="query keys contain a non-finite value"):
+    # the array the caller passed is named, not a column of the key built from it
+    with pytest.raises(ValueError, match=r"actions contain a non-finite value \(inf\) at row 0, column 0"):
         ann.rewards(s, bad_a, s2)
 
 

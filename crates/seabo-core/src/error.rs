@@ -6,7 +6,7 @@ pub enum SeaboError {
     /// The expert has no transitions to search.
     #[error("the expert has no transitions: pass at least one (s, a, s') row")]
     EmptyExpert,
-    /// `k` is zero or larger than the number of expert transitions.
+    /// `k` is larger than the number of expert transitions (k = 0 is an [`SeaboError::InvalidConfig`]).
     #[error("k = {k} is invalid for an expert with {expert_len} transitions: k must be between 1 and {expert_len}")]
     InvalidK { k: usize, expert_len: usize },
     /// Query keys are not as wide as the expert keys.

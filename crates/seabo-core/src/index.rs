@@ -5,7 +5,7 @@ use rayon::prelude::*;
 use crate::backend::{self, Prepared, Search};
 use crate::config::{KeyMode, SeaboConfig, SearchBackend};
 use crate::error::{Result, SeaboError};
-use crate::keys::{append_keys, build_keys, key_width, Transitions};
+use crate::keys::{append_keys, build_keys, key_source, key_width, Transitions};
 
 /// The expert's keys behind a nearest-neighbour backend (exact unless `hnsw` is named), plus the squashing config.
 ///
@@ -80,8 +80,14 @@ impl ExpertIndex {
     /// Builds the index from expert transitions, with keys laid out per `config.mode`.
     pub fn from_transitions(expert: &Transitions<'_>, config: SeaboConfig) -> Result<Self> {
         let keys = build_keys(config.mode, expert)?;
-        let width = key_width(config.mode, expert.obs_dim, expert.action_dim);
-        Self::new(&keys, width, expert.action_dim, config)
+        let (mode, width) = (config.mode, key_width(config.mode, expert.obs_dim, expert.action_dim));
+        Self::new(&keys, width, expert.action_dim, config).map_err(|e| match e {
+            SeaboError::NonFinite { row, col, value, .. } => {
+                let (array, col) = key_source(mode, expert, col);
+                SeaboError::NonFinite { what: expert_array(array), row, col, value }
+            }
+            e => e,
+        })
     }
 
     /// Distance from each query key (row-major, [`Self::width`] columns) to its `k`-th nearest expert key.
@@ -110,7 +116,16 @@ impl ExpertIndex {
                     &built[..]
                 }
             };
-            check_finite(rows, w, "query keys").map_err(|e| e.offset_row(start))?;
+            check_finite(rows, w, "query keys")
+                .map_err(|e| match (e, &queries) {
+                    // name the array the caller passed, not a column of the key built from it
+                    (SeaboError::NonFinite { row, col, value, .. }, Queries::Transitions(t)) => {
+                        let (what, col) = key_source(self.config.mode, t, col);
+                        SeaboError::NonFinite { what, row, col, value }
+                    }
+                    (e, _) => e,
+                })
+                .map_err(|e| e.offset_row(start))?;
             let prepared = Prepared::new(rows, w, self.config.metric, "query keys").map_err(|e| e.offset_row(start))?;
             self.search.kth(&prepared, self.config.k, out);
             out.iter_mut().for_each(|x| *x = f(*x));
@@ -131,7 +146,8 @@ impl ExpertIndex {
     }
 
     /// SEABO reward of one query key ([`Self::width`] values): the per-env-step path, which
-    /// allocates nothing on the `pca` backend (Euclidean) and skips the batch machinery.
+    /// skips the batch machinery (and on the `pca` backend with k = 1 and AVX2 allocates
+    /// nothing).
     pub fn reward_one(&self, key: &[f64]) -> Result<f64> {
         if key.len() != self.width {
             return Err(SeaboError::WidthMismatch { what: "query key", expected: self.width, found: key.len() });
@@ -217,6 +233,15 @@ pub(crate) fn check_finite(data: &[f64], width: usize, what: &'static str) -> Re
     }
     let i = data.iter().position(|x| !x.is_finite()).expect("a non-finite value exists");
     Err(SeaboError::NonFinite { what, row: i / width, col: i % width, value: data[i] })
+}
+
+/// The name of an expert's transition array in errors ("expert actions", ...).
+fn expert_array(array: &str) -> &'static str {
+    match array {
+        "observations" => "expert observations",
+        "actions" => "expert actions",
+        _ => "expert next_observations",
+    }
 }
 
 impl SeaboError {

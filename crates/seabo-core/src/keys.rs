@@ -48,11 +48,6 @@ impl<'a> Transitions<'a> {
         }
         Ok(n)
     }
-
-    /// True when there are no transitions.
-    pub fn is_empty(&self) -> bool {
-        self.observations.is_empty()
-    }
 }
 
 /// Width of a key for the given mode.
@@ -80,6 +75,18 @@ pub fn build_keys(mode: KeyMode, t: &Transitions<'_>) -> Result<Vec<f64>> {
 }
 
 /// Appends the keys of transitions `rows` to `out` (`t` already checked by [`Transitions::len`]).
+/// Which transition array, and which of its columns, column `col` of a [`append_keys`] key
+/// comes from (so an error can name what the caller passed).
+pub(crate) fn key_source(mode: KeyMode, t: &Transitions<'_>, col: usize) -> (&'static str, usize) {
+    let (od, ad) = (t.obs_dim, t.action_dim);
+    match mode {
+        _ if col < od => ("observations", col),
+        KeyMode::Ss => ("next_observations", col - od),
+        _ if col < od + ad => ("actions", col - od),
+        _ => ("next_observations", col - od - ad),
+    }
+}
+
 pub(crate) fn append_keys(mode: KeyMode, t: &Transitions<'_>, rows: std::ops::Range<usize>, out: &mut Vec<f64>) {
     let (od, ad) = (t.obs_dim, t.action_dim);
     for i in rows {

@@ -54,6 +54,19 @@ fn non_finite_values() {
         let err = index.distances(&many).unwrap_err();
         assert!(matches!(err, SeaboError::NonFinite { row: 7_000, col: 2, .. }), "{err}");
     }
+    // transitions: the error names the array and its column, not the key's
+    let (s, mut a, s2) = (vec![0.5; 2 * 9000], vec![0.5; 9000], vec![0.5; 2 * 9000]);
+    a[8500] = f64::NAN;
+    let t = Transitions { observations: &s, actions: &a, next_observations: &s2, obs_dim: 2, action_dim: 1 };
+    let index = ExpertIndex::new(&vec![0.5; 5 * 4], 5, 1, SeaboConfig::default()).unwrap();
+    let err = index.rewards_for_transitions(&t).unwrap_err();
+    assert!(matches!(err, SeaboError::NonFinite { what: "actions", row: 8500, col: 0, .. }), "{err}");
+    let mut s2_bad = s2.clone();
+    s2_bad[2 * 10 + 1] = f64::INFINITY;
+    let ok_actions = vec![0.5; 9000];
+    let t = Transitions { next_observations: &s2_bad, actions: &ok_actions, ..t };
+    let err = index.distances_for_transitions(&t).unwrap_err();
+    assert!(matches!(err, SeaboError::NonFinite { what: "next_observations", row: 10, col: 1, .. }), "{err}");
 }
 
 #[test]

@@ -145,21 +145,6 @@ fn make_config(
     Ok(config)
 }
 
-/// Builds key rows from (observations, actions, next_observations) per `mode`; returns them,
-/// their width and the action dimension.
-fn keys_of(
-    mode: KeyMode,
-    obs: &Matrix,
-    act: Option<&Matrix>,
-    next: &Matrix,
-    action_dim: Option<usize>,
-    who: &str,
-) -> PyResult<(Vec<f64>, usize, usize)> {
-    let t = transitions_of(mode, obs, act, next, action_dim, who)?;
-    let keys = build_keys(mode, &t).map_err(|e| PyValueError::new_err(format!("{who}: {e}")))?;
-    Ok((keys, key_width(mode, t.obs_dim, t.action_dim), t.action_dim))
-}
-
 /// The transitions (observations, actions, next_observations) hold, checked to agree.
 fn transitions_of<'m>(
     mode: KeyMode,
@@ -188,9 +173,15 @@ fn transitions_of<'m>(
         (Some(a), _) => a.cols(),
         (None, Some(d)) if mode == KeyMode::Ss => d,
         (None, _) if mode == KeyMode::Ss => {
-            return Err(PyValueError::new_err(format!("{who}: without actions, pass action_dim= (|A| in the reward)")))
+            return Err(PyValueError::new_err(format!(
+                "{who}: without actions, pass action_dim= (|A|, by which the reward divides the distance)"
+            )))
         }
-        (None, _) => return Err(PyValueError::new_err(format!("{who}: mode {mode:?} needs actions").to_lowercase())),
+        (None, _) => {
+            return Err(PyValueError::new_err(format!(
+                "{who}: mode {mode} keys hold actions: pass actions, or use mode=\"ss\" (s, s') with action_dim="
+            )))
+        }
     };
     Ok(Transitions {
         observations: obs.slice(),
@@ -247,8 +238,11 @@ impl Annotator {
         let obs = Matrix::new(expert_observations, "expert_observations")?;
         let act = optional_matrix(expert_actions, "expert_actions")?;
         let next = Matrix::new(expert_next_observations, "expert_next_observations")?;
-        let (keys, width, action_dim) = keys_of(config.mode, &obs, act.as_ref(), &next, action_dim, "expert")?;
-        Self::build(py, keys, width, action_dim, config)
+        let t = transitions_of(config.mode, &obs, act.as_ref(), &next, action_dim, "expert")?;
+        let keys = build_keys(config.mode, &t).map_err(|e| PyValueError::new_err(format!("expert: {e}")))?;
+        // from the transitions, so that a NaN is named by the array it is in
+        let index = py.detach(|| ExpertIndex::from_transitions(&t, config)).map_err(value_error)?;
+        Ok(Self { index, keys })
     }
 
     /// Builds an annotator from a ready ``(n, width)`` key matrix; ``action_dim`` is ``|A|``.
