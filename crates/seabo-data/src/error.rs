@@ -8,13 +8,20 @@ pub enum DataError {
     /// No dataset with this id under the datasets folder, and no such path.
     #[error("dataset {id:?} not found: looked for {looked_in} (set MINARI_DATASETS_PATH, pass a path, or download a remote dataset with `minari download {id}`)")]
     NotFound { id: String, looked_in: String },
+    /// An argument that is neither an existing file or folder nor a dataset id.
+    #[error("no such file or folder: {} (nor is it a dataset id such as namespace/name-v0)", .0.display())]
+    NoSuchPath(PathBuf),
+    /// An output dataset id without its `-vN` version.
+    #[error("dataset id {0:?} has no version: an output id needs one, such as \"{0}-v0\"")]
+    MissingVersion(String),
     /// A dataset id that Minari would reject.
     #[error("malformed dataset id {0:?}: ids look like \"namespace/name-v0\" (letters, digits, '-' and '_', no '.'; the namespace is optional and at least two characters long), as Minari's parse_dataset_id requires")]
     BadId(String),
     /// The output dataset exists already.
     #[error("dataset {id:?} already exists at {}: choose another id or pass --force to replace it", path.display())]
     Exists { id: String, path: PathBuf },
-    /// A space or dtype this crate cannot handle (only float Box spaces are supported).
+    /// A space or dtype this crate cannot handle (Box spaces, and Dict / Tuple spaces of them,
+    /// are supported).
     #[error("unsupported {what}: {detail}")]
     Unsupported { what: String, detail: String },
     /// The file or folder is not a valid dataset of its claimed format.

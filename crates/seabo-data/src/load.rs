@@ -59,7 +59,7 @@ pub fn load(arg: &str, d4rl_opts: &D4rlOptions, progress: &Progress) -> Result<D
 /// Where a new dataset goes: `root/<id>`; checks the id.
 pub fn target_dir(root: &Path, out_id: &str) -> Result<PathBuf> {
     if !store::check_id(out_id)? {
-        return Err(DataError::BadId(format!("{out_id} (a version suffix such as -v0 is required)")));
+        return Err(DataError::MissingVersion(out_id.to_string()));
     }
     Ok(root.join(out_id))
 }

@@ -68,7 +68,7 @@ impl BoxSpace {
             .and_then(Value::as_array)
             .map(|a| a.iter().filter_map(Value::as_u64).map(|x| x as usize).collect())
             .ok_or_else(|| DataError::Invalid(format!("the {what} has no shape")))?;
-        if shape.is_empty() || shape.iter().product::<usize>() == 0 {
+        if shape.is_empty() || !crate::space::sane_size(&shape) {
             return Err(DataError::Unsupported { what: what.into(), detail: format!("a Box of shape {shape:?}") });
         }
         Ok(Self { shape, dtype, serialized: serialized.to_string() })

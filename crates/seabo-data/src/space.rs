@@ -12,6 +12,12 @@ use serde_json::{json, Map, Value};
 use crate::error::{DataError, Result};
 use crate::model::DType;
 
+/// Whether a Box of `shape` holds between 1 and 2^30 values per row (the product checked, so
+/// a corrupt shape in metadata.json cannot overflow it or ask for absurd allocations).
+pub(crate) fn sane_size(shape: &[usize]) -> bool {
+    shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d)).is_some_and(|n| (1..=1 << 30).contains(&n))
+}
+
 /// One node of a space tree.
 #[derive(Debug, Clone, PartialEq)]
 pub enum SpaceNode {
@@ -90,7 +96,7 @@ fn parse_node(v: &Value, what: &str, path: &str) -> Result<SpaceNode> {
                 .and_then(Value::as_array)
                 .map(|a| a.iter().filter_map(Value::as_u64).map(|x| x as usize).collect())
                 .ok_or_else(|| DataError::Invalid(format!("the {what}{at} has no shape")))?;
-            if shape.iter().product::<usize>() == 0 || (shape.is_empty() && path.is_empty()) {
+            if !sane_size(&shape) || (shape.is_empty() && path.is_empty()) {
                 return Err(DataError::Unsupported {
                     what: format!("{what}{at}"),
                     detail: format!("a Box of shape {shape:?}"),

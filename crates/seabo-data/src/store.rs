@@ -124,10 +124,7 @@ pub fn resolve(arg: &str) -> Result<Source> {
         return resolve_path(p);
     }
     let root = datasets_root();
-    let has_version = check_id(arg).map_err(|_| DataError::NotFound {
-        id: arg.to_string(),
-        looked_in: format!("no such file or folder, and it is not a valid dataset id"),
-    })?;
+    let has_version = check_id(arg).map_err(|_| DataError::NoSuchPath(p.to_path_buf()))?;
     let id = if has_version { arg.to_string() } else { latest_version(&root, arg)? };
     let dir = root.join(&id);
     if !dir.exists() {

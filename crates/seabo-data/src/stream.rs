@@ -98,7 +98,12 @@ impl DatasetReader {
             Episodes::Stored(r) => r.read(id)?,
             Episodes::InMemory(v) => v.get(id).cloned().ok_or_else(|| self.no_episode(id))?,
         };
-        e.check(self.header.obs_dim(), self.header.action_dim())?;
+        e.check(self.header.obs_dim(), self.header.action_dim()).map_err(|e| {
+            DataError::Invalid(format!(
+                "dataset {}: {e} (its metadata.json's spaces disagree with its data)",
+                self.header.id
+            ))
+        })?;
         Ok(e)
     }
 

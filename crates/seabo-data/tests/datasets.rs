@@ -187,10 +187,10 @@ fn bad_inputs_give_clear_errors_and_leave_no_debris() {
     write(&synthetic("tt/wide-v0", &[5], 4, 2, 2), root, "tt/wide-v0", Format::Hdf5);
     let before = tree_bytes(root);
 
-    // unknown id
+    // unknown expert (given as a path under the root)
     let mut o = opts(root, "tt/src-v0", Some("tt/nope-v0"), "tt/o-v0");
     let e = annotate(&o, &Progress::hidden()).unwrap_err();
-    assert!(matches!(e, DataError::NotFound { .. }), "{e}");
+    assert!(matches!(e, DataError::NoSuchPath(_)), "{e}");
     // expert of another observation width
     o.expert.dataset = Some(root.join("tt/wide-v0").to_string_lossy().into());
     let e = annotate(&o, &Progress::hidden()).unwrap_err().to_string();
@@ -207,6 +207,12 @@ fn bad_inputs_give_clear_errors_and_leave_no_debris() {
     // malformed output id
     o.out_id = "bad id".into();
     assert!(matches!(annotate(&o, &Progress::hidden()).unwrap_err(), DataError::BadId(_)));
+    o.out_id = "tt/noversion".into();
+    let e = annotate(&o, &Progress::hidden()).unwrap_err().to_string();
+    assert!(e.contains("has no version") && e.contains("\"tt/noversion-v0\""), "{e}");
+    // a path that does not exist is named as one, not looked up as an id
+    let e = seabo_data::store::resolve("./nope/hopper.hdf5").unwrap_err().to_string();
+    assert!(e.starts_with("no such file or folder: ./nope/hopper.hdf5"), "{e}");
     // unwritable output folder (a file where the folder should be)
     std::fs::write(root.join("blocker"), b"x").unwrap();
     let mut o = opts(root, "tt/src-v0", None, "x-v0");
@@ -264,6 +270,14 @@ fn unsupported_spaces_are_named() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("uint8"), "{e}");
+    // a corrupt shape whose product overflows (to 2^33 + 1, unchecked) is refused, in a Box
+    // and inside a Dict
+    let huge = r#"{"type": "Box", "dtype": "float32", "shape": [4294967297, 4294967297]}"#;
+    let e = BoxSpace::parse(huge, "action space").unwrap_err().to_string();
+    assert!(e.contains("a Box of shape"), "{e}");
+    let dict = format!(r#"{{"type": "Dict", "subspaces": {{"a": {huge}}}}}"#);
+    let e = seabo_data::Space::parse(&dict, "observation space").unwrap_err().to_string();
+    assert!(e.contains("a Box of shape"), "{e}");
 }
 
 fn shared() -> Option<PathBuf> {

@@ -17,7 +17,7 @@ use seabo_data::{AnnotateOptions, D4rlOptions, DataError, ExpertSelect, ExpertSp
 fn data_error(e: DataError) -> PyErr {
     let msg = seabo_data::error::chain(&e);
     match e {
-        DataError::NotFound { .. } => PyFileNotFoundError::new_err(msg),
+        DataError::NotFound { .. } | DataError::NoSuchPath(_) => PyFileNotFoundError::new_err(msg),
         DataError::Exists { .. } => PyFileExistsError::new_err(msg),
         DataError::Unsupported { .. } => PyNotImplementedError::new_err(msg),
         DataError::Interrupted => PyKeyboardInterrupt::new_err(msg),
