@@ -96,6 +96,9 @@ pub struct Staging {
     id: String,
     force: bool,
     committed: bool,
+    /// The folders above `target` this staging created (deepest first), removed again if it
+    /// is dropped uncommitted and they are still empty.
+    created: Vec<PathBuf>,
 }
 
 impl Staging {
@@ -108,6 +111,7 @@ impl Staging {
         }
         let parent =
             target.parent().ok_or_else(|| DataError::Invalid(format!("{} has no parent folder", target.display())))?;
+        let created: Vec<PathBuf> = parent.ancestors().take_while(|d| !d.exists()).map(Path::to_path_buf).collect();
         std::fs::create_dir_all(parent).io("cannot create the output folder", parent)?;
         remove_stale(parent);
         let name = target.file_name().unwrap_or_default().to_string_lossy().to_string();
@@ -116,7 +120,7 @@ impl Staging {
             std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.subsec_nanos()).unwrap_or(0);
         let tmp = parent.join(format!("{TMP_PREFIX}{name}-{pid}-{nanos}@{}", host().unwrap_or_default()));
         std::fs::create_dir(&tmp).io("cannot create a temporary folder in", parent)?;
-        Ok(Self { tmp, target: target.to_path_buf(), id: id.to_string(), force, committed: false })
+        Ok(Self { tmp, target: target.to_path_buf(), id: id.to_string(), force, committed: false, created })
     }
 
     /// The temporary folder to write into.
@@ -156,6 +160,9 @@ impl Drop for Staging {
     fn drop(&mut self) {
         if !self.committed {
             let _ = std::fs::remove_dir_all(&self.tmp);
+            for d in &self.created {
+                let _ = std::fs::remove_dir(d); // only if empty: another writer may use it by now
+            }
         }
     }
 }
@@ -252,7 +259,11 @@ mod tests {
         drop(s);
         assert!(!tmp.exists());
         assert!(!target.exists());
-        assert_eq!(std::fs::read_dir(dir.path().join("ns")).unwrap().count(), 0);
+        // the namespace folder it created goes too; one that was there stays
+        assert!(!dir.path().join("ns").exists());
+        std::fs::create_dir(dir.path().join("kept")).unwrap();
+        drop(Staging::new(&dir.path().join("kept/y-v0"), "kept/y-v0", false).unwrap());
+        assert!(dir.path().join("kept").is_dir());
     }
 
     #[test]

@@ -420,10 +420,6 @@ impl Dataset {
     pub fn total_steps(&self) -> usize {
         self.episodes.iter().map(Episode::steps).sum()
     }
-    /// The transitions of the given episodes, flattened: `(observations, actions, next_observations)`.
-    pub fn transitions(&self, episodes: &[usize]) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
-        transitions_of(self.episodes.iter().filter(|e| episodes.contains(&e.id)), self.obs_dim())
-    }
     /// The transitions of all episodes, in order.
     pub fn all_transitions(&self) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
         transitions_of(self.episodes.iter(), self.obs_dim())

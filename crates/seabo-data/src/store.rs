@@ -16,16 +16,6 @@ pub enum Source {
     D4rl { file: PathBuf },
 }
 
-impl Source {
-    /// A short name for messages: the id, or the file path.
-    pub fn name(&self) -> String {
-        match self {
-            Source::Minari { id, .. } => id.clone(),
-            Source::D4rl { file } => file.display().to_string(),
-        }
-    }
-}
-
 /// The root folder of local Minari datasets: `MINARI_DATASETS_PATH`, else `~/.minari/datasets`.
 pub fn datasets_root() -> PathBuf {
     if let Some(p) = std::env::var_os("MINARI_DATASETS_PATH") {
@@ -210,8 +200,9 @@ pub fn read_metadata(data_dir: &Path) -> Result<Map<String, Value>> {
     }
 }
 
-/// Writes `metadata.json` the way Python's `json.dump` does (`", "` and `": "` separators,
-/// `Infinity`/`NaN` for non-finite floats), so Minari reads it back unchanged.
+/// Writes `metadata.json` the way Python's `json.dump` does (`", "` and `": "` separators), so
+/// Minari reads it back unchanged. (A `Value` holds no non-finite floats: they were read as
+/// `null`.)
 pub fn write_json_file(path: &Path, value: &Value) -> Result<()> {
     let mut s = String::new();
     python_json(value, &mut s);

@@ -250,11 +250,13 @@ impl DatasetWriter {
     }
 
     /// Completes the dataset: closes its files, writes `metadata` (completed by
-    /// [`finish_metadata`]), creates the namespace files and renames it into place.
+    /// [`finish_metadata`]), renames it into place and creates the namespace files (after the
+    /// rename, so that a failed or interrupted write leaves none behind).
     pub fn finish(self, metadata: Map<String, Value>) -> Result<PathBuf> {
         self.episodes.finish()?;
         finish_metadata(&self.data_dir, metadata, &self.out_id, self.format, self.written, self.steps)?;
+        let path = self.staging.commit()?;
         ensure_namespaces(&self.root, &self.out_id)?;
-        self.staging.commit()
+        Ok(path)
     }
 }
