@@ -121,27 +121,26 @@ fn expert_info<'a>(id: &str, from_self: bool, episodes: impl Iterator<Item = &'a
 
 /// The expert of a streamed annotation: its episodes, read whole (an expert is small: one or
 /// a few episodes), in a dataset with the spaces they come from, and what the metadata
-/// records of them. `--expert self` reads the source's returns first, then its best episodes.
+/// records of them. The expert dataset (the source itself for `--expert self`) has its
+/// returns read first, then only its chosen episodes: a large expert dataset is never held.
 fn streamed_expert(
     source: &mut DatasetReader,
     spec: &ExpertSpec,
     d4rl: &D4rlOptions,
     progress: &Progress,
 ) -> Result<(Dataset, ExpertInfo)> {
-    let ds = match &spec.dataset {
+    let mut other;
+    let reader = match &spec.dataset {
         Some(arg) => {
-            let ds = load_source(&store::resolve(arg)?, d4rl, progress)?;
-            let ids = expert::select(&ds, &spec.select)?;
-            let episodes = ids.iter().map(|&i| ds.episodes[i].clone()).collect();
-            Dataset { episodes, ..ds }
+            other = DatasetReader::open(&store::resolve(arg)?, d4rl)?;
+            &mut other
         }
-        None => {
-            let returns = source.returns(progress)?;
-            let ids = expert::select_by_returns(&source.header().id, &returns, &spec.select)?;
-            let episodes = ids.iter().map(|&i| source.read(i)).collect::<Result<_>>()?;
-            Dataset { episodes, ..source.header().clone() }
-        }
+        None => source,
     };
+    let returns = reader.returns(progress)?;
+    let ids = expert::select_by_returns(&reader.header().id, &returns, &spec.select)?;
+    let episodes = ids.iter().map(|&i| reader.read(i)).collect::<Result<_>>()?;
+    let ds = Dataset { episodes, ..reader.header().clone() };
     let info = expert_info(&ds.id, spec.dataset.is_none(), ds.episodes.iter());
     Ok((ds, info))
 }
