@@ -51,9 +51,7 @@ impl BoxSpace {
     /// Parses Minari's serialized space (`{"type": "Box", "dtype": ..., "shape": ...}`).
     /// Dict, Tuple, Discrete, Text and image spaces give [`DataError::Unsupported`].
     pub fn parse(serialized: &str, what: &str) -> Result<Self> {
-        // Python's json writes bounds as bare Infinity/NaN, which strict JSON lacks ([`BoxSpace::bounds`] reads them)
-        let strict = serialized.replace("-Infinity", "null").replace("Infinity", "null").replace("NaN", "null");
-        let v: Value = serde_json::from_str(&strict)
+        let v: Value = crate::store::parse_python_json(serialized)
             .map_err(|e| DataError::Invalid(format!("the {what} in metadata.json is not valid JSON: {e}")))?;
         let ty = v.get("type").and_then(Value::as_str).unwrap_or("?");
         if ty != "Box" {
@@ -96,8 +94,7 @@ impl BoxSpace {
     /// repeated), when the serialized space gives both and every one is finite with
     /// `low < high`; `None` otherwise (D4RL files, unbounded spaces).
     pub fn bounds(&self) -> Option<(Vec<f64>, Vec<f64>)> {
-        let strict = self.serialized.replace("-Infinity", "null").replace("Infinity", "null").replace("NaN", "null");
-        let v: Value = serde_json::from_str(&strict).ok()?;
+        let v: Value = crate::store::parse_python_json(&self.serialized).ok()?;
         let flat = |key: &str| -> Option<Vec<f64>> {
             fn push(v: &Value, out: &mut Vec<f64>) -> Option<()> {
                 match v {
@@ -408,10 +405,7 @@ impl Dataset {
     }
     fn spec_key(&self, key: &str) -> Option<Value> {
         match self.metadata.get(key)? {
-            Value::String(s) => {
-                serde_json::from_str(&s.replace("-Infinity", "null").replace("Infinity", "null").replace("NaN", "null"))
-                    .ok()
-            }
+            Value::String(s) => crate::store::parse_python_json(s).ok(),
             v @ Value::Object(_) => Some(v.clone()),
             _ => None,
         }

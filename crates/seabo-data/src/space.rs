@@ -79,9 +79,7 @@ pub struct Space {
 }
 
 fn strict_json(serialized: &str, what: &str) -> Result<Value> {
-    // Python's json writes bounds as bare Infinity/NaN, which strict JSON lacks; the bounds are not needed here
-    let strict = serialized.replace("-Infinity", "null").replace("Infinity", "null").replace("NaN", "null");
-    serde_json::from_str(&strict)
+    crate::store::parse_python_json(serialized)
         .map_err(|e| DataError::Invalid(format!("the {what} in metadata.json is not valid JSON: {e}")))
 }
 

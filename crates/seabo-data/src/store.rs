@@ -193,11 +193,34 @@ fn minari_source(data_dir: &Path) -> Result<Source> {
 pub fn read_metadata(data_dir: &Path) -> Result<Map<String, Value>> {
     let path = data_dir.join("metadata.json");
     let text = std::fs::read_to_string(&path).io("cannot read", &path)?;
-    let v: Value = serde_json::from_str(&text).map_err(|source| DataError::Json { path: path.clone(), source })?;
+    let v: Value = parse_python_json(&text).map_err(|source| DataError::Json { path: path.clone(), source })?;
     match v {
         Value::Object(m) => Ok(m),
         _ => Err(DataError::Corrupt { path, format: "Minari", detail: "metadata.json is not a JSON object".into() }),
     }
+}
+
+/// Parses JSON as Python's `json` module writes it: the bare `NaN`, `Infinity` and `-Infinity`
+/// it writes for non-finite floats (e.g. a space's unbounded `low`) are read as `null`; the same
+/// words inside strings are left alone.
+pub(crate) fn parse_python_json(text: &str) -> serde_json::Result<Value> {
+    let mut strict = String::with_capacity(text.len());
+    let (mut in_string, mut escaped) = (false, false);
+    let mut rest = text;
+    while let Some(c) = rest.chars().next() {
+        if in_string {
+            (in_string, escaped) = (escaped || c != '"', !escaped && c == '\\');
+        } else if c == '"' {
+            in_string = true;
+        } else if let Some(word) = ["-Infinity", "Infinity", "NaN"].into_iter().find(|w| rest.starts_with(w)) {
+            strict.push_str("null");
+            rest = &rest[word.len()..];
+            continue;
+        }
+        strict.push(c);
+        rest = &rest[c.len_utf8()..];
+    }
+    serde_json::from_str(&strict)
 }
 
 /// Writes `metadata.json` the way Python's `json.dump` does (`", "` and `": "` separators), so
@@ -289,5 +312,14 @@ mod tests {
         let mut s = String::new();
         python_json(&v, &mut s);
         assert_eq!(s, r#"{"a": [1, 2.5, 3.0], "b": {"c": "d"}, "e": null, "f": true}"#);
+    }
+
+    #[test]
+    fn python_json_reads_bare_non_finite_floats_outside_strings() {
+        let v =
+            parse_python_json(r#"{"low": [-Infinity, 0.5], "x": NaN, "s": "NaN \" Infinity", "h": Infinity}"#).unwrap();
+        assert_eq!(v["low"], serde_json::json!([null, 0.5]));
+        assert!(v["x"].is_null() && v["h"].is_null());
+        assert_eq!(v["s"], "NaN \" Infinity", "words inside strings are kept");
     }
 }
