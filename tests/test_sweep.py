@@ -295,6 +295,33 @@ def _descendants(pid: int) -> list[int]:
     return out
 
 
+def test_a_local_ray_start_that_times_out_is_tried_again():
+    """Ray gives a local node 30 s to register; on a loaded machine the sweep tries again."""
+    calls = []
+
+    class FakeRay:
+        def __init__(self, failures):
+            self.failures = failures
+
+        def init(self, address=None, **kw):
+            calls.append(address)
+            if calls.count(address) <= self.failures:
+                raise Exception("The current node timed out during startup. This could happen ...")
+
+        def shutdown(self):
+            calls.append("shutdown")
+
+    sweep._init_ray(FakeRay(2), None, {})
+    assert calls == ["local", "shutdown", "local", "shutdown", "local"]
+    calls.clear()
+    with pytest.raises(RuntimeError, match="did not start in 3 tries.*ray start --head"):
+        sweep._init_ray(FakeRay(5), None, {})
+    calls.clear()
+    with pytest.raises(Exception, match="timed out during startup"):  # a cluster of the user's: no retry
+        sweep._init_ray(FakeRay(1), "auto", {})
+    assert calls == ["auto"]
+
+
 def test_ctrl_c_that_ray_turns_into_its_own_error_still_exits_130(monkeypatch, tmp_path):
     """A SIGINT landing inside Ray (e.g. while it starts its cluster) may come back as another
     exception; `seabo sweep` still exits 130, and an error without a Ctrl-C still propagates."""

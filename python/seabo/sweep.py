@@ -490,6 +490,26 @@ def _plan(spec, out, check_datasets=True):
     return data, path, points, sweep_dir
 
 
+def _init_ray(ray, address: str | None, kw: dict, tries: int = 3) -> None:
+    """``ray.init`` of the sweep's cluster: with no ``address`` a local cluster of its own
+    ("local": a bare ``ray.init()`` joins the cluster RAY_ADDRESS names, or the last one
+    ``ray start`` started on this machine). Ray gives a local node 30 s to register, which a
+    loaded machine can miss: that start is tried ``tries`` times."""
+    for attempt in range(1, tries + 1):
+        try:
+            ray.init(address=address or "local", **kw)
+            return
+        except Exception as e:
+            if address is not None or "timed out during startup" not in str(e):
+                raise
+            ray.shutdown()
+            if attempt == tries:
+                raise RuntimeError(
+                    f"Ray's local cluster did not start in {tries} tries ({e}); on a loaded machine, start "
+                    "one with `ray start --head` and pass --address auto"
+                ) from e
+
+
 def _count(name: str, given: Any, from_file: Any) -> int | None:
     """``given`` (an argument) or else ``from_file`` (the sweep file's field), checked to be an
     integer >= 1; ``None`` when neither is set."""
@@ -570,9 +590,7 @@ def sweep(
             kw: dict[str, Any] = dict(include_dashboard=False, log_to_driver=False, logging_level=logging.ERROR)
             if address is None:
                 kw["object_store_memory"] = 256 * 1024**2  # runs return small dicts only
-            # "local": a cluster of this sweep's own. ray.init() without an address joins the
-            # cluster RAY_ADDRESS names, or the last one `ray start` started on this machine
-            ray.init(address=address or "local", **kw)
+            _init_ray(ray, address, kw)
         while queue or inflight:
             while queue and (max_parallel is None or len(inflight) < max_parallel):
                 p = queue.pop(0)
