@@ -3,7 +3,7 @@
 use serde_json::{Map, Value};
 
 use crate::error::{DataError, Result};
-use crate::space::Space;
+use crate::space::{Space, SpaceNode};
 
 /// Element type of a Box space, as stored on disk. Values are held as `f64` in memory
 /// (lossless for both) and written back in this type.
@@ -51,25 +51,18 @@ impl BoxSpace {
     /// Parses Minari's serialized space (`{"type": "Box", "dtype": ..., "shape": ...}`).
     /// Dict, Tuple, Discrete, Text and image spaces give [`DataError::Unsupported`].
     pub fn parse(serialized: &str, what: &str) -> Result<Self> {
-        let v: Value = crate::store::parse_python_json(serialized)
-            .map_err(|e| DataError::Invalid(format!("the {what} in metadata.json is not valid JSON: {e}")))?;
+        let v = crate::space::strict_json(serialized, what)?;
         let ty = v.get("type").and_then(Value::as_str).unwrap_or("?");
         if ty != "Box" {
             return Err(DataError::Unsupported {
-                what: format!("{what}"),
+                what: what.to_string(),
                 detail: format!("a {ty} space: only Box spaces (flat float vectors) are supported"),
             });
         }
-        let dtype = DType::parse(v.get("dtype").and_then(Value::as_str).unwrap_or("?"), what)?;
-        let shape: Vec<usize> = v
-            .get("shape")
-            .and_then(Value::as_array)
-            .map(|a| a.iter().filter_map(Value::as_u64).map(|x| x as usize).collect())
-            .ok_or_else(|| DataError::Invalid(format!("the {what} has no shape")))?;
-        if shape.is_empty() || !crate::space::sane_size(&shape) {
-            return Err(DataError::Unsupported { what: what.into(), detail: format!("a Box of shape {shape:?}") });
+        match crate::space::parse_node(&v, what, "")? {
+            SpaceNode::Box { shape, dtype } => Ok(Self { shape, dtype, serialized: serialized.to_string() }),
+            _ => unreachable!("a Box parses as a Box"),
         }
-        Ok(Self { shape, dtype, serialized: serialized.to_string() })
     }
 
     /// A Box space of `dim` unbounded values (used when converting D4RL files).

@@ -78,12 +78,12 @@ pub struct Space {
     pub serialized: String,
 }
 
-fn strict_json(serialized: &str, what: &str) -> Result<Value> {
+pub(crate) fn strict_json(serialized: &str, what: &str) -> Result<Value> {
     crate::store::parse_python_json(serialized)
         .map_err(|e| DataError::Invalid(format!("the {what} in metadata.json is not valid JSON: {e}")))
 }
 
-fn parse_node(v: &Value, what: &str, path: &str) -> Result<SpaceNode> {
+pub(crate) fn parse_node(v: &Value, what: &str, path: &str) -> Result<SpaceNode> {
     let ty = v.get("type").and_then(Value::as_str).unwrap_or("?");
     let at = if path.is_empty() { String::new() } else { format!(" at {path:?}") };
     match ty {
