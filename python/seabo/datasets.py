@@ -13,7 +13,6 @@ import hashlib
 import json
 import os
 import pathlib
-import re
 from typing import Any
 from collections.abc import Iterable
 
@@ -198,29 +197,13 @@ def load_dataset(
 
 def _data_dir(dataset: Any) -> pathlib.Path:
     """The ``data/`` folder of a Minari dataset id (under ``MINARI_DATASETS_PATH``, the highest
-    local version when the id has none) or path."""
-    p = pathlib.Path(os.path.expanduser(os.fspath(dataset)))
-    if p.exists():
-        for cand in (p, p / "data", p.parent):
-            if (cand / "metadata.json").is_file():
-                return cand
-        raise FileNotFoundError(f"no Minari dataset at {p} (no data/metadata.json)")
-    root = pathlib.Path(os.environ.get("MINARI_DATASETS_PATH") or pathlib.Path.home() / ".minari" / "datasets")
-    text = str(dataset)
-    if not re.search(r"-v\d+$", text):
-        stem = root / text
-        versions = sorted(
-            (int(m.group(1)), c)
-            for c in stem.parent.glob(stem.name + "-v*")
-            if (m := re.fullmatch(re.escape(stem.name) + r"-v(\d+)", c.name))
-        )
-        if not versions:
-            raise FileNotFoundError(f"dataset {text!r} not found under {root}")
-        return versions[-1][1] / "data"
-    d = root / text / "data"
-    if not (d / "metadata.json").is_file():
-        raise FileNotFoundError(f"dataset {text!r} not found: no {d}/metadata.json")
-    return d
+    local version when the id has none) or path, as seabo's Rust loader finds it."""
+    from seabo import _core
+
+    found = pathlib.Path(_core._resolve_dataset(os.path.expanduser(os.fspath(dataset))))
+    if not (found / "metadata.json").is_file():
+        raise FileNotFoundError(f"{dataset!s} is not a Minari dataset (no data/metadata.json): {found}")
+    return found
 
 
 def dataset_metadata(dataset: Any) -> dict:

@@ -153,42 +153,16 @@ def _check_fields(where: str, flags: dict, fields: dict[str, str]) -> None:
 # --- datasets -------------------------------------------------------------------------------------
 
 
-def datasets_root() -> Path:
-    """Local Minari datasets: ``$MINARI_DATASETS_PATH``, else ``~/.minari/datasets`` (as seabo's
-    Rust loader and Minari itself)."""
-    p = os.environ.get("MINARI_DATASETS_PATH")
-    return Path(p) if p else Path.home() / ".minari" / "datasets"
-
-
 def resolve_dataset(arg: str) -> Path:
     """Where ``seabo train`` will find ``arg`` (a path or a Minari id; an id without ``-vN`` is
-    its highest local version), or ``SweepError`` saying where it looked."""
-    p = Path(arg).expanduser()
-    if p.exists():
-        if p.is_file() or (p / "metadata.json").is_file() or (p / "data" / "metadata.json").is_file():
-            return p.resolve()
-        raise SweepError(f"dataset {arg!r}: {p} is neither a Minari dataset folder (no data/metadata.json) nor a file")
-    root = datasets_root()
-    if not re.fullmatch(r"[-\w/]+", arg) or arg.startswith("/") or "//" in arg:
-        raise SweepError(f"dataset {arg!r} not found: no such file or folder, and not a dataset id")
-    name = arg.rsplit("/", 1)[-1]
-    if re.search(r"-v\d+$", name):
-        d = root / arg
-        if (d / "data" / "metadata.json").is_file():
-            return d
-        raise SweepError(
-            f"dataset {arg!r} not found: looked for {d} (set MINARI_DATASETS_PATH, "
-            f"pass a path, or `minari download {arg}`)"
-        )
-    parent = (root / arg).parent
-    versions = sorted(
-        (int(m.group(1)), c)
-        for c in (parent.iterdir() if parent.is_dir() else [])
-        if (m := re.fullmatch(re.escape(name) + r"-v(\d+)", c.name))
-    )
-    if versions:
-        return versions[-1][1]
-    raise SweepError(f"dataset {arg!r} not found: looked for {root / arg}-v* (set MINARI_DATASETS_PATH)")
+    its highest local version): a Minari dataset's ``data/`` folder or a D4RL file, found by the
+    Rust loader itself. ``SweepError`` says where it looked."""
+    from seabo import _core
+
+    try:
+        return Path(_core._resolve_dataset(os.path.expanduser(arg)))
+    except (OSError, ValueError, NotImplementedError) as e:
+        raise SweepError(str(e)) from None
 
 
 # --- the grid -------------------------------------------------------------------------------------

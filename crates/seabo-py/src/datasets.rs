@@ -141,8 +141,21 @@ fn _cli_main(py: Python<'_>, argv: Vec<String>, standalone: bool) -> PyResult<i3
     interruptible(py, || seabo_cli::run(argv))
 }
 
+/// Where seabo's loader finds the dataset `arg` (a Minari id under $MINARI_DATASETS_PATH, an
+/// id without `-vN` taking the highest local version, or a path): a Minari dataset's `data/`
+/// folder, or a D4RL file. The resolver `seabo train` and `seabo annotate` use; a missing
+/// dataset raises `FileNotFoundError` saying where it looked.
+#[pyfunction]
+fn _resolve_dataset(arg: &str) -> PyResult<PathBuf> {
+    match seabo_data::resolve(arg).map_err(data_error)? {
+        seabo_data::Source::Minari { data_dir, .. } => Ok(data_dir),
+        seabo_data::Source::D4rl { file } => Ok(file),
+    }
+}
+
 /// Adds the dataset functions to `seabo._core`.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(_resolve_dataset, m)?)?;
     m.add_function(wrap_pyfunction!(_annotate_dataset, m)?)?;
     m.add_function(wrap_pyfunction!(_cli_main, m)?)?;
     Ok(())
