@@ -81,13 +81,7 @@ impl ExpertIndex {
     pub fn from_transitions(expert: &Transitions<'_>, config: SeaboConfig) -> Result<Self> {
         let keys = build_keys(config.mode, expert)?;
         let (mode, width) = (config.mode, key_width(config.mode, expert.obs_dim, expert.action_dim));
-        Self::new(&keys, width, expert.action_dim, config).map_err(|e| match e {
-            SeaboError::NonFinite { row, col, value, .. } => {
-                let (array, col) = key_source(mode, expert, col);
-                SeaboError::NonFinite { what: expert_array(array), row, col, value }
-            }
-            e => e,
-        })
+        Self::new(&keys, width, expert.action_dim, config).map_err(|e| e.about_transitions(mode, expert, true))
     }
 
     /// Distance from each query key (row-major, [`Self::width`] columns) to its `k`-th nearest expert key.
@@ -117,13 +111,9 @@ impl ExpertIndex {
                 }
             };
             check_finite(rows, w, "query keys")
-                .map_err(|e| match (e, &queries) {
-                    // name the array the caller passed, not a column of the key built from it
-                    (SeaboError::NonFinite { row, col, value, .. }, Queries::Transitions(t)) => {
-                        let (what, col) = key_source(self.config.mode, t, col);
-                        SeaboError::NonFinite { what, row, col, value }
-                    }
-                    (e, _) => e,
+                .map_err(|e| match &queries {
+                    Queries::Transitions(t) => e.about_transitions(self.config.mode, t, false),
+                    Queries::Keys(_) => e,
                 })
                 .map_err(|e| e.offset_row(start))?;
             let prepared = Prepared::new(rows, w, self.config.metric, "query keys").map_err(|e| e.offset_row(start))?;
@@ -235,16 +225,19 @@ pub(crate) fn check_finite(data: &[f64], width: usize, what: &'static str) -> Re
     Err(SeaboError::NonFinite { what, row: i / width, col: i % width, value: data[i] })
 }
 
-/// The name of an expert's transition array in errors ("expert actions", ...).
-fn expert_array(array: &str) -> &'static str {
-    match array {
-        "observations" => "expert observations",
-        "actions" => "expert actions",
-        _ => "expert next_observations",
-    }
-}
-
 impl SeaboError {
+    /// A non-finite value of a key built from `t`, restated about the array the caller passed
+    /// (and its column) rather than a column of the key; other errors as they are.
+    pub fn about_transitions(self, mode: KeyMode, t: &Transitions<'_>, expert: bool) -> Self {
+        match self {
+            SeaboError::NonFinite { row, col, value, .. } => {
+                let (what, col) = key_source(mode, t, col, expert);
+                SeaboError::NonFinite { what, row, col, value }
+            }
+            e => e,
+        }
+    }
+
     fn offset_row(self, start: usize) -> Self {
         match self {
             SeaboError::ZeroNorm { what, row } => SeaboError::ZeroNorm { what, row: row + start },

@@ -74,19 +74,25 @@ pub fn build_keys(mode: KeyMode, t: &Transitions<'_>) -> Result<Vec<f64>> {
     Ok(keys)
 }
 
-/// Appends the keys of transitions `rows` to `out` (`t` already checked by [`Transitions::len`]).
-/// Which transition array, and which of its columns, column `col` of a [`append_keys`] key
-/// comes from (so an error can name what the caller passed).
-pub(crate) fn key_source(mode: KeyMode, t: &Transitions<'_>, col: usize) -> (&'static str, usize) {
+/// Which transition array (its name in errors, `expert ...` for an expert's), and which of its
+/// columns, column `col` of an [`append_keys`] key comes from.
+pub(crate) fn key_source(mode: KeyMode, t: &Transitions<'_>, col: usize, expert: bool) -> (&'static str, usize) {
     let (od, ad) = (t.obs_dim, t.action_dim);
-    match mode {
-        _ if col < od => ("observations", col),
-        KeyMode::Ss => ("next_observations", col - od),
-        _ if col < od + ad => ("actions", col - od),
-        _ => ("next_observations", col - od - ad),
-    }
+    let (array, col) = match mode {
+        _ if col < od => (0, col),
+        KeyMode::Ss => (2, col - od),
+        _ if col < od + ad => (1, col - od),
+        _ => (2, col - od - ad),
+    };
+    let names = if expert {
+        ["expert observations", "expert actions", "expert next_observations"]
+    } else {
+        ["observations", "actions", "next_observations"]
+    };
+    (names[array], col)
 }
 
+/// Appends the keys of transitions `rows` to `out` (`t` already checked by [`Transitions::len`]).
 pub(crate) fn append_keys(mode: KeyMode, t: &Transitions<'_>, rows: std::ops::Range<usize>, out: &mut Vec<f64>) {
     let (od, ad) = (t.obs_dim, t.action_dim);
     for i in rows {

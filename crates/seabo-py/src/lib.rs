@@ -240,8 +240,11 @@ impl Annotator {
         let next = Matrix::new(expert_next_observations, "expert_next_observations")?;
         let t = transitions_of(config.mode, &obs, act.as_ref(), &next, action_dim, "expert")?;
         let keys = build_keys(config.mode, &t).map_err(|e| PyValueError::new_err(format!("expert: {e}")))?;
-        // from the transitions, so that a NaN is named by the array it is in
-        let index = py.detach(|| ExpertIndex::from_transitions(&t, config)).map_err(value_error)?;
+        let (mode, width) = (config.mode, key_width(config.mode, t.obs_dim, t.action_dim));
+        let index = py
+            .detach(|| ExpertIndex::new(&keys, width, t.action_dim, config))
+            // a NaN is named by the array it is in, not by a column of the key
+            .map_err(|e| value_error(e.about_transitions(mode, &t, true)))?;
         Ok(Self { index, keys })
     }
 

@@ -187,8 +187,6 @@ impl Brute {
         }
     }
 
-    /// Exact f64 scan over the column-major expert: `row(q, columns, acc)` fills the raw
-    /// distance of `q` to every expert row.
     /// Whether the expert or a query is so far from the expert's mean (centred norm above
     /// [`MAX_SCREEN_NORM`]) that the f32 GEMM screen would overflow.
     fn beyond_f32(&self, queries: &Prepared<'_>) -> bool {
@@ -210,6 +208,8 @@ impl Brute {
         }
     }
 
+    /// Exact f64 scan over the column-major expert: `row(q, columns, acc)` fills the raw
+    /// distance of `q` to every expert row.
     fn kth_scan(&self, queries: &Prepared<'_>, k: usize, out: &mut [f64], row: fn(&[f64], &[f64], &mut [f64])) {
         let mut acc = vec![0f64; self.len];
         let mut ks = KSmallest::new(k);
