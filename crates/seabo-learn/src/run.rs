@@ -171,7 +171,8 @@ impl RunSpec {
         if let Some(path) = &self.config_file {
             base = crate::presets::overlay_toml_file(&base, path)?;
         }
-        let seabo_base = env_seabo_config(&self.dataset)?.unwrap_or_default();
+        let env = recorded_env_spec(&self.dataset.source, self.dataset.env_id.as_deref())?;
+        let seabo_base = env.map(|s| s.seabo).unwrap_or_default();
         let Merged { train: config, seabo, key_leaves } =
             merge(&base, &seabo_base, &self.settings, self.expert.is_some())?;
         let rewards = match (&self.expert, config.algo) {
@@ -197,12 +198,6 @@ impl RunSpec {
             run_dir: self.run_dir.clone(),
         })
     }
-}
-
-/// The SEABO config of the env spec (`envs/*.toml`) the dataset was recorded in, if seabo
-/// registers one.
-fn env_seabo_config(dataset: &DatasetRef) -> Result<Option<SeaboConfig>> {
-    Ok(recorded_env_spec(&dataset.source, dataset.env_id.as_deref())?.map(|s| s.seabo))
 }
 
 /// The env spec (`envs/*.toml`) of the environment the dataset `source` was recorded in, if

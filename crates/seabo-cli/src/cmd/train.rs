@@ -135,8 +135,8 @@ pub struct EvalArgs {
     /// A run directory made by `seabo train`.
     pub run_dir: PathBuf,
     /// Episodes to run (at least 1).
-    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..))]
-    pub episodes: u64,
+    #[arg(long, default_value_t = 10, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
+    pub episodes: usize,
     /// Seed of the first episode (episode i uses seed + i).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -246,15 +246,8 @@ fn describe(e: &seabo_learn::EvalRecord) -> String {
 pub fn run_eval(a: &EvalArgs) -> Result<()> {
     RunRecord::load(&a.run_dir)?; // a wrong directory is named before Python starts
     init_embedded_python(a.python.as_deref())?;
-    let rec = seabo_learn::run::evaluate(
-        &a.run_dir,
-        a.episodes as usize,
-        a.seed,
-        a.obs_noise,
-        a.lockstep,
-        a.env_id.as_deref(),
-    )
-    .with_context(|| format!("cannot evaluate {}", a.run_dir.display()))?;
+    let rec = seabo_learn::run::evaluate(&a.run_dir, a.episodes, a.seed, a.obs_noise, a.lockstep, a.env_id.as_deref())
+        .with_context(|| format!("cannot evaluate {}", a.run_dir.display()))?;
     if a.output.json {
         println!("{}", serde_json::to_string(&rec)?);
     } else {
