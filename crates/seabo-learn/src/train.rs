@@ -123,20 +123,11 @@ pub fn new_learner(cfg: &TrainConfig, obs_dim: usize, action_dim: usize) -> Resu
 /// clamped; without bounds, only clamped.
 fn unit_actions(d: &OfflineDataset) -> Vec<f32> {
     let a_dim = d.action_dim.max(1);
-    d.actions
-        .iter()
-        .enumerate()
-        .map(|(i, &a)| {
-            let a = match &d.action_bounds {
-                Some((lo, hi)) if (lo[i % a_dim], hi[i % a_dim]) != (-1.0, 1.0) => {
-                    let (lo, hi) = (lo[i % a_dim], hi[i % a_dim]);
-                    2.0 * (a - lo) / (hi - lo) - 1.0
-                }
-                _ => a,
-            };
-            a.clamp(-1.0, 1.0) as f32
-        })
-        .collect()
+    let unit = |a: f64, j: usize| match &d.action_bounds {
+        Some((lo, hi)) if (lo[j], hi[j]) != (-1.0, 1.0) => 2.0 * (a - lo[j]) / (hi[j] - lo[j]) - 1.0,
+        _ => a,
+    };
+    d.actions.iter().enumerate().map(|(i, &a)| unit(a, i % a_dim).clamp(-1.0, 1.0) as f32).collect()
 }
 
 /// Training arrays in the layout the agent reads.
