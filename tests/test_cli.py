@@ -187,6 +187,9 @@ def test_force_replaces_and_info_reports(root):
     assert abs(s["spearman_per_episode"] - spearmanr([r.sum() for r in ref], [e.rewards.sum() for e in eps])[0]) < 1e-9
     text = run(["info", MEDIUM], root).stdout
     assert "455" in text and "200066" in text
+    lo, hi = src.storage.metadata["ref_min_score"], src.storage.metadata["ref_max_score"]
+    norm = 100 * (np.mean([e.rewards.sum() for e in eps]) - lo) / (hi - lo)
+    assert f"(normalized mean return {norm:.1f})" in text
 
 
 def test_info_plot_writes_a_png(root, tmp_path):

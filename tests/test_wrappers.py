@@ -112,7 +112,7 @@ def test_bad_experts(hopper_expert, tmp_path, monkeypatch):
         gym.make("SEABO-Hopper", expert=(s[:, :5], a, s2[:, :5]))
     with pytest.raises(ValueError, match="no Minari dataset at"):
         SEABOReward(gym.make("Hopper-v5"), expert=str(tmp_path / "missing" / "dataset"))
-    with pytest.raises(ValueError, match=r"unknown SEABO config keys \['betta'\]"):
+    with pytest.raises(TypeError, match=r"unknown SEABO config keys \['betta'\]"):
         SEABOReward(gym.make("Hopper-v5"), expert=hopper_expert, betta=2.0)  # not silently beta=0.5
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
     with pytest.raises(ValueError, match="pass expert="):

@@ -204,9 +204,9 @@ def _make_annotator(expert, env, episodes, key_leaves, **config):
     widths checked against the env's spaces, and for Dict / Tuple observations its observations
     flattened and cut to the :func:`key_columns` of ``key_leaves`` (:func:`observation_key`
     does the same to the env's)."""
-    unknown = sorted(set(config) - set(CONFIG_KEYS))
-    if unknown:
-        raise ValueError(f"unknown SEABO config keys {unknown}; expected some of {list(CONFIG_KEYS)}")
+    from seabo.datasets import seabo_config
+
+    config = seabo_config(**config)  # TypeError for an unknown key, before any loading
     obs_space = getattr(env, "single_observation_space", env.observation_space)
     act_space = getattr(env, "single_action_space", env.action_space)
     if not isinstance(act_space, gym.spaces.Box):

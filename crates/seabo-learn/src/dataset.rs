@@ -38,6 +38,12 @@ pub struct OfflineDataset {
     pub action_bounds: Option<(Vec<f64>, Vec<f64>)>,
 }
 
+/// D4RL's normalized score of an episode return: `100 * (ret - ref_min) / (ref_max - ref_min)`
+/// (0 a random policy, 100 the expert); `None` when the two reference returns are equal.
+pub fn normalized_score(ret: f64, ref_min: f64, ref_max: f64) -> Option<f64> {
+    (ref_max != ref_min).then(|| 100.0 * (ret - ref_min) / (ref_max - ref_min))
+}
+
 impl OfflineDataset {
     /// Number of transitions.
     pub fn len(&self) -> usize {
@@ -201,6 +207,13 @@ pub(crate) mod tests {
         let flat = OfflineDataset { rewards: vec![1.0, 1.0, 1.0, 1.0, 2.0], ..d };
         let e = scale_rewards(&flat.rewards, &flat, RewardScaling::Locomotion).unwrap_err();
         assert!(e.to_string().contains("different returns"), "{e}");
+    }
+
+    #[test]
+    fn normalized_score_maps_the_reference_returns_onto_0_and_100() {
+        assert_eq!(normalized_score(-20.0, -20.0, 3180.0), Some(0.0));
+        assert_eq!(normalized_score(1580.0, -20.0, 3180.0), Some(50.0));
+        assert_eq!(normalized_score(5.0, 7.0, 7.0), None); // not inf or NaN
     }
 
     #[test]

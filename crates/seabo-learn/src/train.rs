@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{self, CheckpointHeader};
 use crate::config::{Algo, TrainConfig};
-use crate::dataset::OfflineDataset;
+use crate::dataset::{normalized_score, OfflineDataset};
 use crate::error::{io_err, LearnError, Result};
 use crate::eval::{mean_std, Evaluator};
 use crate::learner::Learner;
@@ -212,7 +212,7 @@ pub fn evaluate_learner(
     let returns = evaluator.evaluate(&policy, episodes, seed)?;
     let (return_mean, return_std) = mean_std(&returns);
     let normalized: Vec<f64> = match ref_scores {
-        (Some(lo), Some(hi)) if hi != lo => returns.iter().map(|r| 100.0 * (r - lo) / (hi - lo)).collect(),
+        (Some(lo), Some(hi)) => returns.iter().filter_map(|&r| normalized_score(r, lo, hi)).collect(),
         _ => Vec::new(),
     };
     let norm = (!normalized.is_empty()).then(|| mean_std(&normalized));

@@ -128,10 +128,9 @@ pub fn run(a: &Args) -> Result<()> {
         best.map(|b| b.to_string()).unwrap_or("-".into())
     );
     if let (Some(lo), Some(hi)) = (out["ref_min_score"].as_f64(), out["ref_max_score"].as_f64()) {
-        println!(
-            "ref score min {lo:.2}  max {hi:.2}  (normalized mean return {:.1})",
-            100.0 * (f(r, "mean") - lo) / (hi - lo)
-        );
+        let score = seabo_learn::dataset::normalized_score(f(r, "mean"), lo, hi);
+        let score = score.map_or("-".into(), |s| format!("{s:.1}"));
+        println!("ref score min {lo:.2}  max {hi:.2}  (normalized mean return {score})");
     }
     let p = &out["seabo"]; // a Value: a key another writer left out prints as null
     if p.is_object() {
