@@ -39,6 +39,7 @@ CLI_CASES = [
     (["train", "--resume", "{tmp}/never"], "not a seabo run directory"),
     (["train", "--resume", "{tmp}/never", "--steps", "5"], "`steps` cannot change it"),
     (["train", MEDIUM, "--resume", "{tmp}/never"], "cannot be used with"),
+    (["train", "--resume", "{tmp}/never", "--expert", "self"], "cannot be used with"),  # the run.json records it
     (["train", MEDIUM, "--steps", "5", "--eval-episodes", "0", "--out", "{tmp}/d"], "eval.episodes must be at least 1"),
     (["eval", "{tmp}/never", "--episodes", "0"], "--episodes"),
     (["eval", "{tmp}/never"], "not a seabo run directory"),

@@ -133,7 +133,7 @@ impl ExpertArgs {
 /// Options for D4RL HDF5 inputs.
 #[derive(Debug, Clone, Args)]
 pub struct D4rlArgs {
-    /// Gymnasium id of a D4RL input's environment (e.g. Hopper-v5): sets env_spec and reference scores.
+    /// Gymnasium id of a D4RL input's environment (e.g. Hopper-v5): sets env_spec (the env `seabo train` evaluates in) and reference scores.
     #[arg(long)]
     pub env_id: Option<String>,
     /// For D4RL files without `timeouts`: end episodes after this many steps.

@@ -9,42 +9,40 @@ use seabo_learn::gym::init_embedded_python;
 use seabo_learn::overlay::{self, OptionKind, Setting, OPTIONS};
 use seabo_learn::run::{DatasetRef, RunHooks, RunRecord, RunReport, RunSpec};
 
-use crate::args::OutputArgs;
+use crate::args::{D4rlArgs, ExpertArgs, OutputArgs};
+
+/// The flags of `seabo train` that define a run, which --resume takes from its run.json instead.
+const RUN_DEFINING: [&str; 7] =
+    ["expert", "expert_episodes", "expert_ids", "preset", "config", "env_id", "max_episode_steps"];
 
 /// Arguments of `seabo train`.
 #[derive(Debug, clap::Args)]
+#[command(mut_arg("expert", |a| a.help(
+    "Train on SEABO rewards against this expert (a dataset id, a path, or \"self\" for the dataset's own best \
+     episodes); without it, on the dataset's rewards (BC: none)"
+)))]
 pub struct TrainArgs {
     /// The dataset: a Minari id (under $MINARI_DATASETS_PATH), a dataset folder, or a D4RL .hdf5 file. Not needed with --resume.
     #[arg(required_unless_present = "resume", conflicts_with = "resume")]
     pub dataset: Option<String>,
-    /// Train on SEABO rewards against this expert (a dataset id, a path, or "self" for the
-    /// dataset's own best episodes); without it, on the dataset's rewards (BC: none).
-    #[arg(long, conflicts_with = "resume")]
-    pub expert: Option<String>,
-    /// Use the best N episodes (by return) of the expert [default: 1].
-    #[arg(long, value_name = "N", conflicts_with = "expert_ids", conflicts_with = "resume")]
-    pub expert_episodes: Option<usize>,
-    /// Use these expert episode ids, e.g. 0,5,7.
-    #[arg(long, value_name = "IDS", value_delimiter = ',', conflicts_with = "resume")]
-    pub expert_ids: Option<Vec<usize>>,
+    /// The expert of SEABO rewards; without --expert, train on the dataset's rewards (BC: none).
+    #[command(flatten)]
+    pub expert: ExpertArgs,
     /// Run directory (run.json, metrics.jsonl, checkpoint.safetensors, learning_curve.png).
     #[arg(long, required_unless_present = "resume", conflicts_with = "resume")]
     pub out: Option<PathBuf>,
     /// Continue the killed or stopped run in this directory (its run.json request is reused).
-    #[arg(long, value_name = "RUN_DIR")]
+    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = RUN_DEFINING)]
     pub resume: Option<PathBuf>,
     /// Learner preset of a task family, applied before --config and the flags (see below).
-    #[arg(long, value_name = "NAME", help = preset_help(), conflicts_with = "resume")]
+    #[arg(long, value_name = "NAME", help = preset_help())]
     pub preset: Option<String>,
     /// TOML file with any TrainConfig fields (applied after --preset, before the flags).
-    #[arg(long, value_name = "FILE", conflicts_with = "resume")]
+    #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Gymnasium id of a D4RL input's environment (e.g. Hopper-v5); also the evaluation env.
-    #[arg(long, conflicts_with = "resume")]
-    pub env_id: Option<String>,
-    /// For D4RL files without `timeouts`: end episodes after this many steps.
-    #[arg(long, conflicts_with = "resume")]
-    pub max_episode_steps: Option<usize>,
+    /// A D4RL input's environment (also the evaluation env) and episode length.
+    #[command(flatten)]
+    pub d4rl: D4rlArgs,
     /// Do not evaluate in Gymnasium (no Python needed).
     #[arg(long)]
     pub no_eval: bool,
@@ -161,13 +159,13 @@ pub fn spec(a: &TrainArgs) -> RunSpec {
     RunSpec {
         dataset: DatasetRef {
             source: a.dataset.clone().unwrap_or_default(),
-            env_id: a.env_id.clone(),
-            max_episode_steps: a.max_episode_steps,
+            env_id: a.d4rl.env_id.clone(),
+            max_episode_steps: a.d4rl.max_episode_steps,
         },
         run_dir: a.out.clone().unwrap_or_default(),
-        expert: a.expert.clone(),
-        expert_episodes: a.expert_episodes,
-        expert_ids: a.expert_ids.clone(),
+        expert: a.expert.expert.clone(),
+        expert_episodes: a.expert.expert_episodes,
+        expert_ids: a.expert.expert_ids.clone(),
         preset: a.preset.clone(),
         config_file: a.config.clone(),
         settings: a.options.settings.clone(),
