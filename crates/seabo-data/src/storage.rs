@@ -1,4 +1,4 @@
-//! One storage interface, one implementation per Minari storage format, and a registry, as
+//! One storage interface, one implementation per Minari storage format, and a lookup, as
 //! Minari has them (`minari/dataset/minari_storage.py`: the `MinariStorage` base class;
 //! `minari/dataset/_storages/__init__.py`: `get_minari_storage(data_format)` over a registry
 //! of `hdf5`, `arrow` and `parquet`). Everything that reads or writes a Minari `data/` folder
@@ -132,29 +132,14 @@ impl Storage for ParquetStorage {
     }
 }
 
-/// The registry: `data_format` name -> storage, in Minari's order.
-static REGISTRY: [(&str, &dyn Storage); 3] =
-    [("arrow", &ArrowStorage), ("hdf5", &Hdf5Storage), ("parquet", &ParquetStorage)];
-
-/// The storage of a format (Minari's `get_minari_storage`).
+/// The storage of a format (Minari's `get_minari_storage`; [`Format`]'s `FromStr` reads the
+/// `data_format` name).
 pub fn storage(format: Format) -> &'static dyn Storage {
-    let s =
-        REGISTRY.iter().find(|(name, _)| *name == format.name()).map(|(_, s)| *s).expect("every Format has a storage");
-    debug_assert_eq!(s.format(), format, "storage type mismatch");
-    s
-}
-
-/// The storage of a `data_format` name; an unknown name lists the known ones.
-pub fn storage_named(name: &str) -> Result<&'static dyn Storage> {
-    REGISTRY.iter().find(|(n, _)| *n == name).map(|(_, s)| *s).ok_or_else(|| DataError::Unsupported {
-        what: "storage format".into(),
-        detail: format!("{name:?}: no storage implemented for it; available formats: {:?}", storage_keys()),
-    })
-}
-
-/// The format names there are storages for (Minari's `get_storage_keys`).
-pub fn storage_keys() -> Vec<&'static str> {
-    REGISTRY.iter().map(|(n, _)| *n).collect()
+    match format {
+        Format::Arrow => &ArrowStorage,
+        Format::Hdf5 => &Hdf5Storage,
+        Format::Parquet => &ParquetStorage,
+    }
 }
 
 #[cfg(test)]
@@ -165,9 +150,8 @@ mod tests {
     fn every_format_has_its_storage() {
         for f in [Format::Hdf5, Format::Arrow, Format::Parquet] {
             assert_eq!(storage(f).format(), f);
-            assert_eq!(storage_named(f.name()).unwrap().format(), f);
+            assert_eq!(f.name().parse::<Format>().unwrap(), f);
         }
-        assert_eq!(storage_keys(), ["arrow", "hdf5", "parquet"]);
-        assert!(storage_named("zarr").err().unwrap().to_string().contains("parquet"));
+        assert!("zarr".parse::<Format>().unwrap_err().to_string().contains("parquet"));
     }
 }
