@@ -16,8 +16,6 @@ import pathlib
 from typing import Any
 from collections.abc import Iterable
 
-import numpy as np
-
 __all__ = [
     "annotate",
     "load_dataset",
@@ -238,15 +236,13 @@ def observation_layout(dataset: Any) -> list[dict]:
     ``gymnasium.spaces.flatten`` produces): ``[{"path", "offset", "dim", "shape"}]`` in order."""
     from minari.serialization import deserialize_space
 
-    from seabo.wrappers import _leaves
+    from seabo.wrappers import _layout
 
     space = deserialize_space(dataset_metadata(dataset)["observation_space"])
-    out, off = [], 0
-    for path, box in _leaves(space):
-        d = int(np.prod(box.shape, dtype=np.int64))
-        out.append({"path": "/".join(path), "offset": off, "dim": d, "shape": list(box.shape)})
-        off += d
-    return out
+    return [
+        {"path": "/".join(path), "offset": off, "dim": dim, "shape": list(box.shape)}
+        for path, box, off, dim in _layout(space)
+    ]
 
 
 def make_env(dataset: Any, eval_env: bool = True, flatten: bool = True, **kwargs):

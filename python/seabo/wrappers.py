@@ -54,6 +54,16 @@ def _leaves(space: gym.Space, path: tuple = ()):
         )
 
 
+def _layout(space: gym.Space):
+    """``(path, Box, offset, dim)`` for every leaf of :func:`_leaves`: where its values sit in
+    the flattened observation."""
+    off = 0
+    for path, box in _leaves(space):
+        dim = int(np.prod(box.shape, dtype=np.int64))
+        yield path, box, off, dim
+        off += dim
+
+
 def flatten_batch(space: gym.Space, x) -> np.ndarray:
     """A batch of observations (a leading axis on every leaf) flattened to ``(n, flatdim)``,
     row by row equal to ``gymnasium.spaces.flatten(space, x[i])``."""
@@ -70,8 +80,8 @@ def key_columns(space: gym.Space, key_leaves: Any = DEFAULT_KEY_LEAVES):
     ``key_leaves``: ``"auto"`` (:data:`DEFAULT_KEY_LEAVES`), ``"all"``, or leaf paths (a list or a
     comma-separated string; a Dict path takes every leaf under it). The same rule as
     ``seabo annotate --key-leaves``."""
-    leaves = list(_leaves(space))
-    names = ["/".join(p) for p, _ in leaves]
+    leaves = list(_layout(space))
+    names = ["/".join(p) for p, *_ in leaves]
     if isinstance(key_leaves, str):
         key_leaves = key_leaves.strip()
         choice = (
@@ -82,7 +92,7 @@ def key_columns(space: gym.Space, key_leaves: Any = DEFAULT_KEY_LEAVES):
     else:
         choice = [str(p).strip("/") for p in key_leaves]
     if choice in ("auto", ""):
-        chosen = [not (p and p[0] == "desired_goal") for p, _ in leaves]
+        chosen = [not (p and p[0] == "desired_goal") for p, *_ in leaves]
     elif choice == "all":
         chosen = [True] * len(leaves)
     else:
@@ -101,12 +111,7 @@ def key_columns(space: gym.Space, key_leaves: Any = DEFAULT_KEY_LEAVES):
         raise ValueError(f"key_leaves {key_leaves!r} leave no observation values in the key (the leaves are {names})")
     if all(chosen):
         return None
-    cols, off = [], 0
-    for (_, box), c in zip(leaves, chosen):
-        d = int(np.prod(box.shape, dtype=np.int64))
-        if c:
-            cols.extend(range(off, off + d))
-        off += d
+    cols = [i for (_, _, off, dim), c in zip(leaves, chosen) if c for i in range(off, off + dim)]
     return np.asarray(cols, dtype=np.intp)
 
 
