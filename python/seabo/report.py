@@ -453,7 +453,9 @@ def plot_curves(a: dict, path: Path, reps: int = 2000, seed: int = 0) -> Path:
     ds = a["datasets"]
     cols = min(3, len(ds))
     rows = (len(ds) + cols - 1) // cols
-    fig, axes = plt.subplots(rows, cols, figsize=(4.5 * cols, 3.4 * rows), squeeze=False)
+    height = 3.4 * rows + 0.3  # inches: the panels, then a strip for the legend
+    fig, axes = plt.subplots(rows, cols, figsize=(4.5 * cols, height), squeeze=False)
+    handles = {}  # method -> its line, for the one legend every panel shares
     for i, d in enumerate(ds):
         ax = axes[i // cols][i % cols]
         for j, m in enumerate(a["methods"]):
@@ -464,14 +466,16 @@ def plot_curves(a: dict, path: Path, reps: int = 2000, seed: int = 0) -> Path:
             x, mean, lo, hi = band
             (line,) = ax.plot(x, mean, marker="o" if len(x) < 3 else None, label=m, color=f"C{j}")
             ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2)
+            handles.setdefault(m, line)
         ax.set_title(d, fontsize=9)
         ax.set_xlabel("gradient step")
         ax.set_ylabel("normalized score" if a["score"] == "normalized" else "return")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
     for k in range(len(ds), rows * cols):
         axes[k // cols][k % cols].axis("off")
-    fig.tight_layout()
+    # below the panels, where it covers no curve
+    fig.legend(handles.values(), handles.keys(), loc="lower center", ncol=max(1, len(handles)), fontsize=8)
+    fig.tight_layout(rect=(0, 0.3 / height, 1, 1))
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
