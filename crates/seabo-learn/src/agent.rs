@@ -164,18 +164,6 @@ impl IqlAgent {
     pub fn config(&self) -> &IqlConfig {
         &self.cfg
     }
-    /// Observation width.
-    pub fn obs_dim(&self) -> usize {
-        self.obs_dim
-    }
-    /// Action width.
-    pub fn action_dim(&self) -> usize {
-        self.action_dim
-    }
-    /// Gradient steps taken.
-    pub fn step(&self) -> u64 {
-        self.step
-    }
     /// Length of the cosine schedule.
     pub fn total_steps(&self) -> u64 {
         self.total_steps
