@@ -366,3 +366,22 @@ def test_without_address_a_sweep_starts_a_cluster_of_its_own(env, tmp_path, monk
         with pytest.raises(ConnectionError, match="stop here"):
             sweep.sweep(spec_file, out=tmp_path / f"sw{len(seen)}", address=address, progress=False)
     assert seen == ["local", "10.0.0.5:6379"]
+
+
+def test_the_progress_bar_of_a_resumed_sweep_starts_at_the_logged_steps(tmp_path):
+    """The bar's total is every unfinished run's steps and it starts at what they have logged,
+    so the ETA is of the steps left (it once started at 0 and overstated them)."""
+    pytest.importorskip("tqdm")
+    points = [{"name": f"runs/d/iql/seed{i}", "flags": {"steps": 1000}} for i in range(3)]
+    (tmp_path / points[0]["name"]).mkdir(parents=True)
+    (tmp_path / points[0]["name"] / "metrics.jsonl").write_text(
+        '{"kind":"train","step":500}\n{"kind":"train","step":600}\n'
+    )
+    bar = sweep._Progress(points, points[:2], tmp_path)  # seed2 is finished
+    try:
+        assert (bar.bar.total, bar.bar.n) == (2000, 600)
+        bar._advance(points[0]["name"], 700)
+        bar._advance(points[1]["name"], 100)
+        assert bar.bar.n == 800
+    finally:
+        bar.close()

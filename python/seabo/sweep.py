@@ -643,8 +643,15 @@ class _Progress:
                 tqdm = None
             total = sum(self.steps[p["name"]] for p in todo)
             if tqdm is not None:
+                # started at the steps the unfinished runs have logged, so the ETA counts what is left
                 self.bar = tqdm(
-                    total=total, unit="step", unit_scale=True, dynamic_ncols=True, desc="sweep", file=sys.stderr
+                    total=total,
+                    initial=sum(min(s, self.steps[n]) for n, s in self.seen.items()),
+                    unit="step",
+                    unit_scale=True,
+                    dynamic_ncols=True,
+                    desc="sweep",
+                    file=sys.stderr,
                 )
                 self._text()
             else:
