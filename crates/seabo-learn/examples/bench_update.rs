@@ -1,14 +1,14 @@
 //! Times gradient steps of one learner at Hopper shapes (obs 11, action 3); prints one JSON
 //! line. `cargo run --release -p seabo-learn --example bench_update -- [learner] [steps]
-//! [batch] [backend] [actor]` (`learner`: iql or td3bc; `backend`: fused or burn; `actor`, for
-//! IQL: deterministic or gaussian). For TD3+BC give an even number of steps: half of them
-//! update the actor too (policy delay 2). Threads: `RAYON_NUM_THREADS`.
+//! [batch] [backend] [actor]` (`learner`: iql, td3bc, bc or rebrac; `batch`: the learner's
+//! default when left out; `backend`: fused or burn; `actor`, for IQL: deterministic or
+//! gaussian). For TD3+BC and ReBRAC give an even number of steps: half of them update the actor
+//! too (policy delay 2). Threads: `RAYON_NUM_THREADS`.
 
 use std::time::Instant;
 
 use rand::{Rng, SeedableRng};
-use seabo_learn::td3bc::{Td3BcAgent, Td3BcConfig};
-use seabo_learn::{ActorKind, Batch, GradientBackend, IqlAgent, IqlConfig, Learner};
+use seabo_learn::{new_learner, Algo, Batch, TrainConfig};
 
 /// The allocator the `seabo` binary and the Python extension use.
 #[global_allocator]
@@ -17,24 +17,26 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let arg = |i: usize| args.get(i).map(String::as_str);
+    let algo: Algo = arg(1).unwrap_or("iql").parse().expect("learner");
     let steps: usize = arg(2).map(|s| s.parse().expect("steps")).unwrap_or(300);
-    let batch_size: usize = arg(3).map(|s| s.parse().expect("batch")).unwrap_or(256);
     let (backend, name) = match arg(4) {
-        Some("burn") => (GradientBackend::Burn, "seabo-learn (burn autodiff)"),
-        _ => (GradientBackend::Fused, "seabo-learn (fused)"),
+        Some("burn") => ("burn", "seabo-learn (burn autodiff)"),
+        _ => ("fused", "seabo-learn (fused)"),
     };
+    // The learner's defaults, through the registry, with the batch size, backend and actor set.
+    let table = Algo::table_of(arg(1).unwrap_or("iql"));
+    let mut doc = serde_json::to_value(TrainConfig { algo, ..TrainConfig::default() }).unwrap();
+    if let Some(b) = arg(3) {
+        doc[table]["batch_size"] = b.parse::<usize>().expect("batch").into();
+    }
+    doc[table]["backend"] = backend.into();
+    if algo == Algo::Iql && arg(5) == Some("gaussian") {
+        doc["iql"]["actor"] = "gaussian".into();
+    }
+    let cfg: TrainConfig = serde_json::from_value(doc).unwrap();
+    let batch_size = cfg.batch_size();
     let (o, a) = (11, 3);
-    let mut agent: Box<dyn Learner> = match arg(1) {
-        Some("td3bc") => {
-            let cfg = Td3BcConfig { batch_size, backend, ..Td3BcConfig::default() };
-            Box::new(Td3BcAgent::new(cfg, o, a, 0).unwrap())
-        }
-        _ => {
-            let actor = if arg(5) == Some("gaussian") { ActorKind::Gaussian } else { ActorKind::Deterministic };
-            let cfg = IqlConfig { batch_size, actor, backend, ..IqlConfig::default() };
-            Box::new(IqlAgent::new(cfg, o, a, 1_000_000, 0).unwrap())
-        }
-    };
+    let mut agent = new_learner(&cfg, o, a).unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let mut batches = Vec::new();
     for _ in 0..16 {
@@ -46,6 +48,7 @@ fn main() {
             rewards: g(batch_size, 0.0, 1.0),
             next_observations: g(batch_size * o, -1.0, 1.0),
             not_done: vec![1.0; batch_size],
+            next_actions: g(batch_size * a, -1.0, 1.0),
         });
     }
     let warm = 30;

@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 
 pub use crate::algos::bc::config::BcConfig;
 pub use crate::algos::iql::config::{ActorKind, IqlConfig};
+pub use crate::algos::rebrac::config::RebracConfig;
 pub use crate::algos::td3bc::config::Td3BcConfig;
 pub use crate::backend::GradientBackend;
 pub use crate::dataset::RewardScaling;
@@ -23,11 +24,14 @@ pub enum Algo {
     Td3bc,
     /// Behaviour cloning: TD3+BC's actor on the squared error to the dataset's actions; no rewards.
     Bc,
+    /// ReBRAC (Tarasov et al., 2023): TD3+BC with LayerNorm critics, deeper nets, larger
+    /// batches and BC penalties in the actor's and the critics' losses.
+    Rebrac,
 }
 
 impl Algo {
     /// Every algorithm's name, as the command line and config files spell it.
-    pub const NAMES: [&'static str; 3] = ["iql", "td3bc", "bc"];
+    pub const NAMES: [&'static str; 4] = ["iql", "td3bc", "bc", "rebrac"];
 
     /// The algorithm's own reward scaling: what its authors applied to the dataset's rewards
     /// (`labeller` `None`) or to a labeller's.
@@ -46,6 +50,7 @@ impl Algo {
             Algo::Iql => "IQL",
             Algo::Td3bc => "TD3+BC",
             Algo::Bc => "BC",
+            Algo::Rebrac => "ReBRAC",
         }
     }
 
@@ -54,6 +59,7 @@ impl Algo {
         match name {
             "td3bc" => "td3bc",
             "bc" => "bc",
+            "rebrac" => "rebrac",
             _ => "iql",
         }
     }
@@ -130,6 +136,8 @@ pub struct TrainConfig {
     pub td3bc: Td3BcConfig,
     /// BC hyper-parameters.
     pub bc: BcConfig,
+    /// ReBRAC hyper-parameters.
+    pub rebrac: RebracConfig,
 }
 
 impl Default for TrainConfig {
@@ -147,6 +155,7 @@ impl Default for TrainConfig {
             iql: IqlConfig::default(),
             td3bc: Td3BcConfig::default(),
             bc: BcConfig::default(),
+            rebrac: RebracConfig::default(),
         }
     }
 }
@@ -183,6 +192,7 @@ impl TrainConfig {
             Algo::Iql => &self.iql,
             Algo::Td3bc => &self.td3bc,
             Algo::Bc => &self.bc,
+            Algo::Rebrac => &self.rebrac,
         }
     }
 

@@ -43,6 +43,10 @@ pub trait LearnerConfig {
     fn batch_size(&self) -> usize;
     /// The observation normalisation for `dataset` (none when the learner does not normalise).
     fn obs_norm(&self, dataset: &OfflineDataset) -> Result<ObsNorm>;
+    /// Whether the learner's batches need [`Batch::next_actions`] (ReBRAC's critic penalty).
+    fn needs_next_actions(&self) -> bool {
+        false
+    }
     /// A fresh learner for a run of `total_steps` steps, initialised from `seed`.
     fn build(&self, obs_dim: usize, action_dim: usize, total_steps: u64, seed: u64) -> Result<Box<dyn Learner>>;
 }

@@ -50,7 +50,7 @@ const fn opt(name: &'static str, paths: &'static [&'static str], help: &'static 
 
 /// Every named option of a run.
 pub const OPTIONS: &[RunOption] = &[
-    opt("algo", &["algo"], "Learner: iql, td3bc, or bc (TD3+BC's actor on the squared error to the dataset's actions; no rewards)"),
+    opt("algo", &["algo"], "Learner: iql, td3bc, bc (TD3+BC's actor on the squared error to the dataset's actions; no rewards), or rebrac (TD3+BC with LayerNorm critics and BC penalties in both losses, Tarasov et al. 2023)"),
     opt("steps", &["steps"], "Gradient steps"),
     opt("seed", &["seed"], "Seed of initialisation, minibatches and evaluation episodes"),
     opt("eval_every", &["eval.every"], "Evaluate every N steps (0: only at the end)"),
@@ -74,7 +74,7 @@ pub const OPTIONS: &[RunOption] = &[
     },
     opt("reward_scaling", &["reward.{rewards}_scaling"], "Scaling of the training rewards: none, locomotion (IQL: r * 1000 / return spread) or antmaze (r - 1) (none: the algorithm's default: IQL locomotion for true rewards, none for SEABO's)"),
     opt("batch_size", &["{algo}.batch_size"], "Minibatch size"),
-    opt("hidden_size", &["{algo}.hidden_size"], "Width of the two hidden layers of every network"),
+    opt("hidden_size", &["{algo}.hidden_size"], "Width of the hidden layers of every network"),
     opt("discount", &["{algo}.discount"], "Discount"),
     opt("tau", &["{algo}.tau"], "Polyak rate of the target networks"),
     opt("lr", &["{algo}.actor_lr", "{algo}.critic_lr", "{algo}.value_lr", "{algo}.lr"], "Learning rate of every Adam optimiser"),
@@ -84,9 +84,11 @@ pub const OPTIONS: &[RunOption] = &[
     opt("actor", &["iql.actor"], "IQL: deterministic or gaussian actor"),
     opt("actor_dropout", &["iql.actor_dropout"], "IQL: dropout rate on the actor's hidden layers in training, never in evaluation (0: off)"),
     opt("td3bc_alpha", &["td3bc.alpha"], "TD3+BC: alpha of lambda = alpha / mean abs(Q), the weight of Q against BC"),
-    opt("policy_noise", &["td3bc.policy_noise"], "TD3+BC: std of the target policy smoothing noise"),
-    opt("noise_clip", &["td3bc.noise_clip"], "TD3+BC: clip of the smoothing noise"),
-    opt("policy_delay", &["td3bc.policy_delay"], "TD3+BC: critic updates per actor and target update"),
+    opt("policy_noise", &["{algo}.policy_noise"], "TD3+BC, ReBRAC: std of the target policy smoothing noise"),
+    opt("noise_clip", &["{algo}.noise_clip"], "TD3+BC, ReBRAC: clip of the smoothing noise"),
+    opt("policy_delay", &["{algo}.policy_delay"], "TD3+BC, ReBRAC: critic updates per actor and target update"),
+    opt("actor_bc_coef", &["rebrac.actor_bc_coef"], "ReBRAC: weight of the actor's BC penalty sum (pi(s) - a)^2 (tuned per dataset: docs/learners.md)"),
+    opt("critic_bc_coef", &["rebrac.critic_bc_coef"], "ReBRAC: weight of the critic target's BC penalty sum (a' - a_next)^2 (tuned per dataset: docs/learners.md)"),
     opt("top_fraction", &["bc.top_fraction"], "BC: train on this fraction of the episodes, those of highest return (0.1: the paper's 10%-BC)"),
     opt("labeller", &["labeller"], "Reward labeller, with an expert: seabo; otr (optimal transport, Luo et al. 2023); pwil (greedy Wasserstein matching, Dadashi et al. 2021); oril (a positive-unlabeled discriminator, Zolna et al. 2020); or uds (0 for the data, the expert's transitions added at 1, Yu et al. 2022). Each one's settings are its own table, e.g. `--set otr.epsilon=0.01` (docs/labellers.md lists them)"),
     RunOption {
@@ -454,9 +456,10 @@ mod tests {
         assert!(h.ends_with(&format!("[default: {}]", IqlDefaults::expectile())), "{h}");
         assert!(help_text(option("beta").unwrap()).ends_with("else 0.5]"));
         assert!(help_text(option("no_action_dim").unwrap()).ends_with("[default: false]"));
-        assert!(help_text(option("lr").unwrap()).ends_with("[default: 0.0003]"));
+        let lr = help_text(option("lr").unwrap());
+        assert!(lr.ends_with("[default: iql 0.0003, td3bc 0.0003, bc 0.0003, rebrac 0.001]"), "{lr}");
         let n = help_text(option("normalize_states").unwrap());
-        assert!(n.ends_with("[default: iql false, td3bc true, bc true]"), "{n}");
+        assert!(n.ends_with("[default: iql false, td3bc true, bc true, rebrac false]"), "{n}");
         assert!(help_text(option("lockstep").unwrap()).ends_with("[default: none]"));
     }
 

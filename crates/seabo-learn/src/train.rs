@@ -133,14 +133,31 @@ struct TrainData {
     actions: Vec<f32>,
     rewards: Vec<f32>,
     not_done: Vec<f32>,
+    /// Each transition's next action (empty unless the learner needs them).
+    next_actions: Vec<f32>,
     fingerprint: String,
 }
 
+/// The action of each transition's next step in its episode (an episode's last transition
+/// repeats its own: a terminal one is never bootstrapped, and a truncated one has no next step
+/// in the data).
+fn next_actions(d: &OfflineDataset, actions: &[f32]) -> Vec<f32> {
+    let a = d.action_dim;
+    let mut out = actions.to_vec();
+    for i in 0..d.len().saturating_sub(1) {
+        if !(d.terminations[i] || d.truncations[i]) {
+            out[i * a..(i + 1) * a].copy_from_slice(&actions[(i + 1) * a..(i + 2) * a]);
+        }
+    }
+    out
+}
+
 impl TrainData {
-    fn new(d: &OfflineDataset, rewards: &[f64], norm: &ObsNorm) -> Self {
+    fn new(d: &OfflineDataset, rewards: &[f64], norm: &ObsNorm, with_next_actions: bool) -> Self {
         let observations = norm.apply(&d.observations, d.obs_dim);
         let next_observations = norm.apply(&d.next_observations, d.obs_dim);
         let actions = unit_actions(d);
+        let next_actions = if with_next_actions { next_actions(d, &actions) } else { Vec::new() };
         let rewards: Vec<f32> = rewards.iter().map(|&r| r as f32).collect();
         let not_done: Vec<f32> = d.terminations.iter().map(|&t| if t { 0.0 } else { 1.0 }).collect();
         // FNV-1a over every value the sampler can return.
@@ -160,6 +177,7 @@ impl TrainData {
             actions,
             rewards,
             not_done,
+            next_actions,
         }
     }
 
@@ -171,6 +189,8 @@ impl TrainData {
         out.actions.clear();
         out.rewards.clear();
         out.not_done.clear();
+        out.next_actions.clear();
+        let with_next = !self.next_actions.is_empty();
         for _ in 0..size {
             let i = rng.random_range(0..self.n);
             out.observations.extend_from_slice(&self.observations[i * o..(i + 1) * o]);
@@ -178,6 +198,9 @@ impl TrainData {
             out.actions.extend_from_slice(&self.actions[i * a..(i + 1) * a]);
             out.rewards.push(self.rewards[i]);
             out.not_done.push(self.not_done[i]);
+            if with_next {
+                out.next_actions.extend_from_slice(&self.next_actions[i * a..(i + 1) * a]);
+            }
         }
     }
 }
@@ -256,7 +279,7 @@ pub fn train(
     };
     cfg.validate()?;
     let mut learner = make_learner(resumed.as_ref(), &cfg, dataset)?;
-    let data = TrainData::new(dataset, rewards, learner.obs_norm());
+    let data = TrainData::new(dataset, rewards, learner.obs_norm(), cfg.learner().needs_next_actions());
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut window: LogWindow = (BTreeMap::new(), 0);
     let mut metrics = match &resumed {

@@ -5,6 +5,7 @@
 
 pub mod bc;
 pub mod iql;
+pub mod rebrac;
 pub mod td3bc;
 
 use crate::config::TrainConfig;

@@ -1,5 +1,5 @@
 //! Adam (PyTorch's rule) and the Polyak update of target networks, in one parallel pass over
-//! the tensors of [`Mlp`]s.
+//! the tensors of networks ([`Params`]: the [`Mlp`] of TD3+BC and BC, ReBRAC's deeper one).
 
 use rayon::prelude::*;
 
@@ -20,13 +20,39 @@ pub(crate) fn check_adam(beta1: f64, beta2: f64, eps: f64) -> std::result::Resul
     Ok(())
 }
 
-/// One network's Adam step and, with `target`, the Polyak update of its target afterwards.
-pub(crate) struct AdamJob<'a> {
-    pub p: &'a mut Mlp,
-    pub g: &'a Mlp,
-    pub m: &'a mut Mlp,
-    pub v: &'a mut Mlp,
-    pub target: Option<&'a mut Mlp>,
+/// A network's parameter tensors, in a fixed order (its gradients and Adam moments are
+/// networks of the same shape).
+pub(crate) trait Params {
+    fn tensors(&self) -> Vec<&[f32]>;
+    fn tensors_mut(&mut self) -> Vec<&mut [f32]>;
+}
+
+impl Params for Mlp {
+    fn tensors(&self) -> Vec<&[f32]> {
+        self.view().to_vec()
+    }
+    fn tensors_mut(&mut self) -> Vec<&mut [f32]> {
+        self.view_mut().into_iter().collect()
+    }
+}
+
+/// When a target network takes its Polyak step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Polyak {
+    /// Towards the parameters after this Adam step (TD3+BC's order).
+    After,
+    /// Towards the parameters before it (ReBRAC's actor target: `optax.incremental_update` of
+    /// the pre-update parameters).
+    Before,
+}
+
+/// One network's Adam step and, with `target`, the Polyak update of its target.
+pub(crate) struct AdamJob<'a, N: Params> {
+    pub p: &'a mut N,
+    pub g: &'a N,
+    pub m: &'a mut N,
+    pub v: &'a mut N,
+    pub target: Option<(&'a mut N, Polyak)>,
     pub lr: f64,
     /// The optimiser's step count (from 1).
     pub step: u64,
@@ -42,23 +68,25 @@ pub(crate) struct AdamRule {
 }
 
 /// Runs `jobs` in one parallel pass over pieces of every tensor.
-pub(crate) fn adam_polyak(jobs: Vec<AdamJob>, rule: AdamRule) {
+pub(crate) fn adam_polyak<N: Params>(jobs: Vec<AdamJob<N>>, rule: AdamRule) {
     /// Elements per parallel task.
     const PIECE: usize = 1 << 14;
     let mut pieces = Vec::new();
     for job in jobs {
         let AdamJob { p, g, m, v, target, lr, step } = job;
-        let mut targets = target.map(|t| t.view_mut().into_iter());
-        for (((p, g), m), v) in p.view_mut().into_iter().zip(g.view()).zip(m.view_mut()).zip(v.view_mut()) {
+        let order = target.as_ref().map_or(Polyak::After, |t| t.1);
+        let mut targets = target.map(|t| t.0.tensors_mut().into_iter());
+        let tensors = p.tensors_mut().into_iter().zip(g.tensors()).zip(m.tensors_mut()).zip(v.tensors_mut());
+        for (((p, g), m), v) in tensors {
             let mut t = targets.as_mut().and_then(|t| t.next()).map(|t| t.chunks_mut(PIECE));
             let split = p.chunks_mut(PIECE).zip(g.chunks(PIECE)).zip(m.chunks_mut(PIECE)).zip(v.chunks_mut(PIECE));
             for (((p, g), m), v) in split {
-                pieces.push((p, g, m, v, t.as_mut().and_then(|t| t.next()), lr, step));
+                pieces.push((p, g, m, v, t.as_mut().and_then(|t| t.next()), lr, step, order));
             }
         }
     }
-    pieces.into_par_iter().for_each(|(p, g, m, v, target, lr, step)| {
-        flush_subnormals(|| adam_piece(p, g, m, v, target, lr, step, rule));
+    pieces.into_par_iter().for_each(|(p, g, m, v, target, lr, step, order)| {
+        flush_subnormals(|| adam_piece(p, g, m, v, target.map(|t| (t, order)), lr, step, rule));
     });
 }
 
@@ -71,14 +99,23 @@ fn adam_piece(
     g: &[f32],
     m: &mut [f32],
     v: &mut [f32],
-    target: Option<&mut [f32]>,
+    target: Option<(&mut [f32], Polyak)>,
     lr: f64,
     step: u64,
     rule: AdamRule,
 ) {
-    adam_fused(p, g, m, v, &[lr], p.len(), step, rule.beta1, rule.beta2, rule.eps);
-    if let Some(t) = target {
-        let tau = rule.tau as f32;
-        t.iter_mut().zip(p.iter()).for_each(|(t, p)| *t = *t * (1.0 - tau) + *p * tau);
+    let tau = rule.tau as f32;
+    let polyak = |t: &mut [f32], p: &[f32]| t.iter_mut().zip(p).for_each(|(t, p)| *t = *t * (1.0 - tau) + *p * tau);
+    match target {
+        Some((t, Polyak::Before)) => {
+            polyak(t, p);
+            adam_fused(p, g, m, v, &[lr], p.len(), step, rule.beta1, rule.beta2, rule.eps);
+        }
+        target => {
+            adam_fused(p, g, m, v, &[lr], p.len(), step, rule.beta1, rule.beta2, rule.eps);
+            if let Some((t, _)) = target {
+                polyak(t, p);
+            }
+        }
     }
 }

@@ -20,6 +20,10 @@ pub struct Batch {
     pub next_observations: Vec<f32>,
     /// `size` values `1 - termination`.
     pub not_done: Vec<f32>,
+    /// `size x action_dim`: the dataset's action at each row's next observation (the same
+    /// episode's next step; an episode's last step repeats its own). Filled only for a learner
+    /// that asks ([`crate::learner::LearnerConfig::needs_next_actions`], ReBRAC), else empty.
+    pub next_actions: Vec<f32>,
 }
 
 /// A named host copy of one tensor, for checkpoints.

@@ -1,8 +1,8 @@
 //! Building blocks shared by every learner, below them all (they import no learner): host
 //! matrices and MLP passes ([`host`], and the fused bias-ReLU passes of `passes`), one MLP
-//! with its PyTorch-layout export (`mlp`), Adam and Polyak (`adam`), the deterministic `tanh`
-//! actor's gradient (`actor`), burn helpers (`burn`), and the checks and normalisation of a
-//! learner's inputs (`input`).
+//! with its PyTorch-layout export (`mlp`), Adam and Polyak (`adam`), the target policy
+//! smoothing noise (`noise`), the deterministic `tanh` actor's gradient (`actor`), burn helpers
+//! (`burn`), and the checks and normalisation of a learner's inputs (`input`).
 
 pub(crate) mod actor;
 pub(crate) mod adam;
@@ -10,6 +10,7 @@ pub(crate) mod burn;
 pub mod host;
 pub(crate) mod input;
 pub(crate) mod mlp;
+pub(crate) mod noise;
 pub(crate) mod passes;
 #[cfg(test)]
 pub(crate) mod testing;

@@ -159,7 +159,12 @@ pub(crate) fn side_by_side(dst: &mut Vec<f32>, x: &[f32], xw: usize, y: &[f32], 
 
 /// `g += x`, tensor by tensor.
 pub(crate) fn add_into(g: &mut Mlp, x: &Mlp) {
-    for (g, x) in g.t.iter_mut().zip(&x.t) {
+    add_into_tensors(&mut g.t, &x.t);
+}
+
+/// `g += x`, tensor by tensor, for networks stored as lists of tensors.
+pub(crate) fn add_into_tensors(g: &mut [Vec<f32>], x: &[Vec<f32>]) {
+    for (g, x) in g.iter_mut().zip(x) {
         g.iter_mut().zip(x).for_each(|(g, x)| *g += x);
     }
 }

@@ -20,7 +20,7 @@
 //! are shared host code. The tests check both gradients element by element.
 
 use burn::tensor::{Device, Tensor};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::config::Td3BcConfig;
@@ -30,30 +30,12 @@ use crate::backend::GradientBackend;
 use crate::error::{LearnError, Result};
 use crate::learner::{Learner, Stats};
 use crate::nets::actor::{actor_gradients, burn_actor_gradients};
-use crate::nets::adam::{adam_polyak, AdamJob, AdamRule};
+use crate::nets::adam::{adam_polyak, AdamJob, AdamRule, Polyak};
 use crate::nets::burn::{burn_grads, burn_mlp, burn_net, matrix, to_host};
 use crate::nets::host::{flush_subnormals, Batch, NamedArray, ObsNorm};
 use crate::nets::input::{act_input, check_batch};
 use crate::nets::mlp::Mlp;
-
-/// The clipped target policy smoothing noise `clamp(σ ε, -c, c)` of update `step`, `n` values:
-/// standard normals (Box-Muller) from a ChaCha8 stream keyed by `(seed, step)`.
-pub(crate) fn target_noise(seed: u64, step: u64, n: usize, sigma: f64, clip: f64) -> Vec<f32> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7d3b_c0de_5eab_0001);
-    rng.set_stream(step);
-    let mut out = Vec::with_capacity(n + 1);
-    while out.len() < n {
-        // u1 in (0, 1], so the log is finite.
-        let u1 = 1.0 - rng.random::<f64>();
-        let u2: f64 = rng.random();
-        let r = (-2.0 * u1.ln()).sqrt();
-        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
-        out.push(r * c);
-        out.push(r * s);
-    }
-    out.truncate(n);
-    out.into_iter().map(|z| (sigma * z).clamp(-clip, clip) as f32).collect()
-}
+use crate::nets::noise::target_noise;
 
 /// Twin-critic loss `mean (q1 - y)² + mean (q2 - y)²`.
 pub fn twin_critic_loss(q1: Tensor<2>, q2: Tensor<2>, y: Tensor<2>) -> Tensor<1> {
@@ -217,8 +199,8 @@ impl Learner for Td3BcAgent {
             let [g1, g2] = if fused { &self.ws.critic_grads } else { &self.critic_grads };
             let lr = self.cfg.critic_lr;
             let jobs = vec![
-                AdamJob { p: n1, g: g1, m: m1, v: v1, target: actor_step.then_some(t1), lr, step: t },
-                AdamJob { p: n2, g: g2, m: m2, v: v2, target: actor_step.then_some(t2), lr, step: t },
+                AdamJob { p: n1, g: g1, m: m1, v: v1, target: actor_step.then_some((t1, Polyak::After)), lr, step: t },
+                AdamJob { p: n2, g: g2, m: m2, v: v2, target: actor_step.then_some((t2, Polyak::After)), lr, step: t },
             ];
             adam_polyak(jobs, rule);
         }
@@ -230,7 +212,7 @@ impl Learner for Td3BcAgent {
                 g,
                 m: &mut self.adam_m[ACTOR],
                 v: &mut self.adam_v[ACTOR],
-                target: Some(&mut self.targets[ACTOR]),
+                target: Some((&mut self.targets[ACTOR], Polyak::After)),
                 lr: self.cfg.actor_lr,
                 step: t / self.cfg.policy_delay,
             };

@@ -1,3 +1,5 @@
+use rand::Rng;
+
 use super::*;
 use crate::dataset::OfflineDataset;
 use crate::nets::actor::{bc_loss, td3bc_actor_loss, CHUNK_ROWS};

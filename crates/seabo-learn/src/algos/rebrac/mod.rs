@@ -1,0 +1,36 @@
+//! ReBRAC (Tarasov et al., 2023), the strongest ensemble-free learner of CORL's tables:
+//! TD3+BC with LayerNorm critics, deeper networks, larger batches and BC penalties in both the
+//! actor's and the critics' losses.
+
+pub mod agent;
+pub mod config;
+mod deep_mlp;
+pub(crate) mod fused;
+mod nets;
+pub mod reference;
+
+pub use agent::RebracAgent;
+pub use config::RebracConfig;
+
+use crate::dataset::OfflineDataset;
+use crate::error::Result;
+use crate::learner::{Learner, LearnerConfig};
+use crate::nets::host::ObsNorm;
+
+impl LearnerConfig for RebracConfig {
+    fn validate(&self) -> Result<()> {
+        RebracConfig::validate(self)
+    }
+    fn batch_size(&self) -> usize {
+        self.batch_size
+    }
+    fn obs_norm(&self, dataset: &OfflineDataset) -> Result<ObsNorm> {
+        RebracConfig::obs_norm(self, dataset)
+    }
+    fn needs_next_actions(&self) -> bool {
+        true
+    }
+    fn build(&self, obs_dim: usize, action_dim: usize, _total_steps: u64, seed: u64) -> Result<Box<dyn Learner>> {
+        Ok(Box::new(RebracAgent::new(self.clone(), obs_dim, action_dim, seed)?))
+    }
+}
