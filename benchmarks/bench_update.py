@@ -1,13 +1,14 @@
 #!/usr/bin/env python3
-"""Gradient steps per second of one learner at Hopper shapes (obs 11, action 3, batch 256):
+"""Gradient steps per second of one learner at Hopper shapes (obs 11, action 3, the learner's batch: 256, ReBRAC 1024):
 seabo-learn (Rust; its fused backend and its burn-autodiff backend) next to a PyTorch
 implementation of the same update, same number of threads, in one run.
 
-    CARGO_TARGET_DIR=... python benchmarks/bench_update.py [--learner iql|td3bc] [--threads 2]
+    CARGO_TARGET_DIR=... python benchmarks/bench_update.py [--learner iql|td3bc|rebrac] [--threads 2]
 
-The PyTorch peers: `iql_torch.py` (IQL written as CORL's `iql.py` is) and `td3bc_torch.py` (the
-TD3+BC authors' update). For TD3+BC every timed block has an even number of steps, so half of
-them also update the actor and the targets (policy delay 2). Builds the Rust side with
+The PyTorch peers: `iql_torch.py` (IQL written as CORL's `iql.py` is), `td3bc_torch.py` (the
+TD3+BC authors' update) and `rebrac_torch.py` (CORL's ReBRAC update in PyTorch). For TD3+BC and
+ReBRAC every timed block has an even number of steps, so half of them also update the actor and
+the targets (policy delay 2). Builds the Rust side with
 `cargo build --release -p seabo-learn --example bench_update`.
 """
 
@@ -20,7 +21,9 @@ import sys
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-TITLES = {"iql": "IQL", "td3bc": "TD3+BC"}
+TITLES = {"iql": "IQL", "td3bc": "TD3+BC", "rebrac": "ReBRAC"}
+# Each learner's default minibatch (ReBRAC's authors train on 1024).
+BATCH = {"iql": 256, "td3bc": 256, "rebrac": 1024}
 
 
 def rust(learner, steps, threads, batch, reps, backend):
@@ -50,6 +53,10 @@ def torch_agent(learner):
         from td3bc_torch import TorchTD3BC
 
         return TorchTD3BC(11, 3)
+    if learner == "rebrac":
+        from rebrac_torch import TorchReBRAC
+
+        return TorchReBRAC(11, 3)
     from iql_torch import TorchIQL
 
     return TorchIQL(11, 3)
@@ -70,6 +77,7 @@ def torch_rate(learner, steps, threads, batch, reps):
             torch.rand(batch, 11, generator=g) * 2 - 1,
             torch.ones(batch, 1),
         )
+        + ((torch.rand(batch, 3, generator=g) * 2 - 1,) if learner == "rebrac" else ())
         for _ in range(16)
     ]
     for i in range(30):
@@ -88,11 +96,12 @@ def main():
     ap.add_argument("--learner", choices=sorted(TITLES), default="iql")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--steps", type=int, default=300)
-    ap.add_argument("--batch", type=int, default=256)
+    ap.add_argument("--batch", type=int, help="minibatch size [default: the learner's: 256, ReBRAC 1024]")
     ap.add_argument("--reps", type=int, default=3, help="timed repetitions; the best is reported")
     ap.add_argument("--backends", default="fused,burn", help="seabo-learn backends to time")
     a = ap.parse_args()
-    steps = a.steps + a.steps % 2 if a.learner == "td3bc" else a.steps
+    a.batch = a.batch or BATCH[a.learner]
+    steps = a.steps + a.steps % 2 if a.learner in ("td3bc", "rebrac") else a.steps
     load0 = os.getloadavg()[0]
     rows = [rust(a.learner, steps, a.threads, a.batch, a.reps, b) for b in a.backends.split(",") if b]
     t, tv = torch_rate(a.learner, steps, a.threads, a.batch, a.reps)

@@ -463,6 +463,25 @@ mod tests {
         assert!(help_text(option("lockstep").unwrap()).ends_with("[default: none]"));
     }
 
+    /// The docs cover every registered learner: `--algo`'s help names each one, and
+    /// docs/learners.md lists every field of each one's table with its current default.
+    #[test]
+    fn the_docs_list_every_learners_settings() {
+        let algo_help = option("algo").unwrap().help;
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/learners.md");
+        let doc = std::fs::read_to_string(path).unwrap();
+        let defaults = serde_json::to_value(TrainConfig::default()).unwrap();
+        for name in crate::Algo::NAMES {
+            assert!(algo_help.contains(name), "--algo's help does not name {name}");
+            let table = crate::Algo::table_of(name);
+            assert!(doc.contains(&format!("`--algo {name}`")), "docs/learners.md has no section for {name}");
+            for (field, value) in defaults[table].as_object().unwrap() {
+                let entry = format!("`{table}.{field}` = {value}");
+                assert!(doc.contains(&entry), "docs/learners.md does not list {entry} (stale or missing)");
+            }
+        }
+    }
+
     struct IqlDefaults;
     impl IqlDefaults {
         fn expectile() -> f64 {

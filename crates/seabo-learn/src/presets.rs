@@ -93,6 +93,9 @@ mod tests {
         assert_eq!(c.reward_scaling(None), RewardScaling::Antmaze);
         assert_eq!(c.eval.episodes, 100);
         assert_eq!(c.iql.batch_size, 256, "fields the preset leaves out keep their defaults");
+        let r = &c.rebrac;
+        assert_eq!((r.actor_lr, r.critic_lr, r.batch_size, r.discount), (3e-4, 5e-5, 256, 0.999));
+        assert_eq!((r.actor_bc_coef, r.critic_bc_coef, r.hidden_size), (0.003, 0.002, 256));
         let c = apply("adroit", &TrainConfig::default()).unwrap();
         assert_eq!((c.iql.expectile, c.iql.temperature, c.iql.actor_dropout), (0.7, 0.5, 0.1));
         assert_eq!(c.reward_scaling(None), RewardScaling::None);
