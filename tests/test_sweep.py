@@ -117,7 +117,7 @@ def test_sweep_interrupted_killed_and_resumed(env, tmp_path):
     try:
         # 1. Ctrl-C while runs are in flight: the driver cancels the Ray tasks, each run saves a
         # checkpoint (the Rust trainer sees the KeyboardInterrupt Ray raises in its worker).
-        for attempt in (1, 2):
+        for attempt in (1, 2, 3):
             proc = _driver(sw, spec_file, env)
             groups.append(proc.pid)
             before = _wait_mid_sweep(proc, sw)
@@ -129,10 +129,11 @@ def test_sweep_interrupted_killed_and_resumed(env, tmp_path):
             # pending"): its own bug, not the sweep's; the runs stay resumable, so try once more
             # Seen once too: the driver died of the signal itself (return code -2) and printed
             # nothing, so the signal met its default disposition rather than Python's handler
-            # (not reproduced in isolation); the runs stay resumable, which phase 2 checks.
+            # (not reproduced in isolation; twice in a row on a loaded machine); the runs stay
+            # resumable, which phase 2 checks.
             ray_abort = "An unexpected system state has occurred" in out
             died_of_sigint = proc.returncode == -signal.SIGINT and not out.strip()
-            if attempt == 1 and proc.returncode != 130 and (ray_abort or died_of_sigint):
+            if attempt < 3 and proc.returncode != 130 and (ray_abort or died_of_sigint):
                 try:
                     os.killpg(proc.pid, signal.SIGKILL)
                 except ProcessLookupError:

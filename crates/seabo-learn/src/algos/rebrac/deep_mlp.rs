@@ -10,7 +10,7 @@ use crate::error::Result;
 use crate::nets::adam::Params;
 use crate::nets::host::{col_sums, matmul, Mat, NamedArray};
 use crate::nets::mlp::find;
-use crate::nets::passes::{add_bias, bias_relu, where_positive};
+use crate::nets::passes::{bias_relu, narrow_matmul, where_positive};
 
 /// flax's `nn.LayerNorm` ε.
 pub(crate) const LN_EPS: f32 = 1e-6;
@@ -277,11 +277,41 @@ pub(crate) fn forward(net: &DeepMlp, x: Mat, acts: &mut Acts) {
         acts.h[l] = out;
     }
     let o = net.output;
-    let mut out = std::mem::take(&mut acts.out);
-    out.resize(b * o, 0.0);
-    matmul(&mut out, o, Mat::row_major(acts.layer_out(depth - 1, ln), b, h), Mat::row_major(net.w(depth), h, o), false);
-    add_bias(&mut out, net.b(depth));
-    acts.out = out;
+    acts.out.resize(b * o, 0.0);
+    let last = if ln { &acts.y[depth - 1] } else { &acts.h[depth - 1] };
+    narrow_output(&mut acts.out, last, &transposed(net.w(depth), h, o), net.b(depth));
+}
+
+/// `w` (`rows x cols`, row-major) transposed.
+fn transposed(w: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    let mut t = vec![0.0; rows * cols];
+    for (i, row) in w.chunks_exact(cols).enumerate() {
+        for (j, &v) in row.iter().enumerate() {
+            t[j * rows + i] = v;
+        }
+    }
+    t
+}
+
+/// `out = x · w + b` for a narrow output (the actions, or one Q value): one dot product per
+/// output, against `wt = wᵀ` (`out x h`), where a matmul call would be a matrix-vector product.
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+fn narrow_output(out: &mut [f32], x: &[f32], wt: &[f32], b: &[f32]) {
+    let (o, h) = (b.len(), wt.len() / b.len());
+    for (dst, row) in out.chunks_exact_mut(o).zip(x.chunks_exact(h)) {
+        for c in 0..o {
+            // Eight partial sums, so the loop vectorises.
+            let mut acc = [0f32; 8];
+            let w = &wt[c * h..(c + 1) * h];
+            for (xs, ws) in row.chunks_exact(8).zip(w.chunks_exact(8)) {
+                for k in 0..8 {
+                    acc[k] += xs[k] * ws[k];
+                }
+            }
+            let tail: f32 = row.chunks_exact(8).remainder().iter().zip(w.chunks_exact(8).remainder()).map(|(x, w)| x * w).sum();
+            dst[c] = acc.iter().sum::<f32>() + tail + b[c];
+        }
+    }
 }
 
 /// Scratch of one backward pass.
@@ -364,7 +394,7 @@ pub(crate) fn backward(
         col_sums(dout, last.b);
     }
     s.dy.resize(b * h, 0.0);
-    matmul(&mut s.dy, h, Mat::row_major(dout, b, o), Mat::row_major(net.w(depth), h, o).t(), false);
+    narrow_matmul(&mut s.dy, dout, &transposed(net.w(depth), h, o), o);
     s.dz.resize(b * h, 0.0);
     for v in &mut s.sums {
         v.resize(h, 0.0);
