@@ -115,6 +115,43 @@ fn read_1d_flags(file: &hdf5::File, path: &Path, name: &str, n: usize) -> Result
 /// a terminal row's true next observation is unknown, so it repeats the row's own observation
 /// (learners mask it out: no bootstrapping after a terminal).
 pub fn read(path: &Path, opts: &D4rlOptions) -> Result<Dataset> {
+    let a = read_arrays(path)?;
+    let max_steps = opts.max_episode_steps.or_else(|| opts.env_id.as_deref().and_then(known).map(|(k, _)| k.max_steps));
+    if a.timeouts.is_none() && max_steps.is_none() {
+        // ending episodes at terminals alone would join every time-limited episode to the next
+        return Err(DataError::Invalid(format!(
+            "{}: the D4RL file has no \"timeouts\" array, so the episodes its time limit cut cannot be \
+             told apart: pass --max-episode-steps N (1000 for MuJoCo locomotion) or the --env-id of a \
+             known environment (e.g. Hopper-v5)",
+            path.display()
+        )));
+    }
+    let episodes = episodes_of(&a, max_steps);
+    if episodes.is_empty() {
+        return Err(corrupt(path, "no complete transition in the file"));
+    }
+    let observation_space = Space::unbounded(a.obs_dim, a.obs_dtype);
+    let action_space = action_space_of(&a.act, a.act_dim, a.act_dtype);
+    let metadata = metadata_of(path, opts, &episodes, &observation_space, &action_space);
+    Ok(Dataset { id: path.display().to_string(), metadata, observation_space, action_space, episodes })
+}
+
+/// The arrays of a D4RL file, checked against each other.
+struct Arrays {
+    obs: Vec<f64>,
+    n: usize,
+    obs_dim: usize,
+    obs_dtype: DType,
+    act: Vec<f64>,
+    act_dim: usize,
+    act_dtype: DType,
+    rewards: Vec<f64>,
+    terminals: Vec<bool>,
+    timeouts: Option<Vec<bool>>,
+    next: Option<Vec<f64>>,
+}
+
+fn read_arrays(path: &Path) -> Result<Arrays> {
     let file = open(path)?;
     let (obs, n, obs_dim, obs_dtype) = read_2d(&file, path, "observations")?;
     let (act, n_act, act_dim, act_dtype) = read_2d(&file, path, "actions")?;
@@ -145,24 +182,20 @@ pub fn read(path: &Path, opts: &D4rlOptions) -> Result<Dataset> {
     if n == 0 {
         return Err(corrupt(path, "the file holds no rows"));
     }
-    let max_steps = opts.max_episode_steps.or_else(|| opts.env_id.as_deref().and_then(known).map(|(k, _)| k.max_steps));
-    if timeouts.is_none() && max_steps.is_none() {
-        // ending episodes at terminals alone would join every time-limited episode to the next
-        return Err(DataError::Invalid(format!(
-            "{}: the D4RL file has no \"timeouts\" array, so the episodes its time limit cut cannot be \
-             told apart: pass --max-episode-steps N (1000 for MuJoCo locomotion) or the --env-id of a \
-             known environment (e.g. Hopper-v5)",
-            path.display()
-        )));
-    }
+    Ok(Arrays { obs, n, obs_dim, obs_dtype, act, act_dim, act_dtype, rewards, terminals, timeouts, next })
+}
+
+/// The episodes of the file's rows (see [`read`]); an episode ends at a timeout (the file's, or
+/// after `max_steps` steps when it has none).
+fn episodes_of(a: &Arrays, max_steps: Option<usize>) -> Vec<Episode> {
+    let (n, obs_dim, act_dim) = (a.n, a.obs_dim, a.act_dim);
     let timeout_at = |i: usize, step: usize| -> bool {
-        match &timeouts {
+        match &a.timeouts {
             Some(t) => t[i],
             None => max_steps.is_some_and(|m| step + 1 >= m),
         }
     };
     let row = |v: &[f64], i: usize, d: usize| v[i * d..(i + 1) * d].to_vec();
-
     let mut episodes = Vec::new();
     let mut cur = Episode::default();
     let mut step = 0usize;
@@ -179,13 +212,13 @@ pub fn read(path: &Path, opts: &D4rlOptions) -> Result<Dataset> {
         episodes.push(e);
     };
     for i in 0..n {
-        let term = terminals[i];
+        let term = a.terminals[i];
         let tout = timeout_at(i, step);
-        match &next {
+        match &a.next {
             Some(nx) => {
-                cur.observations.extend(row(&obs, i, obs_dim));
-                cur.actions.extend(row(&act, i, act_dim));
-                cur.rewards.push(rewards[i]);
+                cur.observations.extend(row(&a.obs, i, obs_dim));
+                cur.actions.extend(row(&a.act, i, act_dim));
+                cur.rewards.push(a.rewards[i]);
                 cur.terminations.push(term);
                 cur.truncations.push(!term && (tout || i + 1 == n));
                 step += 1;
@@ -200,29 +233,29 @@ pub fn read(path: &Path, opts: &D4rlOptions) -> Result<Dataset> {
                     if let Some(t) = cur.truncations.last_mut() {
                         *t = true;
                     }
-                    finish(&mut cur, &mut episodes, row(&obs, i, obs_dim));
+                    finish(&mut cur, &mut episodes, row(&a.obs, i, obs_dim));
                     step = 0;
                     continue;
                 }
-                cur.observations.extend(row(&obs, i, obs_dim));
-                cur.actions.extend(row(&act, i, act_dim));
-                cur.rewards.push(rewards[i]);
+                cur.observations.extend(row(&a.obs, i, obs_dim));
+                cur.actions.extend(row(&a.act, i, act_dim));
+                cur.rewards.push(a.rewards[i]);
                 cur.terminations.push(term);
                 cur.truncations.push(false);
                 step += 1;
                 if term {
-                    finish(&mut cur, &mut episodes, row(&obs, i, obs_dim));
+                    finish(&mut cur, &mut episodes, row(&a.obs, i, obs_dim));
                     step = 0;
                 }
             }
         }
     }
-    if episodes.is_empty() {
-        return Err(corrupt(path, "no complete transition in the file"));
-    }
-    let observation_space = Space::unbounded(obs_dim, obs_dtype);
-    let in_unit = act.iter().all(|x| (-1.0..=1.0).contains(x));
-    let action_space = if in_unit {
+    episodes
+}
+
+/// `[-1, 1]` bounds when every action lies in them, else an unbounded Box.
+fn action_space_of(act: &[f64], act_dim: usize, act_dtype: DType) -> BoxSpace {
+    if act.iter().all(|x| (-1.0..=1.0).contains(x)) {
         let ones = vec!["1.0"; act_dim].join(", ");
         let minus = vec!["-1.0"; act_dim].join(", ");
         BoxSpace {
@@ -232,15 +265,26 @@ pub fn read(path: &Path, opts: &D4rlOptions) -> Result<Dataset> {
         }
     } else {
         BoxSpace::unbounded(act_dim, act_dtype)
-    };
+    }
+}
+
+/// The Minari metadata of the converted dataset (with the env spec and D4RL reference scores of
+/// a known `--env-id`).
+fn metadata_of(
+    path: &Path,
+    opts: &D4rlOptions,
+    episodes: &[Episode],
+    obs: &Space,
+    act: &BoxSpace,
+) -> Map<String, Value> {
     let total_steps: usize = episodes.iter().map(Episode::steps).sum();
     let mut metadata = Map::new();
     metadata.insert("total_episodes".into(), Value::from(episodes.len()));
     metadata.insert("total_steps".into(), Value::from(total_steps));
     metadata.insert("data_format".into(), Value::from("hdf5"));
     metadata.insert("jpeg_encoding".into(), Value::from(true));
-    metadata.insert("observation_space".into(), Value::from(observation_space.serialized.clone()));
-    metadata.insert("action_space".into(), Value::from(action_space.serialized.clone()));
+    metadata.insert("observation_space".into(), Value::from(obs.serialized.clone()));
+    metadata.insert("action_space".into(), Value::from(act.serialized.clone()));
     if let Some(id) = &opts.env_id {
         if let Some(spec) = env_spec_json(id) {
             metadata.insert("env_spec".into(), Value::from(spec));
@@ -257,5 +301,5 @@ pub fn read(path: &Path, opts: &D4rlOptions) -> Result<Dataset> {
             metadata.insert("ref_max_score".into(), Value::from(hi));
         }
     }
-    Ok(Dataset { id: path.display().to_string(), metadata, observation_space, action_space, episodes })
+    metadata
 }

@@ -269,65 +269,27 @@ pub fn train(
     options: &TrainOptions,
 ) -> Result<TrainSummary> {
     check_inputs(dataset, rewards)?;
-    std::fs::create_dir_all(run_dir).map_err(io_err(format!("creating {}", run_dir.display())))?;
-    let ckpt_path = checkpoint::path_in(run_dir)?;
-    let metrics_path = run_dir.join(METRICS_FILE);
-    let resumed = open_checkpoint(run_dir, &ckpt_path, options.resume)?;
-    let cfg = match &resumed {
-        Some(c) => c.header.config.clone(),
-        None => cfg,
-    };
-    cfg.validate()?;
-    let mut learner = make_learner(resumed.as_ref(), &cfg, dataset)?;
-    let data = TrainData::new(dataset, rewards, learner.obs_norm(), cfg.learner().needs_next_actions());
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    let mut window: LogWindow = (BTreeMap::new(), 0);
-    let mut metrics = match &resumed {
-        Some(c) => {
-            restore(c, &ckpt_path, &metrics_path, &data, &mut rng, &mut window)?;
-            open_metrics(&metrics_path, false)?
-        }
-        None => open_metrics(&metrics_path, true)?,
-    };
-    let mut write_line = |line: String| -> Result<()> {
-        writeln!(metrics, "{line}").map_err(io_err(format!("writing {}", metrics_path.display())))
-    };
-
-    let start = learner.step();
-    let end = match options.stop_after {
-        Some(k) => (start + k).min(cfg.steps),
-        None => cfg.steps,
-    };
-    let bar = progress_bar(options.progress, cfg.steps, start);
+    let mut run = Session::open(dataset, rewards, cfg, run_dir, options.resume)?;
+    let (steps, start) = (run.cfg.steps, run.learner.step());
+    let end = options.stop_after.map_or(steps, |k| (start + k).min(steps));
+    let bar = progress_bar(options.progress, steps, start);
     let mut batch = Batch::default();
     let mut last_eval = None;
     let t0 = Instant::now();
     for step in start..end {
-        data.sample(&mut rng, cfg.batch_size(), &mut batch);
-        let stats = learner.update(&batch)?;
-        for (k, v) in stats {
-            *window.0.entry(k.to_string()).or_insert(0.0) += v;
-        }
-        window.1 += 1;
+        run.update(&mut batch)?;
         let done = step + 1;
         bar.inc(1);
-        if done % cfg.log_every == 0 || done == cfg.steps {
-            log_train(&mut window, done, &mut write_line, logger.as_deref_mut())?;
-        }
-        let eval_now = (cfg.eval.every > 0 && done % cfg.eval.every == 0) || done == cfg.steps;
-        if let (true, Some(ev)) = (eval_now, evaluator.as_deref_mut()) {
-            let rec = evaluate_step(learner.as_ref(), ev, &cfg, dataset, done, &mut write_line, logger.as_deref_mut())?;
+        if let Some(rec) = run.log_and_evaluate(done, evaluator.as_deref_mut(), logger.as_deref_mut())? {
             bar.set_message(match rec.normalized_mean {
                 Some(n) => format!("score {n:.1} (return {:.0})", rec.return_mean),
                 None => format!("return {:.1}", rec.return_mean),
             });
             last_eval = Some(rec);
         }
-        let ckpt_now = (cfg.checkpoint_every > 0 && done % cfg.checkpoint_every == 0) || done == cfg.steps;
         let stop = options.should_stop.is_some_and(|f| f());
-        if ckpt_now || stop {
-            let sampler = (rng.get_word_pos(), data.fingerprint.clone(), window.clone());
-            save_checkpoint(&ckpt_path, &cfg, dataset, learner.as_ref(), done, sampler)?;
+        if stop || (run.cfg.checkpoint_every > 0 && done % run.cfg.checkpoint_every == 0) || done == steps {
+            run.checkpoint(done)?;
         }
         if stop {
             bar.abandon();
@@ -340,11 +302,100 @@ pub fn train(
     }
     let secs = t0.elapsed().as_secs_f64();
     Ok(TrainSummary {
-        steps: learner.step(),
-        steps_per_second: (learner.step() - start) as f64 / secs.max(1e-9),
+        steps: run.learner.step(),
+        steps_per_second: (run.learner.step() - start) as f64 / secs.max(1e-9),
         last_eval,
         run_dir: run_dir.to_path_buf(),
     })
+}
+
+/// A run being trained: its learner, sampler, log window and files.
+struct Session<'a> {
+    dataset: &'a OfflineDataset,
+    cfg: TrainConfig,
+    learner: Box<dyn Learner>,
+    data: TrainData,
+    rng: ChaCha8Rng,
+    window: LogWindow,
+    metrics: std::fs::File,
+    metrics_path: PathBuf,
+    ckpt_path: PathBuf,
+}
+
+impl<'a> Session<'a> {
+    /// The run in `run_dir` (created if needed): a fresh one of `cfg`, or with `resume` the one
+    /// its checkpoint holds (whose stored configuration replaces `cfg`), sampler and log window
+    /// restored.
+    fn open(
+        dataset: &'a OfflineDataset,
+        rewards: &[f64],
+        cfg: TrainConfig,
+        run_dir: &Path,
+        resume: bool,
+    ) -> Result<Self> {
+        std::fs::create_dir_all(run_dir).map_err(io_err(format!("creating {}", run_dir.display())))?;
+        let ckpt_path = checkpoint::path_in(run_dir)?;
+        let metrics_path = run_dir.join(METRICS_FILE);
+        let resumed = open_checkpoint(run_dir, &ckpt_path, resume)?;
+        let cfg = match &resumed {
+            Some(c) => c.header.config.clone(),
+            None => cfg,
+        };
+        cfg.validate()?;
+        let learner = make_learner(resumed.as_ref(), &cfg, dataset)?;
+        let data = TrainData::new(dataset, rewards, learner.obs_norm(), cfg.learner().needs_next_actions());
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+        let mut window: LogWindow = (BTreeMap::new(), 0);
+        let metrics = match &resumed {
+            Some(c) => {
+                restore(c, &ckpt_path, &metrics_path, &data, &mut rng, &mut window)?;
+                open_metrics(&metrics_path, false)?
+            }
+            None => open_metrics(&metrics_path, true)?,
+        };
+        Ok(Self { dataset, cfg, learner, data, rng, window, metrics, metrics_path, ckpt_path })
+    }
+
+    /// One gradient step on a fresh minibatch, its statistics added to the log window.
+    fn update(&mut self, batch: &mut Batch) -> Result<()> {
+        self.data.sample(&mut self.rng, self.cfg.batch_size(), batch);
+        for (k, v) in self.learner.update(batch)? {
+            *self.window.0.entry(k.to_string()).or_insert(0.0) += v;
+        }
+        self.window.1 += 1;
+        Ok(())
+    }
+
+    /// After step `done`: the log line and the evaluation that fall due; returns the evaluation.
+    fn log_and_evaluate<'e, 'l>(
+        &mut self,
+        done: u64,
+        evaluator: Option<&mut (dyn Evaluator + 'e)>,
+        mut logger: Option<&mut (dyn ScalarLogger + 'l)>,
+    ) -> Result<Option<EvalRecord>> {
+        let (metrics, path) = (&mut self.metrics, &self.metrics_path);
+        let mut write_line = |line: String| -> Result<()> {
+            writeln!(metrics, "{line}").map_err(io_err(format!("writing {}", path.display())))
+        };
+        let cfg = &self.cfg;
+        if done % cfg.log_every == 0 || done == cfg.steps {
+            log_train(&mut self.window, done, &mut write_line, logger.as_deref_mut())?;
+        }
+        let eval_now = (cfg.eval.every > 0 && done % cfg.eval.every == 0) || done == cfg.steps;
+        match (eval_now, evaluator) {
+            (true, Some(ev)) => {
+                let rec = evaluate_step(self.learner.as_ref(), ev, cfg, self.dataset, done, &mut write_line, logger)?;
+                Ok(Some(rec))
+            }
+            _ => Ok(None),
+        }
+    }
+
+    /// A checkpoint of the state after step `done`.
+    fn checkpoint(&self, done: u64) -> Result<()> {
+        let sampler = (self.rng.get_word_pos(), self.data.fingerprint.clone(), self.window.clone());
+        save_checkpoint(&self.ckpt_path, &self.cfg, self.dataset, self.learner.as_ref(), done, sampler)
+    }
 }
 
 /// The summed training statistics since the last log line, and the steps they cover.

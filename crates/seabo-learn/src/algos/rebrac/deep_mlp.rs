@@ -308,7 +308,8 @@ fn narrow_output(out: &mut [f32], x: &[f32], wt: &[f32], b: &[f32]) {
                     acc[k] += xs[k] * ws[k];
                 }
             }
-            let tail: f32 = row.chunks_exact(8).remainder().iter().zip(w.chunks_exact(8).remainder()).map(|(x, w)| x * w).sum();
+            let tail: f32 =
+                row.chunks_exact(8).remainder().iter().zip(w.chunks_exact(8).remainder()).map(|(x, w)| x * w).sum();
             dst[c] = acc.iter().sum::<f32>() + tail + b[c];
         }
     }
