@@ -29,11 +29,18 @@ pub(crate) fn internal(what: String) -> LearnError {
 /// The gradients of `tracked` (made from `like` by [`burn_net`]) out of `grads`.
 pub(crate) fn burn_grads(tracked: &[Tensor<2>; 6], grads: &mut Gradients, like: &Mlp) -> Result<Mlp> {
     let mut g = like.zeros_like();
-    for (i, p) in tracked.iter().enumerate() {
-        let t = p.grad_remove(grads).ok_or_else(|| internal(format!("no gradient for tensor {i}")))?;
-        g.t[i] = t.into_data().try_to_vec::<f32>().map_err(|e| internal(format!("gradient {i}: {e:?}")))?;
-    }
+    grads_into(tracked, grads, &mut g.t)?;
     Ok(g)
+}
+
+/// The gradient of each tensor of `tracked` out of `grads`, into the matching tensor of `out`
+/// (a network stored as a list of tensors, in the same order).
+pub(crate) fn grads_into(tracked: &[Tensor<2>], grads: &mut Gradients, out: &mut [Vec<f32>]) -> Result<()> {
+    for (i, (p, dst)) in tracked.iter().zip(out).enumerate() {
+        let t = p.grad_remove(grads).ok_or_else(|| internal(format!("no gradient for tensor {i}")))?;
+        *dst = t.into_data().try_to_vec::<f32>().map_err(|e| internal(format!("gradient {i}: {e:?}")))?;
+    }
+    Ok(())
 }
 
 /// A 1-d tensor's values on the host.

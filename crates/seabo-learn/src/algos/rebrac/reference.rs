@@ -8,7 +8,7 @@ use super::config::RebracConfig;
 use super::deep_mlp::{DeepMlp, LN_EPS};
 use super::nets::{ACTOR, Q1, Q2};
 use crate::error::Result;
-use crate::nets::burn::{internal, matrix, to_host};
+use crate::nets::burn::{grads_into, matrix, to_host};
 use crate::nets::host::Batch;
 
 /// A network's tensors on `dev`, in the order of [`DeepMlp::t`], each 2-d (`[1, n]` for
@@ -38,10 +38,7 @@ fn apply(like: &DeepMlp, p: &[Tensor<2>], x: Tensor<2>) -> Tensor<2> {
 /// The gradients of `tracked` (made from `like`) out of `grads`.
 fn gradients(tracked: &[Tensor<2>], grads: &mut Gradients, like: &DeepMlp) -> Result<DeepMlp> {
     let mut g = like.zeros_like();
-    for (i, p) in tracked.iter().enumerate() {
-        let t = p.grad_remove(grads).ok_or_else(|| internal(format!("no gradient for tensor {i}")))?;
-        g.t[i] = t.into_data().try_to_vec::<f32>().map_err(|e| internal(format!("gradient {i}: {e:?}")))?;
-    }
+    grads_into(tracked, grads, &mut g.t)?;
     Ok(g)
 }
 
