@@ -15,7 +15,7 @@ import argparse
 import json
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
 import numpy as np
@@ -110,14 +110,19 @@ def main() -> None:
     os.environ.setdefault("MINARI_DATASETS_PATH", str(SHARED))
     os.environ.setdefault("RAYON_NUM_THREADS", "1")
     a.out.mkdir(parents=True, exist_ok=True)
+    envs = ("SEABO-Hopper", "Hopper-v5")
     with ProcessPoolExecutor(a.jobs) as pool:
-        runs = list(pool.map(offline, [a.out] * len(a.seeds), a.seeds, [a.offline_steps] * len(a.seeds)))
-        for s, r in zip(a.seeds, runs):
-            print(f"offline seed {s}: {r['wall_s']:.0f} s", flush=True)
-        jobs = [(r["run_dir"], env, s) for s, r in zip(a.seeds, runs) for env in ("SEABO-Hopper", "Hopper-v5")]
-        futures = [pool.submit(online, d, env, s, a.online_steps) for d, env, s in jobs]
-        for (_, env, s), f in zip(jobs, futures):
-            print(f"online {env} seed {s}: {f.result()['wall_s']:.0f} s", flush=True)
+        # each seed's online runs start as soon as its offline run ends, so no worker idles
+        pending = {pool.submit(offline, a.out, s, a.offline_steps): ("offline", s) for s in a.seeds}
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for f in done:
+                what, s = pending.pop(f)
+                r = f.result()
+                print(f"{what} seed {s}: {r['wall_s']:.0f} s", flush=True)
+                if what == "offline":
+                    for env in envs:
+                        pending[pool.submit(online, r["run_dir"], env, s, a.online_steps)] = (f"online {env}", s)
     summarize(a.out, a.seeds)
 
 

@@ -39,13 +39,15 @@ with open("pyproject.toml", "rb") as f:
     print("\n".join(tomllib.load(f)["build-system"]["requires"]))
 PY
 )
-echo "==> installing the build tools: ${build_requires[*]}"
-.venv/bin/python -m pip install -q "${build_requires[@]}"
+# uv (from PyPI) installs the packages: it downloads in parallel, minutes faster than pip here.
+echo "==> installing uv and the build tools: ${build_requires[*]}"
+.venv/bin/python -m pip install -q uv
+VIRTUAL_ENV="$PWD/.venv" .venv/bin/uv pip install -q "${build_requires[@]}"
 
 echo "==> building the seabo extension (release) and installing seabo[test]"
-VIRTUAL_ENV="$PWD/.venv" PATH="$PWD/.venv/bin:$PATH" .venv/bin/maturin develop --release -q --extras test
+VIRTUAL_ENV="$PWD/.venv" PATH="$PWD/.venv/bin:$PATH" .venv/bin/maturin develop --release -q --uv --extras test
 # tests/test_online.py checks seabo.reward_fn through the imitation library's own wrapper.
 # imitation 1.0.1 (its latest release) pins gymnasium~=0.29 and stable-baselines3~=2.2.1; the
 # modules the test imports work with Gymnasium 1.x and SB3 2.x, so it goes in without its pins.
-.venv/bin/python -m pip install -q --no-deps --no-warn-conflicts "imitation==1.0.1"
+VIRTUAL_ENV="$PWD/.venv" .venv/bin/uv pip install -q --no-deps "imitation==1.0.1"
 .venv/bin/python -c "import seabo; print('seabo', seabo.__version__, 'ready in .venv')"

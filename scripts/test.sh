@@ -14,5 +14,5 @@ ruff format --check python tests benchmarks scripts
 python scripts/check_module_cycles.py seabo-core seabo-data seabo-envs seabo-learn
 echo "==> cargo test (release: reuses the extension build's artifacts)"
 cargo test --workspace --release
-echo "==> pytest"
-python -m pytest tests
+echo "==> pytest (one worker per core, each module on one worker: tests/conftest.py)"
+python -m pytest tests -n auto --dist loadgroup --durations=15

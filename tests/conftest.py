@@ -11,6 +11,19 @@ SHARED = Path(os.environ.get("SEABO_SHARED", Path(__file__).resolve().parents[1]
 MINARI_ROOT = SHARED / "minari"
 
 
+# Ray's modules share one worker: a `ray.init()` with no address joins the newest local
+# cluster, which may be another test's.
+RAY_MODULES = {"test_sweep", "test_sweep_cluster"}
+
+
+def pytest_collection_modifyitems(items):
+    """Under pytest-xdist (`-n N --dist loadgroup`, as scripts/test.sh runs) each module's tests
+    stay on one worker, so its module fixtures (a wheel build, a trained run) are made once."""
+    for item in items:
+        module = item.module.__name__.rpartition(".")[2]
+        item.add_marker(pytest.mark.xdist_group("ray" if module in RAY_MODULES else module))
+
+
 def read_episodes(dataset_id: str):
     """All episodes of a shared Minari hdf5 dataset as dicts of numpy arrays."""
     path = MINARI_ROOT / dataset_id / "data" / "main_data.hdf5"

@@ -59,6 +59,64 @@ def test_load_dataset_annotates_once_and_reuses(tmp_path, monkeypatch):
 
 
 @needs_core
+def test_load_dataset_with_another_labeller_and_expert_rule(tmp_path, monkeypatch):
+    import hashlib
+    import json
+
+    root = copy_shared(tmp_path, ids=("expert-v0",))
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
+    import minari
+
+    import seabo
+    import seabo.datasets as sd
+
+    # a SEABO id is the hash of what it always hashed: old ids still find their datasets
+    old = {"dataset": EXPERT, "expert": "self", "expert_episodes": 1, "expert_ids": None, "config": sd.seabo_config()}
+    digest = hashlib.sha256(json.dumps(old, sort_keys=True).encode()).hexdigest()[:8]
+    assert sd.derived_id(EXPERT, "self") == f"seabo-bench/hopper/expert-seabo-{digest}-v0"
+
+    ids = {
+        sd.derived_id(EXPERT, "self"),
+        sd.derived_id(EXPERT, "self", labeller="pwil"),
+        sd.derived_id(EXPERT, "self", labeller="pwil", alpha=2.0),
+        sd.derived_id(EXPERT, "self", labeller="uds"),
+        sd.derived_id(EXPERT, "self", expert_rule="return-near-origin"),
+    }
+    assert len(ids) == 5
+    defaults = seabo.labellers.labeller_fields("pwil")
+    pwil = sd.derived_id(EXPERT, "self", labeller="pwil")
+    assert pwil == sd.derived_id(EXPERT, "self", labeller="pwil", **defaults), "giving a default changes nothing"
+    assert "-pwil-" in pwil
+
+    ds = sd.load_dataset(EXPERT, expert="self", labeller="pwil", alpha=2.0, progress=False)
+    meta_file = root / ds.spec.dataset_id / "data" / "metadata.json"
+    prov = json.loads(meta_file.read_text())["seabo"]
+    assert prov["labeller"] == "pwil" and prov["config"]["alpha"] == 2.0
+    stamp = meta_file.stat().st_mtime_ns
+    sd.load_dataset(EXPERT, expert="self", labeller="pwil", alpha=2.0, progress=False)
+    assert meta_file.stat().st_mtime_ns == stamp, "the same labeller and config reuse the dataset"
+    src = minari.load_dataset(EXPERT)
+    eps = list(src.iterate_episodes())
+    best = max(eps, key=lambda e: e.rewards.sum())
+    cat = lambda f: np.concatenate([f(e) for e in eps])  # noqa: E731
+    want = seabo.label(
+        cat(lambda e: e.observations[:-1]),
+        cat(lambda e: e.actions),
+        cat(lambda e: e.observations[1:]),
+        [len(e.actions) for e in eps],
+        expert=(best.observations[:-1], best.actions, best.observations[1:]),
+        labeller="pwil",
+        alpha=2.0,
+    )
+    np.testing.assert_allclose(np.concatenate([e.rewards for e in ds.iterate_episodes()]), want, rtol=1e-12)
+
+    uds = sd.load_dataset(EXPERT, expert="self", labeller="uds", expert_rule="return", progress=False)
+    assert uds.total_episodes == src.total_episodes + 1
+    with pytest.raises(TypeError, match="unknown pwil config keys"):
+        sd.load_dataset(EXPERT, expert="self", labeller="pwil", beta_typo=1.0)
+
+
+@needs_core
 def test_annotate_errors_are_python_exceptions(tmp_path, monkeypatch):
     root = copy_shared(tmp_path, ids=("expert-v0",))
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))

@@ -72,27 +72,47 @@ def _key_leaves(key_leaves: Any) -> str:
     return ",".join(str(k) for k in key_leaves)
 
 
+def _labeller_config(labeller: str, config: dict) -> dict:
+    """``labeller``'s full config (its defaults filled in), without its name."""
+    if labeller == "seabo":
+        return seabo_config(**config)
+    from seabo.labellers import labeller_fields
+
+    fields = labeller_fields(labeller)
+    unknown = set(config) - set(fields)
+    if unknown:
+        raise TypeError(f"unknown {labeller} config keys {sorted(unknown)}; expected some of {list(fields)}")
+    return {**fields, **config}
+
+
 def derived_id(
     dataset_id: str,
     expert: str,
     expert_episodes: int | None = None,
     expert_ids: Iterable[int] | None = None,
     key_leaves: Any = "auto",
+    labeller: str = "seabo",
+    expert_rule: str | None = None,
     **config: Any,
 ) -> str:
-    """The id ``load_dataset`` uses: ``<namespace>/<name>-seabo-<8 hex>-v0``, a hash of the inputs."""
+    """The id ``load_dataset`` uses: ``<namespace>/<name>-<labeller>-<8 hex>-v0``, a hash of the
+    inputs (a SEABO id is the one it was before other labellers existed)."""
     inputs = {
         "dataset": dataset_id,
         "expert": expert,
         **_selection(expert_episodes, expert_ids),
-        "config": seabo_config(**config),
+        "config": _labeller_config(labeller, config),
     }
     if _key_leaves(key_leaves) != "auto":
         inputs["key_leaves"] = _key_leaves(key_leaves)
+    if labeller != "seabo":
+        inputs["labeller"] = labeller
+    if expert_rule is not None:
+        inputs["expert_rule"] = expert_rule
     key = json.dumps(inputs, sort_keys=True)
     h = hashlib.sha256(key.encode()).hexdigest()[:8]
     base = dataset_id.rsplit("-v", 1)[0] if dataset_id.rsplit("-v", 1)[-1].isdigit() else dataset_id
-    return f"{base}-seabo-{h}-v0"
+    return f"{base}-{labeller}-{h}-v0"
 
 
 def annotate(
@@ -139,18 +159,20 @@ def annotate(
         env_id=env_id,
         max_episode_steps=max_episode_steps,
         progress=progress,
-        config_json=json.dumps(seabo_config(**config) if labeller == "seabo" else {"name": labeller, **config}),
+        config_json=json.dumps({"name": labeller, **_labeller_config(labeller, config)}),
         key_leaves=_key_leaves(key_leaves),
     )
     return json.loads(report)
 
 
-def _matches(path: pathlib.Path, expert: str, sel: dict, config: dict) -> bool:
+def _matches(path: pathlib.Path, expert: str, sel: dict, labeller: str, config: dict) -> bool:
     try:
         meta = json.loads((path / "data" / "metadata.json").read_text())
     except (OSError, ValueError):
         return False
     prov = meta.get("seabo") or {}
+    if prov.get("labeller", "seabo") != labeller:
+        return False
     recorded = prov.get("config") or {}
     # the recorded config holds every field of the Rust config (backend parameters too): compare the
     # ones this module sets; the others are the Rust defaults either way
@@ -171,31 +193,46 @@ def load_dataset(
     *,
     expert_episodes: int | None = None,
     expert_ids: Iterable[int] | None = None,
+    expert_rule: str | None = None,
     format: str | None = None,
     progress: bool = True,
     key_leaves: Any = "auto",
+    labeller: str = "seabo",
     **config: Any,
 ):
-    """``minari.load_dataset`` of ``dataset_id`` relabelled by SEABO; annotates on first use into
-    :func:`derived_id` and reuses that dataset while its recorded config matches."""
+    """``minari.load_dataset`` of ``dataset_id`` relabelled by ``labeller`` (SEABO by default;
+    ``"otr"``, ``"pwil"``, ``"uds"`` with their config keys, as :func:`annotate`); annotates on
+    first use into :func:`derived_id` and reuses that dataset while its recorded labeller and
+    config match."""
     import minari
     from minari.storage.datasets_root_dir import get_dataset_path
 
-    cfg = seabo_config(**config)
+    cfg = _labeller_config(labeller, config)
     sel = _selection(expert_episodes, expert_ids)
-    out_id = derived_id(dataset_id, expert, expert_episodes, expert_ids, key_leaves=key_leaves, **config)
+    out_id = derived_id(
+        dataset_id,
+        expert,
+        expert_episodes,
+        expert_ids,
+        key_leaves=key_leaves,
+        labeller=labeller,
+        expert_rule=expert_rule,
+        **config,
+    )
     path = pathlib.Path(get_dataset_path()) / out_id
-    if not (path.exists() and _matches(path, expert, sel, cfg)):
+    if not (path.exists() and _matches(path, expert, sel, labeller, cfg)):
         annotate(
             dataset_id,
             expert,
             out_id,
             expert_episodes=expert_episodes,
             expert_ids=expert_ids,
+            expert_rule=expert_rule,
             format=format,
             force=path.exists(),
             progress=progress,
             key_leaves=key_leaves,
+            labeller=labeller,
             **config,
         )
     return minari.load_dataset(out_id)

@@ -137,6 +137,16 @@ impl<'a> Online<'a> {
             })?),
             None => None,
         };
+        if let Some(s) = state.as_ref().filter(|s| s.reward_map != offline.reward_map) {
+            return Err(LearnError::Checkpoint {
+                path: ckpt_path,
+                reason: format!(
+                    "the fine-tuning scaled its online rewards by {:?}, the run's data gives {:?} now: \
+                     has the run's dataset or reward scaling changed since?",
+                    s.reward_map, offline.reward_map
+                ),
+            });
+        }
         let cfg = state.as_ref().map_or(cfg, |s| s.config.clone());
         cfg.validate()?;
         let phase = state.as_ref().map_or(

@@ -70,33 +70,70 @@ pub fn init_embedded_python(venv: Option<&Path>) -> Result<()> {
     })
 }
 
-const MAKE_CODE: &str = r#"
+/// The Python side of making and stepping environments: the recorded env of a dataset
+/// (evaluation) and an env by id (fine-tuning), with one install hint for both.
+const ENV_CODE: &str = r#"
+import json
+import numpy as np
 import gymnasium as gym
 
-def make(spec_json, env_id):
-    """The env as MinariDataset.recover_environment builds it (kwargs, max_episode_steps and
-    additional wrappers of the recorded EnvSpec), observations flattened in
-    gymnasium.spaces.flatten order when they are a Dict or Tuple."""
+ROBOTICS = ("gymnasium_robotics", "AntMaze", "PointMaze", "Adroit", "Kitchen")
+
+def _made(build, text):
+    """`build()`, with the install hint when the env needs gymnasium-robotics; Dict and Tuple
+    observations flattened in gymnasium.spaces.flatten order."""
     try:
-        if spec_json is not None:
-            from gymnasium.envs.registration import EnvSpec
-            env = gym.make(EnvSpec.from_json(spec_json))
-        else:
-            env = gym.make(env_id)
+        env = build()
     except (ImportError, ModuleNotFoundError, gym.error.Error) as e:
-        text = (spec_json or "") + (env_id or "")
-        if any(k in text for k in ("gymnasium_robotics", "AntMaze", "PointMaze", "Adroit", "Kitchen")):
+        if any(k in text for k in ROBOTICS):
             raise RuntimeError(f"{e}: this environment needs gymnasium-robotics: pip install 'seabo[robotics]'") from e
         raise
     if isinstance(env.observation_space, (gym.spaces.Dict, gym.spaces.Tuple)):
         env = gym.wrappers.FlattenObservation(env)
     return env
+
+def make(spec_json, env_id):
+    """The env as MinariDataset.recover_environment builds it (kwargs, max_episode_steps and
+    additional wrappers of the recorded EnvSpec)."""
+    if spec_json is not None:
+        from gymnasium.envs.registration import EnvSpec
+        return _made(lambda: gym.make(EnvSpec.from_json(spec_json)), spec_json)
+    return _made(lambda: gym.make(env_id), env_id)
+
+def make_online(env_id, expert, config_json, key_leaves):
+    """`gymnasium.make(env_id)`; a SEABO env (the seabo package registers them) gets the run's
+    expert transitions and labeller config, so that its online reward is the one the run was
+    trained on."""
+    if "SEABO-" in env_id:
+        import seabo  # noqa: F401  (registers the SEABO-* ids)
+    kwargs = {}
+    if expert is not None:
+        from seabo.wrappers import CONFIG_KEYS
+        (s, a, s2), (o, na) = expert[:3], expert[3:]
+        s, a, s2 = (np.asarray(x, dtype=np.float64).reshape(-1, w) for x, w in ((s, o), (a, na), (s2, o)))
+        config = {k: v for k, v in json.loads(config_json).items() if k in CONFIG_KEYS}
+        kwargs = dict(expert=(s, a, s2), key_leaves=key_leaves, **config)
+    return _made(lambda: gym.make(env_id, **kwargs), env_id)
+
+def step(env, action):
+    obs, reward, terminated, truncated, info = env.step(np.asarray(action, dtype=np.float32))
+    true = info.get("env_reward")
+    return (np.asarray(obs, dtype=np.float64).ravel().tolist(), float(reward),
+            None if true is None else float(true), bool(terminated), bool(truncated))
+
+def reset(env, seed):
+    obs, _ = env.reset(seed=seed)
+    return np.asarray(obs, dtype=np.float64).ravel().tolist()
 "#;
 
+/// [`ENV_CODE`] as a module.
+fn env_code(py: Python<'_>) -> Result<Bound<'_, PyModule>> {
+    let code = CString::new(ENV_CODE).expect("no NUL");
+    PyModule::from_code(py, &code, c"seabo_env.py", c"seabo_env").map_err(|e| py_err(py, "environment code", e))
+}
+
 fn make_env<'py>(py: Python<'py>, recipe: &EnvRecipe) -> Result<Bound<'py, PyAny>> {
-    let code = CString::new(MAKE_CODE).expect("no NUL");
-    let m = PyModule::from_code(py, &code, c"seabo_make_env.py", c"seabo_make_env")
-        .map_err(|e| py_err(py, "environment code", e))?;
+    let m = env_code(py)?;
     let (spec, id) = match recipe {
         EnvRecipe::Spec(json) => (Some(json.as_str()), None),
         EnvRecipe::Id(id) => (None, Some(id.as_str())),
@@ -290,40 +327,6 @@ fn box_spaces(py: Python<'_>, env: &Bound<'_, PyAny>, env_id: &str) -> Result<(u
     Ok((olow.len(), low, high))
 }
 
-const ONLINE_CODE: &str = r#"
-import json
-import numpy as np
-import gymnasium as gym
-
-def make(env_id, expert, config_json, key_leaves):
-    """`gymnasium.make(env_id)`; a SEABO env (the seabo package registers them) gets the run's
-    expert transitions and labeller config, so that its online reward is the one the run was
-    trained on."""
-    if "SEABO-" in env_id:
-        import seabo  # noqa: F401  (registers the SEABO-* ids)
-    kwargs = {}
-    if expert is not None:
-        from seabo.wrappers import CONFIG_KEYS
-        (s, a, s2), (o, na) = expert[:3], expert[3:]
-        s, a, s2 = (np.asarray(x, dtype=np.float64).reshape(-1, w) for x, w in ((s, o), (a, na), (s2, o)))
-        config = {k: v for k, v in json.loads(config_json).items() if k in CONFIG_KEYS}
-        kwargs = dict(expert=(s, a, s2), key_leaves=key_leaves, **config)
-    env = gym.make(env_id, **kwargs)
-    if isinstance(env.observation_space, (gym.spaces.Dict, gym.spaces.Tuple)):
-        env = gym.wrappers.FlattenObservation(env)
-    return env
-
-def step(env, action):
-    obs, reward, terminated, truncated, info = env.step(np.asarray(action, dtype=np.float32))
-    true = info.get("env_reward")
-    return (np.asarray(obs, dtype=np.float64).ravel().tolist(), float(reward),
-            None if true is None else float(true), bool(terminated), bool(truncated))
-
-def reset(env, seed):
-    obs, _ = env.reset(seed=seed)
-    return np.asarray(obs, dtype=np.float64).ravel().tolist()
-"#;
-
 /// The expert a SEABO env gets from a run: its transitions `(s, a, s')`, widths, the
 /// labeller's config (JSON) and the key's observation leaves.
 pub struct OnlineExpert {
@@ -352,9 +355,7 @@ impl GymOnlineEnv {
     /// `gymnasium.make(env_id)` (a `SEABO-*` id with `expert`'s transitions and config).
     pub fn new(env_id: &str, expert: Option<&OnlineExpert>) -> Result<Self> {
         Python::attach(|py| -> Result<Self> {
-            let code = CString::new(ONLINE_CODE).expect("no NUL");
-            let m = PyModule::from_code(py, &code, c"seabo_online_env.py", c"seabo_online_env")
-                .map_err(|e| py_err(py, "environment code", e))?;
+            let m = env_code(py)?;
             let ex = expert.map(|x| {
                 let (s, a, s2) = &x.transitions;
                 (s.clone(), a.clone(), s2.clone(), x.obs_dim, x.action_dim)
@@ -362,7 +363,7 @@ impl GymOnlineEnv {
             let (cfg, leaves) =
                 expert.map_or((None, None), |x| (Some(x.config_json.as_str()), Some(x.key_leaves.as_str())));
             let env = m
-                .getattr("make")
+                .getattr("make_online")
                 .and_then(|f| f.call1((env_id, ex, cfg, leaves)))
                 .map_err(|e| LearnError::Eval(format!("Gymnasium cannot make environment `{env_id}`: {e}")))?;
             let (obs_dim, action_low, action_high) = box_spaces(py, &env, env_id)?;

@@ -233,6 +233,14 @@ fn the_buffer_holds_the_offline_data_then_the_online_transitions_in_order() {
     let head = buffer.export_range(0..offline_len, REPLAY_PREFIX);
     let want: Vec<f32> = data.observations.iter().map(|&x| x as f32).collect();
     assert_eq!(head[0].values, want);
+
+    // A resume whose data now gives another reward scaling is refused, the checkpoint kept.
+    let before = std::fs::read(dir.join(checkpoint::CHECKPOINT_FILE)).unwrap();
+    let other = OfflineStart { reward_map: RewardMap { spread: 2.0, ..map }, ..start };
+    let resume = TrainOptions { resume: true, ..quiet() };
+    let e = finetune(&other, config(), &dir, &mut Line::new(), None, &resume).unwrap_err();
+    assert!(e.to_string().contains("scaled its online rewards"), "{e}");
+    assert_eq!(std::fs::read(dir.join(checkpoint::CHECKPOINT_FILE)).unwrap(), before);
 }
 
 #[test]
