@@ -1,8 +1,9 @@
 """Offline-to-online with no true reward anywhere: IQL trained offline on SEABO rewards (one
 expert episode), then fine-tuned online in ``SEABO-Hopper`` (SEABO's reward from the same
 expert), against the offline policy alone and against fine-tuning on Hopper's true reward. Every
-policy is scored by the true return. Prints normalised scores with 95% stratified-bootstrap CIs
-(``seabo.stats``), wall times and online steps/s, and draws the online learning curves.
+policy is scored by the true return. Prints normalised scores (the last evaluation, and the mean
+of the final 10 as the paper scores) with 95% stratified-bootstrap CIs (``seabo.stats``), wall
+times and online steps/s, and draws the online learning curves.
 
 Usage (the shared Hopper data; each run on one thread):
     python benchmarks/finetune_check.py --offline-steps 100000 --online-steps 50000 --seeds 0 1 2 \\
@@ -51,24 +52,35 @@ def evals(folder: Path) -> list[dict]:
     return [x for x in lines if x["kind"] == "eval"]
 
 
+def final10(ev: list[dict]) -> float:
+    """The mean normalised score of the final 10 evaluations."""
+    return float(np.mean([e["normalized_mean"] for e in ev[-10:]]))
+
+
 def summarize(out: Path, seeds: list[int]) -> None:
     from seabo import stats
 
-    rows = {"offline (IQL + SEABO)": [], "+ online, SEABO reward": [], "+ online, true reward": []}
-    curves = {k: [] for k in rows}
+    # each policy scored by its last evaluation and by the mean of its final 10 (the paper's)
+    scorings = {"last": lambda ev: ev[-1]["normalized_mean"], "final-10 mean": final10}
+    keys = ["offline (IQL + SEABO)", "+ online, SEABO reward", "+ online, true reward"]
+    rows = {how: {k: [] for k in keys} for how in scorings}
+    curves = {k: [] for k in keys[1:]}
     for seed in seeds:
         run_dir = out / f"offline-seed{seed}"
-        rows["offline (IQL + SEABO)"].append(evals(run_dir)[-1]["normalized_mean"])
-        for env, key in (("SEABO-Hopper", "+ online, SEABO reward"), ("Hopper-v5", "+ online, true reward")):
-            ev = evals(run_dir / f"finetune-{env}")
-            rows[key].append(ev[-1]["normalized_mean"])
+        runs = {keys[0]: evals(run_dir)}
+        for env, key in zip(("SEABO-Hopper", "Hopper-v5"), keys[1:]):
+            runs[key] = evals(run_dir / f"finetune-{env}")
             curves[key].append(
-                [(0, evals(run_dir)[-1]["normalized_mean"])] + [(e["step"], e["normalized_mean"]) for e in ev]
+                [(0, runs[keys[0]][-1]["normalized_mean"])] + [(e["step"], e["normalized_mean"]) for e in runs[key]]
             )
-    print(f"{'policy':<26} {'normalized score, mean [95% CI]':>34}  per seed")
-    for k, v in rows.items():
-        est, lo, hi = stats.interval(stats.mean, [np.array(v)], reps=10_000, seed=0)
-        print(f"{k:<26} {est:>16.1f} [{lo:.1f}, {hi:.1f}]{'':>6}  {', '.join(f'{x:.1f}' for x in v)}")
+        for how, f in scorings.items():
+            for key, ev in runs.items():
+                rows[how][key].append(f(ev))
+    for how, table in rows.items():
+        print(f"{'policy (' + how + ')':<34} {'normalized score, mean [95% CI]':>34}  per seed")
+        for k, v in table.items():
+            est, lo, hi = stats.interval(stats.mean, [np.array(v)], reps=10_000, seed=0)
+            print(f"{k:<34} {est:>16.1f} [{lo:.1f}, {hi:.1f}]{'':>6}  {', '.join(f'{x:.1f}' for x in v)}")
     for env in ("SEABO-Hopper", "Hopper-v5"):
         recs = [json.loads((out / f"offline-seed{s}" / f"finetune-{env}" / "finetune.json").read_text()) for s in seeds]
         sps = [r["online_step"] / r["wall_time_s"] for r in recs]
@@ -87,7 +99,7 @@ def summarize(out: Path, seeds: list[int]) -> None:
         ys = np.array([[y for _, y in c] for c in cs])
         ax.plot(steps, ys.mean(0), marker="o", label=k)
         ax.fill_between(steps, ys.mean(0) - ys.std(0), ys.mean(0) + ys.std(0), alpha=0.2)
-    off = np.array(rows["offline (IQL + SEABO)"])
+    off = np.array(rows["last"][keys[0]])
     ax.axhline(off.mean(), color="gray", ls="--", label="offline policy")
     ax.set_xlabel("online env steps")
     ax.set_ylabel("normalized score (true return)")

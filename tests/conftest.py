@@ -14,14 +14,20 @@ MINARI_ROOT = SHARED / "minari"
 # Ray's modules share one worker: a `ray.init()` with no address joins the newest local
 # cluster, which may be another test's.
 RAY_MODULES = {"test_sweep", "test_sweep_cluster"}
+# The longest groups go first, so that none of them is the last to start.
+LONG_GROUPS = ["ray", "test_wheel", "test_labellers"]
 
 
 def pytest_collection_modifyitems(items):
     """Under pytest-xdist (`-n N --dist loadgroup`, as scripts/test.sh runs) each module's tests
     stay on one worker, so its module fixtures (a wheel build, a trained run) are made once."""
+    group = {}
     for item in items:
         module = item.module.__name__.rpartition(".")[2]
-        item.add_marker(pytest.mark.xdist_group("ray" if module in RAY_MODULES else module))
+        group[item.nodeid] = "ray" if module in RAY_MODULES else module
+        item.add_marker(pytest.mark.xdist_group(group[item.nodeid]))
+    rank = {g: i for i, g in enumerate(LONG_GROUPS)}
+    items.sort(key=lambda item: rank.get(group[item.nodeid], len(rank)))
 
 
 def read_episodes(dataset_id: str):

@@ -49,6 +49,8 @@ pub enum RewardScaling {
     Locomotion,
     /// IQL's AntMaze shift: `r - 1` (a sparse 0/1 goal reward becomes -1 per step, 0 at the goal).
     Antmaze,
+    /// ReBRAC's AntMaze scaling: `r * 100` (CORL's `rebrac.py`, "like in LAPO").
+    Times100,
 }
 
 /// D4RL's normalized score of an episode return: `100 * (ret - ref_min) / (ref_max - ref_min)`
@@ -201,6 +203,7 @@ impl RewardMap {
         match self.scaling {
             RewardScaling::None => r,
             RewardScaling::Antmaze => r - 1.0,
+            RewardScaling::Times100 => r * 100.0,
             RewardScaling::Locomotion => r * 1000.0 / self.spread,
         }
     }
@@ -244,6 +247,18 @@ pub(crate) mod tests {
         let flat = OfflineDataset { rewards: vec![1.0, 1.0, 1.0, 1.0, 2.0], ..d };
         let e = scale_rewards(&flat.rewards, &flat, RewardScaling::Locomotion).unwrap_err();
         assert!(e.to_string().contains("different returns"), "{e}");
+    }
+
+    #[test]
+    fn the_antmaze_scalings_shift_or_multiply_and_parse_by_name() {
+        let d = two_episodes();
+        let shift = scale_rewards(&d.rewards, &d, RewardScaling::Antmaze).unwrap();
+        let times = scale_rewards(&d.rewards, &d, RewardScaling::Times100).unwrap();
+        for ((&r, s), t) in d.rewards.iter().zip(shift).zip(times) {
+            assert_eq!((s, t), (r - 1.0, r * 100.0));
+        }
+        let parsed: RewardScaling = serde_json::from_str("\"times100\"").unwrap();
+        assert_eq!(parsed, RewardScaling::Times100);
     }
 
     #[test]
