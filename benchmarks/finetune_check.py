@@ -23,6 +23,8 @@ import numpy as np
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "minari"
 DATASET, EXPERT = "seabo-bench/hopper/medium-v0", "seabo-bench/hopper/expert-v0"
+# the online envs: SEABO's reward from the run's expert, and Hopper's own
+ONLINE_ENVS = ("SEABO-Hopper", "Hopper-v5")
 
 
 def offline(out: Path, seed: int, steps: int) -> dict:
@@ -68,7 +70,7 @@ def summarize(out: Path, seeds: list[int]) -> None:
     for seed in seeds:
         run_dir = out / f"offline-seed{seed}"
         runs = {keys[0]: evals(run_dir)}
-        for env, key in zip(("SEABO-Hopper", "Hopper-v5"), keys[1:]):
+        for env, key in zip(ONLINE_ENVS, keys[1:]):
             runs[key] = evals(run_dir / f"finetune-{env}")
             curves[key].append(
                 [(0, runs[keys[0]][-1]["normalized_mean"])] + [(e["step"], e["normalized_mean"]) for e in runs[key]]
@@ -81,7 +83,7 @@ def summarize(out: Path, seeds: list[int]) -> None:
         for k, v in table.items():
             est, lo, hi = stats.interval(stats.mean, [np.array(v)], reps=10_000, seed=0)
             print(f"{k:<34} {est:>16.1f} [{lo:.1f}, {hi:.1f}]{'':>6}  {', '.join(f'{x:.1f}' for x in v)}")
-    for env in ("SEABO-Hopper", "Hopper-v5"):
+    for env in ONLINE_ENVS:
         recs = [json.loads((out / f"offline-seed{s}" / f"finetune-{env}" / "finetune.json").read_text()) for s in seeds]
         sps = [r["online_step"] / r["wall_time_s"] for r in recs]
         wall = np.mean([r["wall_time_s"] for r in recs])
@@ -122,7 +124,6 @@ def main() -> None:
     os.environ.setdefault("MINARI_DATASETS_PATH", str(SHARED))
     os.environ.setdefault("RAYON_NUM_THREADS", "1")
     a.out.mkdir(parents=True, exist_ok=True)
-    envs = ("SEABO-Hopper", "Hopper-v5")
     with ProcessPoolExecutor(a.jobs) as pool:
         # each seed's online runs start as soon as its offline run ends, so no worker idles
         pending = {pool.submit(offline, a.out, s, a.offline_steps): ("offline", s) for s in a.seeds}
@@ -133,7 +134,7 @@ def main() -> None:
                 r = f.result()
                 print(f"{what} seed {s}: {r['wall_s']:.0f} s", flush=True)
                 if what == "offline":
-                    for env in envs:
+                    for env in ONLINE_ENVS:
                         pending[pool.submit(online, r["run_dir"], env, s, a.online_steps)] = (f"online {env}", s)
     summarize(a.out, a.seeds)
 
