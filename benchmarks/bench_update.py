@@ -4,6 +4,7 @@ seabo-learn (Rust; its fused backend and its burn-autodiff backend) next to a Py
 implementation of the same update, same number of threads, in one run.
 
     CARGO_TARGET_DIR=... python benchmarks/bench_update.py [--learner iql|td3bc|rebrac] [--threads 2]
+        [--baseline EXE]
 
 The PyTorch peers: `iql_torch.py` (IQL written as CORL's `iql.py` is), `td3bc_torch.py` (the
 TD3+BC authors' update) and `rebrac_torch.py` (CORL's ReBRAC update in PyTorch). For TD3+BC and
@@ -26,12 +27,16 @@ TITLES = {"iql": "IQL", "td3bc": "TD3+BC", "rebrac": "ReBRAC"}
 BATCH = {"iql": 256, "td3bc": 256, "rebrac": 1024}
 
 
-def rust(learner, steps, threads, batch, reps, backend):
+def build():
+    """The bench_update example of this checkout, built."""
     target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
     subprocess.run(
         ["cargo", "build", "--release", "-q", "-p", "seabo-learn", "--example", "bench_update"], cwd=ROOT, check=True
     )
-    exe = target / "release" / "examples" / "bench_update"
+    return target / "release" / "examples" / "bench_update"
+
+
+def rust(exe, learner, steps, threads, batch, reps, backend):
     env = dict(os.environ, RAYON_NUM_THREADS=str(threads))
     best = None
     for _ in range(reps):
@@ -99,11 +104,24 @@ def main():
     ap.add_argument("--batch", type=int, help="minibatch size [default: the learner's: 256, ReBRAC 1024]")
     ap.add_argument("--reps", type=int, default=3, help="timed repetitions; the best is reported")
     ap.add_argument("--backends", default="fused,burn", help="seabo-learn backends to time")
+    ap.add_argument(
+        "--baseline",
+        type=pathlib.Path,
+        metavar="EXE",
+        help="also time this bench_update binary's fused backend (one built from an earlier commit), for a"
+        " before/after comparison in the same run",
+    )
     a = ap.parse_args()
+    if a.baseline and not a.baseline.is_file():
+        ap.error(f"--baseline {a.baseline}: no such file (build the example at the earlier commit and copy it)")
     a.batch = a.batch or BATCH[a.learner]
     steps = a.steps + a.steps % 2 if a.learner in ("td3bc", "rebrac") else a.steps
     load0 = os.getloadavg()[0]
-    rows = [rust(a.learner, steps, a.threads, a.batch, a.reps, b) for b in a.backends.split(",") if b]
+    exe = build()
+    rows = [rust(exe, a.learner, steps, a.threads, a.batch, a.reps, b) for b in a.backends.split(",") if b]
+    if a.baseline:
+        r, _ = rust(a.baseline, a.learner, steps, a.threads, a.batch, a.reps, "fused")
+        rows.append((r, "baseline (fused)"))
     t, tv = torch_rate(a.learner, steps, a.threads, a.batch, a.reps)
     load1 = os.getloadavg()[0]
     print(

@@ -14,7 +14,7 @@ use crate::error::{LearnError, Result};
 use crate::learner::LearnerConfig;
 
 /// The learning algorithm.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Algo {
     /// Implicit Q-Learning (Kostrikov et al., 2021), the SEABO paper's main base learner.
@@ -73,13 +73,19 @@ impl std::str::FromStr for Algo {
     }
 }
 
-/// How rewards are rescaled before training; `None` fields take the algorithm's default
-/// ([`Algo::default_scaling`]).
+/// How rewards are rescaled before training; `None` fields take the task family's scaling for
+/// the run's algorithm, else the algorithm's default ([`Algo::default_scaling`]).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RewardConfig {
     /// Scaling applied to the dataset's own rewards [the algorithm's: IQL locomotion].
     pub dataset_scaling: Option<RewardScaling>,
+    /// A task family's scaling of the dataset's rewards per learner, as its authors applied it
+    /// (set by the presets, e.g. AntMaze: IQL r - 1, ReBRAC r * 100), so that the scaling
+    /// follows `--algo` whatever order the preset and the flag come in; `dataset_scaling`
+    /// overrides it.
+    #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub family_scaling: std::collections::BTreeMap<Algo, RewardScaling>,
     /// Scaling applied to a labeller's rewards (SEABO's are already in `[0, alpha]`) [the
     /// algorithm's: IQL locomotion for OTR's, else none].
     pub seabo_scaling: Option<RewardScaling>,
@@ -258,7 +264,10 @@ impl TrainConfig {
 
     /// The scaling of the training rewards: those of `labeller`, else the dataset's.
     pub fn reward_scaling(&self, labeller: Option<&str>) -> RewardScaling {
-        let set = if labeller.is_some() { self.reward.seabo_scaling } else { self.reward.dataset_scaling };
+        let set = match labeller {
+            Some(_) => self.reward.seabo_scaling,
+            None => self.reward.dataset_scaling.or_else(|| self.reward.family_scaling.get(&self.algo).copied()),
+        };
         set.unwrap_or_else(|| self.algo.default_scaling(labeller))
     }
 

@@ -72,7 +72,7 @@ pub const OPTIONS: &[RunOption] = &[
         help: "Normalise observations with the dataset's mean and std",
         kind: OptionKind::Switch,
     },
-    opt("reward_scaling", &["reward.{rewards}_scaling"], "Scaling of the training rewards: none, locomotion (IQL: r * 1000 / return spread), antmaze (IQL: r - 1) or times100 (ReBRAC's AntMaze: r * 100) (none: the algorithm's default: IQL locomotion for true rewards, none for SEABO's)"),
+    opt("reward_scaling", &["reward.{rewards}_scaling"], "Scaling of the training rewards: none, locomotion (IQL: r * 1000 / return spread), antmaze (IQL: r - 1) or times100 (ReBRAC's AntMaze: r * 100) (unset: the preset's for the learner, else the learner's own: IQL locomotion for true rewards, none for SEABO's)"),
     opt("batch_size", &["{algo}.batch_size"], "Minibatch size"),
     opt("hidden_size", &["{algo}.hidden_size"], "Width of the hidden layers of every network"),
     opt("discount", &["{algo}.discount"], "Discount"),

@@ -217,10 +217,11 @@ impl Params for DeepMlp {
 pub(crate) struct Acts {
     /// Per hidden layer: its ReLU's output.
     pub h: Vec<Vec<f32>>,
-    /// Per hidden layer with LayerNorm: `(h - mean) / sqrt(var + ε)`, the layer's output
-    /// `x̂ · scale + shift`, and `1 / sqrt(var + ε)` per row.
-    pub xhat: Vec<Vec<f32>>,
+    /// Per hidden layer with LayerNorm: the layer's output `x̂ · scale + shift`, where
+    /// `x̂ = (h - mean) · rstd`, and per row `mean` and `rstd = 1 / sqrt(var + ε)` (the
+    /// backward recomputes `x̂` from them rather than reading it back).
     pub y: Vec<Vec<f32>>,
+    pub mean: Vec<Vec<f32>>,
     pub rstd: Vec<Vec<f32>>,
     /// The output layer's output.
     pub out: Vec<f32>,
@@ -237,20 +238,42 @@ impl Acts {
     }
 }
 
-/// LayerNorm of each row of `h` (rows of `scale.len()`), keeping what its backward needs.
+/// Partial sums per SIMD lane (two 8-lane registers), so a row's reductions vectorise instead
+/// of running as one chain of dependent adds.
+const LANES: usize = 16;
+
+/// `Σ_j f(xs[0][j], xs[1][j], ...)` over slices of one length, summed in [`LANES`] partial sums.
+#[inline(always)]
+fn lane_sum<const N: usize>(xs: [&[f32]; N], f: impl Fn([f32; N]) -> f32) -> f32 {
+    let n = xs[0].len();
+    let full = n - n % LANES;
+    let mut acc = [0f32; LANES];
+    for i in (0..full).step_by(LANES) {
+        let chunks: [&[f32; LANES]; N] = xs.map(|x| x[i..i + LANES].try_into().expect("a full chunk"));
+        for (k, a) in acc.iter_mut().enumerate() {
+            *a += f(chunks.map(|c| c[k]));
+        }
+    }
+    acc.iter().sum::<f32>() + (full..n).map(|j| f(xs.map(|x| x[j]))).sum::<f32>()
+}
+
+/// The ReLU of `z + bias` in place (`z` becomes the ReLU's output `h`) and the LayerNorm of
+/// each of its rows (rows of `scale.len()`), in one sweep over each row while it is in cache,
+/// keeping what the backward needs.
 #[multiversion::multiversion(targets("x86_64+avx2+fma"))]
-fn layer_norm(h: &[f32], scale: &[f32], shift: &[f32], xhat: &mut [f32], y: &mut [f32], rstd: &mut [f32]) {
+fn bias_relu_layer_norm(z: &mut [f32], bias: &[f32], norm: (&[f32], &[f32]), y: &mut [f32], stats: (&mut [f32], &mut [f32])) {
+    let ((scale, shift), (means, rstds)) = (norm, stats);
     let w = scale.len();
-    let rows = h.chunks_exact(w).zip(xhat.chunks_exact_mut(w)).zip(y.chunks_exact_mut(w)).zip(rstd);
-    for (((h, xh), y), rs) in rows {
-        let mean = h.iter().sum::<f32>() / w as f32;
-        let var = h.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / w as f32;
+    let rows = z.chunks_exact_mut(w).zip(y.chunks_exact_mut(w)).zip(means.iter_mut().zip(rstds));
+    for ((h, y), (mean_out, rstd_out)) in rows {
+        h.iter_mut().zip(bias).for_each(|(v, b)| *v = (*v + b).max(0.0));
+        let h = &*h;
+        let mean = lane_sum([h], |[h]| h) / w as f32;
+        let var = lane_sum([h], |[h]| (h - mean) * (h - mean)) / w as f32;
         let r = 1.0 / (var + LN_EPS).sqrt();
-        *rs = r;
-        for j in 0..w {
-            let x = (h[j] - mean) * r;
-            xh[j] = x;
-            y[j] = x * scale[j] + shift[j];
+        (*mean_out, *rstd_out) = (mean, r);
+        for (((y, &h), &s), &t) in y.iter_mut().zip(h).zip(scale).zip(shift) {
+            *y = (h - mean) * r * s + t;
         }
     }
 }
@@ -259,7 +282,7 @@ fn layer_norm(h: &[f32], scale: &[f32], shift: &[f32], xhat: &mut [f32], y: &mut
 pub(crate) fn forward(net: &DeepMlp, x: Mat, acts: &mut Acts) {
     let (b, h, depth, ln) = (x.rows, net.hidden, net.depth, net.layernorm);
     debug_assert_eq!(x.cols, net.input);
-    for v in [&mut acts.h, &mut acts.xhat, &mut acts.y, &mut acts.rstd] {
+    for v in [&mut acts.h, &mut acts.y, &mut acts.mean, &mut acts.rstd] {
         v.resize_with(depth, Vec::new);
     }
     for l in 0..depth {
@@ -267,12 +290,15 @@ pub(crate) fn forward(net: &DeepMlp, x: Mat, acts: &mut Acts) {
         out.resize(b * h, 0.0);
         let input = if l == 0 { x } else { Mat::row_major(acts.layer_out(l - 1, ln), b, h) };
         matmul(&mut out, h, input, Mat::row_major(net.w(l), net.fan_in(l), h), false);
-        bias_relu(&mut out, net.b(l));
-        if let Some((scale, shift)) = net.norm(l) {
-            acts.xhat[l].resize(b * h, 0.0);
-            acts.y[l].resize(b * h, 0.0);
-            acts.rstd[l].resize(b, 0.0);
-            layer_norm(&out, scale, shift, &mut acts.xhat[l], &mut acts.y[l], &mut acts.rstd[l]);
+        match net.norm(l) {
+            Some(norm) => {
+                acts.y[l].resize(b * h, 0.0);
+                acts.mean[l].resize(b, 0.0);
+                acts.rstd[l].resize(b, 0.0);
+                let stats = (&mut acts.mean[l][..], &mut acts.rstd[l][..]);
+                bias_relu_layer_norm(&mut out, net.b(l), norm, &mut acts.y[l], stats);
+            }
+            None => bias_relu(&mut out, net.b(l)),
         }
         acts.h[l] = out;
     }
@@ -327,15 +353,14 @@ pub(crate) struct Scratch {
 
 /// The backward of LayerNorm and the ReLU under it, row by row: from `dy` (the layer output's
 /// gradient) to `dz` (the pre-activation's), and the column sums `g_scale = Σ dy ⊙ x̂`,
-/// `g_shift = Σ dy`, `g_bias = Σ dz`.
-#[allow(clippy::too_many_arguments)]
+/// `g_shift = Σ dy`, `g_bias = Σ dz`, with `x̂ = (h - mean) · rstd` recomputed as the forward
+/// computed it.
 #[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 fn layer_norm_relu_backward(
     dz: &mut [f32],
     dy: &[f32],
-    xhat: &[f32],
-    rstd: &[f32],
     h: &[f32],
+    stats: (&[f32], &[f32]),
     scale: &[f32],
     sums: [&mut [f32]; 3],
 ) {
@@ -344,21 +369,19 @@ fn layer_norm_relu_backward(
     for s in [&mut *g_scale, &mut *g_shift, &mut *g_bias] {
         s.fill(0.0);
     }
-    let rows = dz.chunks_exact_mut(w).zip(dy.chunks_exact(w)).zip(xhat.chunks_exact(w)).zip(h.chunks_exact(w));
-    for ((((dz, dy), xh), h), &r) in rows.zip(rstd) {
-        let (mut m1, mut m2) = (0f32, 0f32);
-        for j in 0..w {
-            let d = dy[j] * scale[j];
-            m1 += d;
-            m2 += d * xh[j];
-            g_scale[j] += dy[j] * xh[j];
-            g_shift[j] += dy[j];
+    let rows = dz.chunks_exact_mut(w).zip(dy.chunks_exact(w)).zip(h.chunks_exact(w));
+    for (((dz, dy), h), (&mean, &r)) in rows.zip(stats.0.iter().zip(stats.1)) {
+        for (((gs, gt), &d), &h) in g_scale.iter_mut().zip(g_shift.iter_mut()).zip(dy).zip(h) {
+            *gs += d * ((h - mean) * r);
+            *gt += d;
         }
-        let (m1, m2) = (m1 / w as f32, m2 / w as f32);
-        for j in 0..w {
-            let dh = r * (dy[j] * scale[j] - m1 - xh[j] * m2);
-            dz[j] = where_positive(h[j], dh);
-            g_bias[j] += dz[j];
+        let m1 = lane_sum([dy, scale], |[d, s]| d * s) / w as f32;
+        let m2 = lane_sum([dy, scale, h], |[d, s, h]| d * s * ((h - mean) * r)) / w as f32;
+        let cols = dz.iter_mut().zip(g_bias.iter_mut()).zip(dy).zip(h).zip(scale);
+        for ((((z, gb), &d), &h), &s) in cols {
+            let dh = r * (d * s - m1 - ((h - mean) * r) * m2);
+            *z = where_positive(h, dh);
+            *gb += *z;
         }
     }
 }
@@ -414,7 +437,8 @@ pub(crate) fn backward(
                     None => (&mut s0[..], &mut s1[..]),
                 };
                 let sums = [g_scale, g_shift, g_b];
-                layer_norm_relu_backward(&mut s.dz, &s.dy, &acts.xhat[l], &acts.rstd[l], &acts.h[l], scale, sums);
+                let stats = (&acts.mean[l][..], &acts.rstd[l][..]);
+                layer_norm_relu_backward(&mut s.dz, &s.dy, &acts.h[l], stats, scale, sums);
             }
             None => relu_backward_sums(&mut s.dz, &s.dy, &acts.h[l], g_b),
         }
