@@ -1,5 +1,6 @@
 //! Adam (PyTorch's rule) and the Polyak update of target networks, in one parallel pass over
-//! the tensors of networks ([`Params`]: the [`Mlp`] of TD3+BC and BC, ReBRAC's deeper one).
+//! the tensors of networks ([`Params`]: the [`Mlp`] of TD3+BC and BC, ReBRAC's deeper one; or
+//! [`TensorJob`]s: IQL's stacked networks), for every learner.
 
 use rayon::prelude::*;
 
@@ -67,18 +68,41 @@ pub(crate) struct AdamRule {
     pub tau: f64,
 }
 
-/// Runs `jobs` in one parallel pass over pieces of every tensor.
-pub(crate) fn adam_polyak<N: Params>(jobs: Vec<AdamJob<N>>, rule: AdamRule) {
-    /// Elements per parallel task.
-    const PIECE: usize = 1 << 14;
-    let mut pieces = Vec::new();
-    for job in jobs {
+/// One network's Adam step as its tensors: per tensor the parameters, the gradient, the two
+/// moments and the target's tensor (if it has one), for networks that are not one [`Params`]
+/// value (IQL's, blocks of stacked tensors).
+pub(crate) struct TensorJob<'a> {
+    pub tensors: Vec<(&'a mut [f32], &'a [f32], &'a mut [f32], &'a mut [f32], Option<&'a mut [f32]>)>,
+    pub order: Polyak,
+    pub lr: f64,
+    /// The optimiser's step count (from 1).
+    pub step: u64,
+}
+
+impl<'a, N: Params> From<AdamJob<'a, N>> for TensorJob<'a> {
+    fn from(job: AdamJob<'a, N>) -> Self {
         let AdamJob { p, g, m, v, target, lr, step } = job;
         let order = target.as_ref().map_or(Polyak::After, |t| t.1);
         let mut targets = target.map(|t| t.0.tensors_mut().into_iter());
         let tensors = p.tensors_mut().into_iter().zip(g.tensors()).zip(m.tensors_mut()).zip(v.tensors_mut());
-        for (((p, g), m), v) in tensors {
-            let mut t = targets.as_mut().and_then(|t| t.next()).map(|t| t.chunks_mut(PIECE));
+        let tensors = tensors.map(|(((p, g), m), v)| (p, g, m, v, targets.as_mut().and_then(|t| t.next()))).collect();
+        Self { tensors, order, lr, step }
+    }
+}
+
+/// Runs `jobs` in one parallel pass over pieces of every tensor.
+pub(crate) fn adam_polyak<N: Params>(jobs: Vec<AdamJob<N>>, rule: AdamRule) {
+    adam_polyak_tensors(jobs.into_iter().map(TensorJob::from).collect(), rule)
+}
+
+/// [`adam_polyak`] of jobs given as tensors.
+pub(crate) fn adam_polyak_tensors(jobs: Vec<TensorJob>, rule: AdamRule) {
+    /// Elements per parallel task.
+    const PIECE: usize = 1 << 14;
+    let mut pieces = Vec::new();
+    for TensorJob { tensors, order, lr, step } in jobs {
+        for (p, g, m, v, target) in tensors {
+            let mut t = target.map(|t| t.chunks_mut(PIECE));
             let split = p.chunks_mut(PIECE).zip(g.chunks(PIECE)).zip(m.chunks_mut(PIECE)).zip(v.chunks_mut(PIECE));
             for (((p, g), m), v) in split {
                 pieces.push((p, g, m, v, t.as_mut().and_then(|t| t.next()), lr, step, order));

@@ -10,7 +10,6 @@ use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rayon::prelude::*;
 
 use super::config::{ActorKind, IqlConfig};
 use super::fused;
@@ -19,7 +18,8 @@ use super::nets::{ACTOR, NETS, Q1, Q2, STACK, VALUE};
 use crate::backend::GradientBackend;
 use crate::error::{LearnError, Result};
 use crate::learner::{Learner, Stats};
-use crate::nets::host::{adam_fused, cosine_lr, flush_subnormals, Batch, Dropout, NamedArray, ObsNorm};
+use crate::nets::adam::{adam_polyak_tensors, AdamRule, Polyak, TensorJob};
+use crate::nets::host::{cosine_lr, flush_subnormals, Batch, Dropout, NamedArray, ObsNorm};
 use crate::nets::input::check_batch;
 use crate::nets::mlp::find;
 
@@ -345,42 +345,37 @@ impl IqlAgent {
     /// Adam on every parameter (one learning rate per stacked network, the actor's on its
     /// cosine schedule) and the Polyak update of the target critics, in one parallel pass.
     fn apply(&mut self, grads: &[Vec<f32>]) {
-        /// Elements per parallel task.
-        const PIECE: usize = 1 << 14;
         let actor_lr = if self.cfg.cosine_actor_lr {
             cosine_lr(self.cfg.actor_lr, self.step - 1, self.total_steps)
         } else {
             self.cfg.actor_lr
         };
         let lrs = [self.cfg.critic_lr, self.cfg.critic_lr, self.cfg.value_lr, actor_lr];
-        let mut pieces = Vec::new();
+        let step = self.step;
+        let mut jobs: Vec<TensorJob> =
+            lrs.iter().map(|&lr| TensorJob { tensors: Vec::new(), order: Polyak::After, lr, step }).collect();
         let mut all_targets = self.target.iter_mut();
         let arrays = self.params.iter_mut().zip(grads).zip(&mut self.adam_m).zip(&mut self.adam_v);
         for (i, (((p, g), m), v)) in arrays.enumerate() {
-            // The six stacked tensors hold one block per network; `log_std` is the actor's.
-            let block = if i < 6 { p.len() / STACK } else { p.len() };
+            if i >= 6 {
+                // `log_std`, the actor's own tensor.
+                jobs[ACTOR].tensors.push((p, g, m, v, None));
+                continue;
+            }
+            // The six stacked tensors hold one block per network; the targets, the critics'.
+            let block = p.len() / STACK;
             let mut targets = all_targets.next().map(|t| t.chunks_mut(block));
             let blocks = p.chunks_mut(block).zip(g.chunks(block)).zip(m.chunks_mut(block)).zip(v.chunks_mut(block));
             for (k, (((p, g), m), v)) in blocks.enumerate() {
-                let lr = if i < 6 { lrs[k] } else { actor_lr };
-                let target = if i < 6 && k < 2 { targets.as_mut().and_then(|t| t.next()) } else { None };
-                let mut target = target.map(|t| t.chunks_mut(PIECE));
-                let split = p.chunks_mut(PIECE).zip(g.chunks(PIECE)).zip(m.chunks_mut(PIECE)).zip(v.chunks_mut(PIECE));
-                for (((p, g), m), v) in split {
-                    pieces.push((p, g, m, v, lr, target.as_mut().and_then(|t| t.next())));
-                }
+                let target = if matches!(k, Q1 | Q2) { targets.as_mut().and_then(|t| t.next()) } else { None };
+                jobs[k].tensors.push((p, g, m, v, target));
             }
         }
         let cfg = &self.cfg;
-        let (step, tau) = (self.step, cfg.tau as f32);
-        pieces.into_par_iter().for_each(|(p, g, m, v, lr, target)| {
-            flush_subnormals(|| {
-                adam_fused(p, g, m, v, &[lr], p.len(), step, cfg.adam_beta1, cfg.adam_beta2, cfg.adam_eps);
-                if let Some(t) = target {
-                    t.iter_mut().zip(p.iter()).for_each(|(t, p)| *t = *t * (1.0 - tau) + *p * tau);
-                }
-            });
-        });
+        adam_polyak_tensors(
+            jobs,
+            AdamRule { beta1: cfg.adam_beta1, beta2: cfg.adam_beta2, eps: cfg.adam_eps, tau: cfg.tau },
+        );
     }
 
     /// Deterministic actions `tanh(μ(s))` for `n` raw observations (row-major, `n x obs_dim`).
