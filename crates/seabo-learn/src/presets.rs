@@ -102,7 +102,10 @@ mod tests {
         assert_eq!(with(Algo::Rebrac).reward_scaling(None), RewardScaling::Times100);
         assert_eq!(with(Algo::Td3bc).reward_scaling(None), RewardScaling::Antmaze);
         assert_eq!(with(Algo::Rebrac).reward_scaling(Some("seabo")), RewardScaling::None);
-        let set = TrainConfig { reward: RewardConfig { dataset_scaling: Some(RewardScaling::None), ..c.reward.clone() }, ..with(Algo::Rebrac) };
+        let set = TrainConfig {
+            reward: RewardConfig { dataset_scaling: Some(RewardScaling::None), ..c.reward.clone() },
+            ..with(Algo::Rebrac)
+        };
         assert_eq!(set.reward_scaling(None), RewardScaling::None, "--reward-scaling wins");
         let back = TrainConfig::from_toml_str(&with(Algo::Rebrac).to_toml_string()).unwrap();
         assert_eq!(back.reward.family_scaling, c.reward.family_scaling, "run files keep it");

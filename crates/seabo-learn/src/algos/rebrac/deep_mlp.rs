@@ -261,7 +261,13 @@ fn lane_sum<const N: usize>(xs: [&[f32]; N], f: impl Fn([f32; N]) -> f32) -> f32
 /// each of its rows (rows of `scale.len()`), in one sweep over each row while it is in cache,
 /// keeping what the backward needs.
 #[multiversion::multiversion(targets("x86_64+avx2+fma"))]
-fn bias_relu_layer_norm(z: &mut [f32], bias: &[f32], norm: (&[f32], &[f32]), y: &mut [f32], stats: (&mut [f32], &mut [f32])) {
+fn bias_relu_layer_norm(
+    z: &mut [f32],
+    bias: &[f32],
+    norm: (&[f32], &[f32]),
+    y: &mut [f32],
+    stats: (&mut [f32], &mut [f32]),
+) {
     let ((scale, shift), (means, rstds)) = (norm, stats);
     let w = scale.len();
     let rows = z.chunks_exact_mut(w).zip(y.chunks_exact_mut(w)).zip(means.iter_mut().zip(rstds));
