@@ -5,6 +5,7 @@ read and relabel."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -90,3 +91,50 @@ def test_adroit_shaped_dataset_reads_and_annotates(root, monkeypatch):
     labeled = [e.rewards for e in load(root, out, monkeypatch).iterate_episodes()]
     np.testing.assert_allclose(labeled[best], 1.0)  # the expert's own transitions are at distance 0
     assert run(["info", out], root).returncode == 0
+
+
+def test_kitchen_shaped_dataset_reads_annotates_and_trains(root, monkeypatch, tmp_path):
+    kitchen = load(root, mazedata.KITCHEN_ID, monkeypatch)
+    assert set(kitchen.observation_space["achieved_goal"].keys()) == set(mazedata.KITCHEN_TASKS)
+    assert kitchen.spec.env_spec.kwargs["tasks_to_complete"] == mazedata.KITCHEN_TASKS
+    info = run_json(["info", mazedata.KITCHEN_ID], root)
+    assert (info["episodes"], info["steps"], info["env_id"]) == (2, 60, mazedata.KITCHEN_ENV_ID)
+    # the nested per-task goals are leaves; the key drops the desired goal (the task)
+    assert "achieved_goal/light switch" in [leaf["path"] for leaf in info["observation_space"]["leaves"]]
+    assert all(not k.startswith("desired_goal") for k in info["key_observation_leaves"])
+    out = "seabo-maze/kitchen/random-seabo-v0"
+    # no --expert: envs/kitchen.toml labels a Kitchen dataset against its own best episode
+    rep = run_json(["annotate", mazedata.KITCHEN_ID, "--out", out], root)
+    assert (rep["config"]["beta"], rep["config"]["divide_by_action_dim"]) == (0.5, True)
+    best = rep["expert"]["episode_ids"][0]
+    labeled = [e.rewards for e in load(root, out, monkeypatch).iterate_episodes()]
+    np.testing.assert_allclose(labeled[best], 1.0)
+    assert all(0 < r.min() and r.max() <= 1 for r in labeled)
+    # training evaluates in FrankaKitchen-v1 itself, through the MuJoCo 4 shim
+    run_dir = tmp_path / "kitchen-run"
+    args = ["train", mazedata.KITCHEN_ID, "--preset", "kitchen", "--steps", "20", "--hidden-size", "16"]
+    p = run([*args, "--eval-episodes", "1", "--out", str(run_dir)], root)
+    assert p.returncode == 0, p.stderr
+    record = (run_dir / "run.json").read_text()
+    assert '"actor_dropout": 0.1' in record and "FrankaKitchen-v1" in record
+    evals = [m for m in map(json.loads, (run_dir / "metrics.jsonl").read_text().splitlines()) if m["kind"] == "eval"]
+    assert [(e["step"], e["episodes"]) for e in evals] == [(20, 1)]
+
+
+def test_franka_kitchen_makes_and_its_seabo_wrapper_steps(root):
+    import seabo
+    from seabo._compat import joint_types_compare, patch_gymnasium_robotics
+
+    seabo.envs.ensure_registered(mazedata.KITCHEN_ENV_ID)  # imports gymnasium-robotics, with the shim
+    from gymnasium_robotics.utils import mujoco_utils
+
+    if not joint_types_compare():  # MuJoCo 4: the shim is what lets the env read its joints
+        assert patch_gymnasium_robotics() and mujoco_utils.mujoco.mjtJoint.mjJNT_HINGE == 3
+    tasks = mazedata.KITCHEN_TASKS  # the expert's tasks, so that its goal leaves match the env's
+    env = gym.make("SEABO-FrankaKitchen", expert=str(root / mazedata.KITCHEN_ID), tasks_to_complete=tasks)
+    assert type(env.unwrapped).__name__ == "KitchenEnv"
+    obs, _ = env.reset(seed=0)
+    assert obs["observation"].shape == (59,) and set(obs["desired_goal"]) == set(tasks)
+    for _ in range(3):
+        obs, r, term, trunc, info = env.step(env.action_space.sample())
+        assert 0.0 < r <= 1.0 and "env_reward" in info

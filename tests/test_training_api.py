@@ -148,7 +148,7 @@ def test_bc_and_presets_from_python(root, tmp_path):
     with pytest.raises(ValueError, match="algo bc trains on no rewards"):
         seabo.train(MEDIUM, out=tmp_path / "x", algo="bc", expert=EXPERT)
     with pytest.raises(ValueError, match="unknown preset"):
-        seabo.train(MEDIUM, out=tmp_path / "y", preset="kitchen")
+        seabo.train(MEDIUM, out=tmp_path / "y", preset="franka")
     with pytest.raises(ValueError, match="iql.nope"):
         seabo.train(MEDIUM, out=tmp_path / "z", set={"iql.nope": 1})
 

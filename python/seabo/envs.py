@@ -67,6 +67,10 @@ def _import_or_explain(module: str, env_id: str, hint: str | None = None):
         raise ModuleNotFoundError(
             f"the environment {env_id} needs the Python package {module}, which is not installed: {how}"
         ) from e
+    if module == "gymnasium_robotics":
+        from seabo._compat import patch_gymnasium_robotics
+
+        patch_gymnasium_robotics()
     if hasattr(gym, "register_envs"):
         gym.register_envs(mod)
     return mod

@@ -20,6 +20,9 @@ Adroit families, offline and without downloaded weights.
 * **Adroit-shaped** (``AdroitHandDoor-v1``: Box observations of 39 values, 28-dim actions):
   ``seabo-maze/door/random-v0``, short episodes of uniform random actions, for reading and
   annotating tests.
+* **Kitchen-shaped** (``FrankaKitchen-v1`` with kitchen-complete's four tasks: Dict observations,
+  ``observation`` of 59 values and nested per-task ``achieved_goal`` / ``desired_goal`` dicts;
+  9-dim actions): ``seabo-maze/kitchen/random-v0``, likewise.
 
 Example:
     >>> import os, tempfile, minari
@@ -35,6 +38,7 @@ Usage: python -m seabo.mazedata [--out DIR] [--quick] [--seed S]
 from __future__ import annotations
 
 import argparse
+import copy
 import os
 import sys
 from collections import deque
@@ -57,6 +61,10 @@ EXPERT_ID = "seabo-maze/pointmaze-umaze/expert-v0"
 MIXED_ID = "seabo-maze/pointmaze-umaze/mixed-v0"
 DOOR_ID = "seabo-maze/door/random-v0"
 DOOR_ENV_ID = "AdroitHandDoor-v1"
+KITCHEN_ID = "seabo-maze/kitchen/random-v0"
+KITCHEN_ENV_ID = "FrankaKitchen-v1"
+#: The tasks of Minari's ``D4RL/kitchen/complete-v2`` (its recorded ``tasks_to_complete``).
+KITCHEN_TASKS = ["microwave", "kettle", "light switch", "slide cabinet"]
 #: Behaviours of the PointMaze episodes.
 BEHAVIOURS = ("expert", "noisy", "decoy", "random")
 NOISE = 0.5  # std of the Gaussian action noise of the noisy episodes
@@ -75,6 +83,9 @@ def _robotics():
         ) from e
     import gymnasium as gym
 
+    from seabo._compat import patch_gymnasium_robotics
+
+    patch_gymnasium_robotics()
     gym.register_envs(gymnasium_robotics)
     return gym
 
@@ -200,29 +211,38 @@ def make_pointmaze(
     )
 
 
-def make_door(dataset_id: str = DOOR_ID, episodes: int = 3, steps: int = 30, seed: int = 0, data_format="hdf5"):
-    """Writes an Adroit-shaped dataset: ``AdroitHandDoor-v1`` (39-dim observations, 28-dim
-    actions) under uniform random actions, ``episodes`` episodes cut at ``steps`` steps."""
+def _stacked(observations):
+    """One episode's observations stacked per leaf: a Dict observation becomes a dict of arrays."""
+    first = observations[0]
+    if isinstance(first, dict):
+        return {k: _stacked([o[k] for o in observations]) for k in first}
+    return np.stack(observations)
+
+
+def make_random(dataset_id: str, env_id: str, episodes: int, steps: int, seed: int, data_format="hdf5", **make_kwargs):
+    """Writes ``episodes`` episodes of uniform random actions in ``gym.make(env_id,
+    **make_kwargs)``, each cut at ``steps`` steps, as a Minari dataset recording that env."""
     import minari
     from minari.data_collector import EpisodeBuffer
 
-    env = _robotics().make(DOOR_ENV_ID, max_episode_steps=steps)
+    env = _robotics().make(env_id, max_episode_steps=steps, **make_kwargs)
     env.action_space.seed(seed)
     buffers = []
     for i in range(episodes):
         obs, _ = env.reset(seed=seed * 10_000 + i)
-        o, acts, rews, terms, truncs = [obs], [], [], [], []
+        # deep copies: some envs (FrankaKitchen) return the same goal dicts on every step
+        o, acts, rews, terms, truncs = [copy.deepcopy(obs)], [], [], [], []
         done = False
         while not done:
             a = env.action_space.sample()
             obs, r, term, trunc, _ = env.step(a)
-            o.append(obs), acts.append(a), rews.append(r), terms.append(term), truncs.append(trunc)
+            o.append(copy.deepcopy(obs)), acts.append(a), rews.append(r), terms.append(term), truncs.append(trunc)
             done = term or trunc
         buffers.append(
             EpisodeBuffer(
                 id=i,
                 seed=seed * 10_000 + i,
-                observations=np.stack(o),
+                observations=_stacked(o),
                 actions=np.stack(acts),
                 rewards=np.asarray(rews, dtype=np.float64),
                 terminations=np.asarray(terms),
@@ -235,12 +255,25 @@ def make_door(dataset_id: str = DOOR_ID, episodes: int = 3, steps: int = 30, see
         env=env,
         eval_env=env.spec,
         algorithm_name="uniform random actions",
-        description=f"{DOOR_ENV_ID} under random actions: Adroit-shaped test data",
+        description=f"{env_id} under random actions: test data of its shape",
         author="seabo",
         author_email="none@example.org",
         code_permalink="python -m seabo.mazedata",
         data_format=data_format,
     )
+
+
+def make_door(dataset_id: str = DOOR_ID, episodes: int = 3, steps: int = 30, seed: int = 0, data_format="hdf5"):
+    """Writes an Adroit-shaped dataset: ``AdroitHandDoor-v1`` (39-dim observations, 28-dim
+    actions) under uniform random actions, ``episodes`` episodes cut at ``steps`` steps."""
+    return make_random(dataset_id, DOOR_ENV_ID, episodes, steps, seed, data_format)
+
+
+def make_kitchen(dataset_id: str = KITCHEN_ID, episodes: int = 3, steps: int = 30, seed: int = 0, data_format="hdf5"):
+    """Writes a Kitchen-shaped dataset: ``FrankaKitchen-v1`` with kitchen-complete's four tasks
+    (Dict observations: ``observation`` of 59 values and per-task ``achieved_goal`` and
+    ``desired_goal`` dicts; 9-dim actions) under uniform random actions."""
+    return make_random(dataset_id, KITCHEN_ENV_ID, episodes, steps, seed, data_format, tasks_to_complete=KITCHEN_TASKS)
 
 
 def main(argv=None) -> int:
@@ -259,7 +292,7 @@ def main(argv=None) -> int:
     kwargs = {"max_episode_steps": 150} if args.quick else {}  # the expert needs ~135 steps
     expert = {"expert": 2} if args.quick else {"expert": 10}
     mixture = {b: 1 for b in BEHAVIOURS} if args.quick else MIXTURE
-    ids = [EXPERT_ID, MIXED_ID, DOOR_ID]
+    ids = [EXPERT_ID, MIXED_ID, DOOR_ID, KITCHEN_ID]
     existing = [i for i in ids if i in minari.list_local_datasets()]
     if existing and not args.force:
         print(f"error: {', '.join(existing)} exist(s); pass --force to replace", file=sys.stderr)
@@ -272,8 +305,9 @@ def main(argv=None) -> int:
         succ = [bool(np.any(e.infos["success"])) for e in d.iterate_episodes()]
         print(f"{dataset_id}: {d.total_episodes} episodes, {d.total_steps} steps, {sum(succ)} reach the goal")
     print(f"reference returns: random {ref['ref_min_score']:.1f}, expert {ref['ref_max_score']:.1f}")
-    d = make_door(episodes=2 if args.quick else 3, seed=args.seed)
-    print(f"{DOOR_ID}: {d.total_episodes} episodes, {d.total_steps} steps")
+    for make, dataset_id in [(make_door, DOOR_ID), (make_kitchen, KITCHEN_ID)]:
+        d = make(episodes=2 if args.quick else 3, seed=args.seed)
+        print(f"{dataset_id}: {d.total_episodes} episodes, {d.total_steps} steps")
     return 0
 
 

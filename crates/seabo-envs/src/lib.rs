@@ -208,6 +208,11 @@ mod tests {
             assert!(!a.seabo.divide_by_action_dim && a.seabo.bias == 0.0 && a.seabo.beta == 0.5);
             assert_eq!(a.expert_dataset.as_deref(), Some(format!("D4RL/{}/human-v2", task.to_lowercase()).as_str()));
         }
+        // The rebuttal's Kitchen table: alpha 1, beta 0.5; the dataset's own best episode.
+        let k = id("SEABO-FrankaKitchen-v1");
+        assert_eq!((k.seabo.alpha, k.seabo.beta, k.seabo.bias), (1.0, 0.5, 0.0));
+        assert!(k.expert_from_dataset && k.requires_module.as_deref() == Some("gymnasium_robotics"));
+        assert_eq!(for_env("FrankaKitchen-v1").unwrap().unwrap().id, "SEABO-FrankaKitchen-v1");
         assert_eq!(id("SEABO-Hopper-v5").expert_rule, ExpertRule::Return);
         assert_eq!(id("SEABO-PointMaze-UMaze-v3").expert_rule, ExpertRule::Return);
         assert_eq!(for_env("AntMaze_Medium_Diverse_GR-v4").unwrap().unwrap().id, "SEABO-AntMaze-Medium-v4");

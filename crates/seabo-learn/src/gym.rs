@@ -82,6 +82,12 @@ ROBOTICS = ("gymnasium_robotics", "AntMaze", "PointMaze", "Adroit", "Kitchen")
 def _made(build, text):
     """`build()`, with the install hint when the env needs gymnasium-robotics; Dict and Tuple
     observations flattened in gymnasium.spaces.flatten order."""
+    if any(k in text for k in ROBOTICS):
+        try:
+            from seabo._compat import patch_gymnasium_robotics
+            patch_gymnasium_robotics()
+        except ImportError:
+            pass  # no seabo or no gymnasium-robotics here: build() says what is missing
     try:
         env = build()
     except (ImportError, ModuleNotFoundError, gym.error.Error) as e:

@@ -14,6 +14,7 @@ pub const PRESETS: &[(&str, &str)] = &[
     ("locomotion", include_str!("../presets/locomotion.toml")),
     ("antmaze", include_str!("../presets/antmaze.toml")),
     ("adroit", include_str!("../presets/adroit.toml")),
+    ("kitchen", include_str!("../presets/kitchen.toml")),
 ];
 
 #[derive(serde::Deserialize)]
@@ -112,8 +113,11 @@ mod tests {
         let c = apply("adroit", &TrainConfig::default()).unwrap();
         assert_eq!((c.iql.expectile, c.iql.temperature, c.iql.actor_dropout), (0.7, 0.5, 0.1));
         assert_eq!(c.reward_scaling(None), RewardScaling::None);
-        let e = apply("kitchen", &TrainConfig::default()).unwrap_err().to_string();
-        assert!(e.contains("antmaze") && e.contains("adroit"), "{e}");
+        let c = apply("kitchen", &TrainConfig::default()).unwrap();
+        assert_eq!((c.iql.expectile, c.iql.temperature, c.iql.actor_dropout), (0.7, 0.5, 0.1));
+        assert_eq!(c.reward_scaling(None), RewardScaling::None);
+        let e = apply("maze", &TrainConfig::default()).unwrap_err().to_string();
+        assert!(e.contains("antmaze") && e.contains("kitchen"), "{e}");
     }
 
     #[test]

@@ -99,8 +99,8 @@ fn specs_are_checked_before_anything_is_written() {
     assert!(e.contains("need an expert"), "{e}");
     let e = err(RunSpec { settings: settings(&[("temperatur", "1")]), ..base.clone() });
     assert!(e.contains("`temperatur`"), "{e}");
-    let e = err(RunSpec { preset: Some("kitchen".into()), ..base.clone() });
-    assert!(e.contains("unknown preset `kitchen`"), "{e}");
+    let e = err(RunSpec { preset: Some("franka".into()), ..base.clone() });
+    assert!(e.contains("unknown preset `franka`"), "{e}");
     assert!(!tmp.join("x").exists());
     // BC resolves to no rewards; the dataset's rewards get IQL's locomotion scaling by default.
     let bc = RunSpec { settings: settings(&[("algo", "bc")]), ..base.clone() }.resolve().unwrap();
