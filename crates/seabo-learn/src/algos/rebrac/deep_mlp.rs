@@ -238,19 +238,18 @@ impl Acts {
     }
 }
 
-/// LayerNorm's partial sums per row (two 8-lane registers), so a row's reductions vectorise
-/// instead of running as one chain of dependent adds.
+/// Partial sums per SIMD lane (two 8-lane registers), so a row's reductions vectorise instead
+/// of running as one chain of dependent adds.
 const LANES: usize = 16;
 
-/// `Σ_j f(xs[0][j], xs[1][j], ...)` over slices of one length, summed in `L` partial sums (lane
-/// `k` takes `j ≡ k mod L`), then the tail.
+/// `Σ_j f(xs[0][j], xs[1][j], ...)` over slices of one length, summed in [`LANES`] partial sums.
 #[inline(always)]
-fn lane_sum<const L: usize, const N: usize>(xs: [&[f32]; N], f: impl Fn([f32; N]) -> f32) -> f32 {
+fn lane_sum<const N: usize>(xs: [&[f32]; N], f: impl Fn([f32; N]) -> f32) -> f32 {
     let n = xs[0].len();
-    let full = n - n % L;
-    let mut acc = [0f32; L];
-    for i in (0..full).step_by(L) {
-        let chunks: [&[f32; L]; N] = xs.map(|x| x[i..i + L].try_into().expect("a full chunk"));
+    let full = n - n % LANES;
+    let mut acc = [0f32; LANES];
+    for i in (0..full).step_by(LANES) {
+        let chunks: [&[f32; LANES]; N] = xs.map(|x| x[i..i + LANES].try_into().expect("a full chunk"));
         for (k, a) in acc.iter_mut().enumerate() {
             *a += f(chunks.map(|c| c[k]));
         }
@@ -275,8 +274,8 @@ fn bias_relu_layer_norm(
     for ((h, y), (mean_out, rstd_out)) in rows {
         h.iter_mut().zip(bias).for_each(|(v, b)| *v = (*v + b).max(0.0));
         let h = &*h;
-        let mean = lane_sum::<LANES, _>([h], |[h]| h) / w as f32;
-        let var = lane_sum::<LANES, _>([h], |[h]| (h - mean) * (h - mean)) / w as f32;
+        let mean = lane_sum([h], |[h]| h) / w as f32;
+        let var = lane_sum([h], |[h]| (h - mean) * (h - mean)) / w as f32;
         let r = 1.0 / (var + LN_EPS).sqrt();
         (*mean_out, *rstd_out) = (mean, r);
         for (((y, &h), &s), &t) in y.iter_mut().zip(h).zip(scale).zip(shift) {
@@ -333,8 +332,17 @@ fn narrow_output(out: &mut [f32], x: &[f32], wt: &[f32], b: &[f32]) {
     let (o, h) = (b.len(), wt.len() / b.len());
     for (dst, row) in out.chunks_exact_mut(o).zip(x.chunks_exact(h)) {
         for c in 0..o {
-            // Eight partial sums (one register), so the dot product vectorises.
-            dst[c] = lane_sum::<8, _>([row, &wt[c * h..(c + 1) * h]], |[x, w]| x * w) + b[c];
+            // Eight partial sums, so the loop vectorises.
+            let mut acc = [0f32; 8];
+            let w = &wt[c * h..(c + 1) * h];
+            for (xs, ws) in row.chunks_exact(8).zip(w.chunks_exact(8)) {
+                for k in 0..8 {
+                    acc[k] += xs[k] * ws[k];
+                }
+            }
+            let tail: f32 =
+                row.chunks_exact(8).remainder().iter().zip(w.chunks_exact(8).remainder()).map(|(x, w)| x * w).sum();
+            dst[c] = acc.iter().sum::<f32>() + tail + b[c];
         }
     }
 }
@@ -373,8 +381,8 @@ fn layer_norm_relu_backward(
             *gs += d * ((h - mean) * r);
             *gt += d;
         }
-        let m1 = lane_sum::<LANES, _>([dy, scale], |[d, s]| d * s) / w as f32;
-        let m2 = lane_sum::<LANES, _>([dy, scale, h], |[d, s, h]| d * s * ((h - mean) * r)) / w as f32;
+        let m1 = lane_sum([dy, scale], |[d, s]| d * s) / w as f32;
+        let m2 = lane_sum([dy, scale, h], |[d, s, h]| d * s * ((h - mean) * r)) / w as f32;
         let cols = dz.iter_mut().zip(g_bias.iter_mut()).zip(dy).zip(h).zip(scale);
         for ((((z, gb), &d), &h), &s) in cols {
             let dh = r * (d * s - m1 - ((h - mean) * r) * m2);
