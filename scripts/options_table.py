@@ -1,20 +1,23 @@
-"""Prints the table of `seabo train` run options in docs/cli.md from the Rust config structs'
-defaults (`seabo._core._run_options()`); tests/test_training_api.py checks docs/cli.md against it.
+"""Prints the table of run options in docs/cli.md from the option schema (declared once in
+Rust, beside each config; `seabo.option_schema()`); tests/test_training_api.py checks
+docs/cli.md against it.
 
 Usage: python scripts/options_table.py
 """
-
-import re
 
 import seabo
 
 
 def table() -> str:
-    rows = ["| option (`--flag` / keyword) | what it sets | default |", "|---|---|---|"]
-    for name, help_text in seabo.run_options().items():
-        m = re.match(r"(.*) \[default: (.*)\]$", help_text, re.S)
-        what, default = (m.group(1), m.group(2)) if m else (help_text, "")
-        rows.append(f"| `--{name.replace('_', '-')}` / `{name}=` | {what} | {default} |")
+    rows = [
+        "| option (`--flag` / keyword) | what it sets | value | default | also `annotate`, `info` |",
+        "|---|---|---|---|---|",
+    ]
+    for o in seabo.option_schema():
+        what = o["help"].rsplit(" [default: ", 1)[0]
+        value = ", ".join(o["choices"]) if o["choices"] else o["type"].replace("_", " ")
+        also = "yes" if o["labelling"] else ""
+        rows.append(f"| `{o['flag']}` / `{o['name']}=` | {what} | {value} | {o['default']} | {also} |")
     return "\n".join(rows)
 
 

@@ -203,8 +203,9 @@ def test_single_transition_errors(hopper_expert):
 
 
 def test_documented_keyword_defaults_are_the_kernel_configs():
-    """The defaults the Annotator signatures show (pyo3 `signature`) and `seabo_config` fills in
-    are `SeaboConfig::default()`, read from the kernel."""
+    """The Annotator takes its config as keywords with no defaults of its own (they are
+    `SeaboConfig::default()`, read from the kernel), and so does `seabo_config`; a keyword the
+    config lacks is a TypeError naming it."""
     import inspect
 
     from seabo import _core
@@ -213,7 +214,11 @@ def test_documented_keyword_defaults_are_the_kernel_configs():
     defaults = _core._seabo_defaults()
     assert defaults["beta"] == 0.5 and defaults["mode"] == "sas"  # the paper's
     for fn in (seabo.Annotator, seabo.Annotator.from_keys):
-        shown = {n: p.default for n, p in inspect.signature(fn).parameters.items() if n in defaults}
-        assert shown and all(v is None or v == defaults[n] for n, v in shown.items()), (fn, shown)
-        assert {n for n, v in shown.items() if v is not None} >= {"alpha", "beta", "k", "mode", "metric", "bias"}
+        kinds = {p.kind for p in inspect.signature(fn).parameters.values()}
+        assert inspect.Parameter.VAR_KEYWORD in kinds, fn
+    s, a, s2 = _expert()
+    assert seabo.Annotator(s, a, s2).config == defaults
+    assert seabo.Annotator(s, a, s2, beta=2, mode="SAS").config == {**defaults, "beta": 2.0}
+    with pytest.raises(TypeError, match="unknown field `betta`"):
+        seabo.Annotator(s, a, s2, betta=1.0)
     assert seabo_config() == {k: defaults[k] for k in seabo_config()}

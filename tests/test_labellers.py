@@ -215,7 +215,7 @@ def test_labeller_errors_name_the_problem_and_write_nothing(tmp_path, monkeypatc
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
     src_id = "seabo-bench/hopper/medium-v0"
     res = run(["annotate", src_id, "--expert", "self", "--labeller", "gail", "--out", "xx/y-v0"], root, check=False)
-    assert res.returncode != 0 and "unknown labeller" in res.stderr
+    assert res.returncode != 0 and "invalid value 'gail'" in res.stderr and "possible values: seabo" in res.stderr
     oril = ["annotate", src_id, "--expert", "self", "--labeller", "oril", "--out", "xx/y-v0"]
     res = run([*oril, "--set", "oril.lr=0"], root, check=False)
     assert res.returncode != 0 and "oril.lr" in res.stderr

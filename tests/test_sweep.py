@@ -307,7 +307,7 @@ def test_values_of_the_wrong_type_fail_before_anything_starts(env, tmp_path, cap
         (_spec(train={"steps": -5}), "train.steps must be a non-negative integer, got -5"),
         (_spec(train={"normalize_states": "yes"}), 'train.normalize_states must be true or false, got "yes"'),
         (_spec(train={"beta": "high"}), 'train.beta must be a number, got "high"'),
-        (_spec(train={"algo": 1}), "train.algo must be a string, got 1"),
+        (_spec(train={"algo": 1}), "train.algo must be one of iql, td3bc, bc, rebrac, got 1"),
         (_spec(train={"hidden_size": True}), "train.hidden_size must be a non-negative integer, got true"),
         (_spec(train={"set": 3}), "train.set must be a table"),
         (_spec(methods={"iql": {"expectile": [0.7]}}), r"methods.iql.expectile must be a number, got \[0.7\]"),
@@ -350,19 +350,11 @@ def test_values_of_the_wrong_type_fail_before_anything_starts(env, tmp_path, cap
     assert not out.exists()
 
 
-def test_option_types_come_from_their_defaults():
-    """The type of each run option is read from the default its help ends with."""
-    t = sweep._default_type
-    assert t("Gradient steps [default: 1000000]") == "int"
-    assert t("Discount [default: 0.99]") == "float"
-    assert t("Learning rate [default: iql 0.0003, td3bc 0.0003]") == "float"
-    assert t("SEABO: reward scale [default: the dataset env's spec (`seabo envs`), else 1.0]") == "float"
-    assert t("Width [default: iql 256, td3bc 256]") == "int"
-    assert t("Mixed [default: iql 1, td3bc 0.5]") == "float"
-    assert t("Normalise [default: true]") == "switch"
-    assert t("Learner: iql, td3bc, or bc [default: iql]") == "str"
-    assert t("Lockstep (none: all) [default: none]") == "any"
-    assert t("no default here") == "any"
+def test_option_types_come_from_the_schema():
+    """The type of each run option is the Rust schema's (seabo.option_schema()); a choice is
+    checked against its words before anything runs."""
+    import seabo
+
     fields = sweep.train_fields()
     expected = {
         "steps": "int",
@@ -381,15 +373,20 @@ def test_option_types_come_from_their_defaults():
         "normalize_states": "switch",
         "tensorboard": "switch",
         "no_action_dim": "switch",
-        "algo": "str",
+        "algo": "choice:iql|td3bc|bc|rebrac",
+        "mode": "choice:sas|sa|ss",
         "wandb": "str",
-        "mode": "str",
         "key_leaves": "str_or_list",
         "expert_ids": "int_list",
         "set": "table",
     }
     assert {k: fields[k] for k in expected} == expected
     assert "any" not in fields.values(), {k: v for k, v in fields.items() if v == "any"}
+    schema = {o["name"]: o for o in seabo.option_schema()}
+    assert set(schema) <= set(fields)
+    assert schema["expectile"]["owners"] == ["iql"] and schema["beta"]["labelling"]
+    with pytest.raises(sweep.SweepError, match='train.mode must be one of sas, sa, ss, got "sxs"'):
+        sweep.expand(_spec(train={"steps": STEPS, "mode": "sxs"}))
 
 
 def _descendants(pid: int) -> list[int]:

@@ -18,7 +18,7 @@ from seabo.envs import register_all as _register_all
 from seabo.labellers import label
 from seabo.report import report
 from seabo.sweep import sweep
-from seabo.training import Policy, TrainResult, evaluate, finetune, load_policy, run_options, train
+from seabo.training import Policy, TrainResult, evaluate, finetune, load_policy, option_schema, run_options, train
 from seabo.wrappers import reward_fn
 
 _register_all()
@@ -34,6 +34,7 @@ __all__ = [
     "load_policy",
     "report",
     "reward_fn",
+    "option_schema",
     "run_options",
     "sweep",
     "train",

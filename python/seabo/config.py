@@ -18,13 +18,16 @@ from typing import Any
 
 import numpy as np
 
-from seabo._core import Labeller, _seabo_defaults
+from seabo._core import Labeller, _labellers, _seabo_defaults
 
 #: The SEABO config keys (every field of the kernel's ``SeaboConfig``, in its order).
 CONFIG_KEYS = tuple(_seabo_defaults())
 
+#: The labellers' registry (``{name: {display_name, summary, offline_only, trained, ...}}``).
+LABELLERS = json.loads(_labellers())
+
 #: Every labeller the kernel has (ORIL, a trained one, is a ``labeller`` of ``seabo train``).
-NAMES = ("seabo", "otr", "pwil", "uds")
+NAMES = tuple(n for n, about in LABELLERS.items() if not about["trained"])
 
 _HNSW_KEYS = ("hnsw_m", "hnsw_ef_construction", "hnsw_ef_search")
 

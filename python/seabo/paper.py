@@ -16,6 +16,8 @@ from functools import cache
 from pathlib import Path, PurePosixPath
 from typing import Any
 
+from seabo.training import option_schema
+
 PAPER_FILE = Path(__file__).with_name("paper_scores.toml")
 
 #: Where each family's paper datasets came from, as the paper names them.
@@ -129,10 +131,11 @@ def same_data(dataset: str, paper_version: str, path: str | Path = PAPER_FILE) -
     return d["version"] == paper_version and d["source"].startswith("D4RL ")
 
 
-def method_key(point: dict) -> str:
+def method_key(point: dict, path_of_paper: str | Path = PAPER_FILE) -> str:
     """seabo's name for what a run point ran, as the paper file's method keys name it: the
-    learner on the true rewards (``iql``), on a labeller's (``iql-seabo``, ``iql-otr``, with
-    ``-sa`` for OTR with actions), or behaviour cloning (``bc``, ``bc-10`` for 10%-BC)."""
+    learner on the true rewards (``iql``), on a labeller's (``iql-seabo``, ``iql-otr``, with the
+    suffix of the paper file's ``[variants]``: ``-sa`` for OTR with actions), or behaviour
+    cloning (``bc``, ``bc-10`` for 10%-BC)."""
     flags = point.get("flags") or {}
     settings = flags.get("set") or {}
     algo = point.get("algo") or "iql"
@@ -143,10 +146,10 @@ def method_key(point: dict) -> str:
         return algo
     labeller = point.get("labeller") or "seabo"
     key = f"{algo}-{labeller}"
-    if labeller == "otr" and (flags.get("otr_use_actions") or settings.get("otr.use_actions")):
-        key += "-sa"
-    if labeller == "pwil" and settings.get("pwil.observation_only"):
-        key += "-state"
+    named = {p: o["name"] for o in option_schema() for p in o["paths"]}  # path -> the option setting it
+    for path, suffix in tables(path_of_paper).get("variants", {}).items():
+        if path.split(".")[0] == labeller and (settings.get(path) or flags.get(named.get(path, path))):
+            key += suffix
     return key
 
 

@@ -112,7 +112,7 @@ DATASET_KEYS = {"id", "label", "expert", "methods"}
 METHOD_KEYS = {"rewards", "label"}
 #: `seabo train` flags a sweep sets itself (or that make no sense in one).
 RESERVED = {"out", "resume", "quiet", "json", "help", "version", "dataset"}
-#: Keywords of seabo.train besides its run options (``seabo.run_options()``), and the type of
+#: Keywords of seabo.train besides its run options (``seabo.option_schema()``), and the type of
 #: value each takes (see ``_TYPES``).
 _PY_KEYWORDS = {
     "expert": "str",
@@ -125,9 +125,16 @@ _PY_KEYWORDS = {
     "preset": "str",
     "config": "str",
 }
-#: Run options whose type their default does not tell (a default of none, or a string that may
-#: also be a list).
-_OPTION_TYPES = {"lockstep": "int", "wandb": "str", "reward_scaling": "str", "key_leaves": "str_or_list"}
+#: The sweep's names of the option schema's value types (``seabo.option_schema()``).
+_SCHEMA_TYPES = {
+    "count": "int",
+    "optional_count": "int",
+    "number": "float",
+    "text": "str",
+    "text_or_list": "str_or_list",
+    "switch": "switch",
+    "negated_switch": "switch",
+}
 #: The value types of the fields, as the errors name them.
 _TYPES = {
     "switch": "true or false",
@@ -151,43 +158,20 @@ class SweepError(ValueError):
 _FIELDS_CACHE: dict[str, str] | None = None
 
 
-def _default_type(help_text: str) -> str:
-    """The type of a run option's value, read from the default its help ends with
-    (``[default: 256]``, ``[default: iql 0.0003, td3bc 0.0003]``, ``[default: ..., else 1.0]``):
-    ``"switch"``, ``"int"``, ``"float"``, ``"str"``, or ``"any"`` when it does not tell."""
-    m = re.search(r"\[default: (.*)\]\s*$", help_text)
-    if not m:
-        return "any"
-    text = m.group(1).rsplit(", else ", 1)[-1]
-    kinds = set()
-    for part in text.split(", "):  # one default per algorithm
-        v = part.split()[-1] if part.split() else ""
-        if v in ("true", "false"):
-            kinds.add("switch")
-        elif re.fullmatch(r"-?\d+", v):
-            kinds.add("int")
-        elif re.fullmatch(r"-?(\d+\.\d*|\d*\.\d+)([eE][-+]?\d+)?|-?\d+[eE][-+]?\d+", v):
-            kinds.add("float")
-        elif v in ("none", "", "inf", "NaN"):
-            return "any"
-        else:
-            kinds.add("str")
-    if kinds == {"int", "float"}:
-        return "float"
-    return kinds.pop() if len(kinds) == 1 else "any"
-
-
 def train_fields() -> dict[str, str]:
     """Every ``seabo.train`` keyword a sweep may set, mapped to the type of its value (a key of
-    ``_TYPES``: ``"switch"``, ``"int"``, ``"float"``, ``"str"``, ...). Read from the Rust side
-    itself: its run options and their defaults (``_core._run_options()``, what
-    ``seabo.run_options()`` lists), plus ``seabo.train``'s own keywords."""
+    ``_TYPES``: ``"switch"``, ``"int"``, ``"float"``, ``"str"``, ..., or ``"choice:a|b"``).
+    Read from the Rust option schema (``seabo.option_schema()``), plus ``seabo.train``'s own
+    keywords."""
     global _FIELDS_CACHE
     if _FIELDS_CACHE is not None:
         return _FIELDS_CACHE
-    from seabo import _core
+    from seabo.training import option_schema
 
-    fields = {name: _OPTION_TYPES.get(name) or _default_type(help) for name, help in _core._run_options()}
+    fields = {
+        o["name"]: "choice:" + "|".join(o["choices"]) if o["choices"] else _SCHEMA_TYPES[o["type"]]
+        for o in option_schema()
+    }
     fields.update({k: v for k, v in _PY_KEYWORDS.items() if k not in fields})
     _FIELDS_CACHE = fields
     return fields
@@ -204,6 +188,9 @@ def _show(value: Any) -> str:
 def _type_ok(kind: str, value: Any) -> bool:
     def count(v):
         return isinstance(v, int) and not isinstance(v, bool) and v >= 0
+
+    if kind.startswith("choice:"):
+        return isinstance(value, str) and value in kind.removeprefix("choice:").split("|")
 
     if kind == "switch":
         return isinstance(value, bool)
@@ -225,7 +212,9 @@ def _type_ok(kind: str, value: Any) -> bool:
 def _check_type(name: str, value: Any, kind: str) -> None:
     """``SweepError`` unless ``value`` is of ``kind``: ``NAME must be TYPE, got VALUE``."""
     if not _type_ok(kind, value):
-        raise SweepError(f"{name} must be {_TYPES[kind]}, got {_show(value)}")
+        words = kind.removeprefix("choice:").split("|")
+        what = f"one of {', '.join(words)}" if kind.startswith("choice:") else _TYPES[kind]
+        raise SweepError(f"{name} must be {what}, got {_show(value)}")
 
 
 def _check_fields(where: str, flags: dict, fields: dict[str, str], path: str = "", values: bool = True) -> None:

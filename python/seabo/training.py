@@ -47,10 +47,20 @@ class TrainResult:
         return json.loads((self.run_dir / RUN_FILE).read_text())
 
 
+def option_schema() -> list[dict]:
+    """The option schema: every run option, as ``seabo train --help`` lists them, each a dict
+    with its ``name`` (the keyword), ``flag``, config ``paths``, ``type`` (``count``,
+    ``optional_count``, ``number``, ``text``, ``choice``, ``text_or_list``, ``switch``,
+    ``negated_switch``), ``choices``, ``owners`` (the learners or labeller it belongs to;
+    empty: every run), ``labelling`` (``seabo annotate`` takes it too), ``help`` and
+    ``default``. Declared once in Rust, beside each config."""
+    return json.loads(_core._option_schema())
+
+
 def run_options() -> dict[str, str]:
     """Every run option ``seabo.train`` takes as a keyword, with its help and default (read
     from the Rust config structs, as ``seabo train --help`` shows them)."""
-    return dict(_core._run_options())
+    return {o["name"]: o["help"] for o in option_schema()}
 
 
 def train_defaults() -> dict:

@@ -22,7 +22,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from seabo._core import Annotator, PwilRewarder
-from seabo.config import seabo_config
+from seabo.config import LABELLERS, seabo_config
 from seabo.experts import Expert, as_expert, load_expert
 from seabo.spaces import DEFAULT_KEY_LEAVES, env_spaces, key_columns, observation_key
 
@@ -334,24 +334,19 @@ def reward_fn(expert: Any, expert_episodes: int = 1, **config) -> RewardFn:
 
 def make_labelled_env(env: gym.Env, expert: Any, labeller: str = "seabo", **config):
     """``env`` with the reward of ``labeller``: :class:`SEABOReward` or :class:`PWILReward` (a
-    vector env gets their vector forms). OTR and UDS have no online form, and say why."""
+    vector env gets their vector forms). The offline-only labellers (OTR, UDS, ORIL) say why."""
     vector = isinstance(env, gym.vector.VectorEnv)
-    if labeller == "seabo":
-        return (SEABORewardVector if vector else SEABOReward)(env, expert, **config)
-    if labeller == "pwil":
-        return (PWILRewardVector if vector else PWILReward)(env, expert, **config)
-    if labeller == "otr":
-        raise ValueError(
-            "OTR cannot reward an environment step: it solves optimal transport between a whole episode and "
-            "the expert's, so a step's reward exists only once its episode has ended. Label datasets with it "
-            "(`seabo annotate --labeller otr`), or use labeller='pwil' or 'seabo' online."
-        )
-    if labeller == "uds":
-        raise ValueError(
-            "UDS has no online form: it gives the data reward 0 and adds the expert's transitions at 1, which "
-            "changes the dataset, not a step's reward. Use it offline (`seabo train --labeller uds`)."
-        )
-    raise ValueError(f"unknown labeller {labeller!r}: expected seabo, pwil (online), or otr, uds (offline only)")
+    online = {"seabo": (SEABOReward, SEABORewardVector), "pwil": (PWILReward, PWILRewardVector)}
+    if labeller in online:
+        return online[labeller][vector](env, expert, **config)
+    about = LABELLERS.get(labeller)
+    if about is None:
+        raise ValueError(f"unknown labeller {labeller!r}: expected one of {', '.join(LABELLERS)}")
+    raise ValueError(
+        f"{about['display_name']} cannot reward an environment step: {about['offline_only']}. Label a dataset "
+        f"with it offline (`seabo annotate --labeller {labeller}`, or `seabo train --labeller {labeller}`), "
+        f"or use labeller={' or '.join(repr(n) for n in online)} online."
+    )
 
 
 # Expert (seabo.experts) stays importable from here, as the docs show it:

@@ -1,152 +1,146 @@
 //! Argument groups shared by several subcommands.
 
 use std::path::PathBuf;
-use std::sync::Arc;
 
 use anyhow::{bail, Result};
-use clap::Args;
-use seabo_core::{KeyMode, LabellerConfig, Metric, SeaboConfig, SearchBackend};
-use seabo_data::{D4rlOptions, ExpertRule, ExpertSelect, ExpertSpec, LabellerSpec, Progress};
-use seabo_learn::labellers::{OrilTrainer, RunLabeller};
+use clap::{Arg, ArgAction, ArgMatches, Args, Command, FromArgMatches};
+use seabo_core::{OptionKind, OptionSpec, SeaboConfig, ValueType};
+use seabo_data::{D4rlOptions, ExpertRule, ExpertSelect, ExpertSpec, KeyLeaves, LabellerSpec, Progress};
+use seabo_learn::overlay::{self, Setting};
 
-/// The SEABO reward config. A flag left out takes the value of the dataset environment's spec
-/// (`envs/*.toml`, see `seabo envs`), else the paper's default (shown in brackets).
-#[derive(Debug, Clone, Args)]
-pub struct RewardArgs {
-    /// Key layout: sas = (s, a, s'), sa = (s, a), ss = (s, s') [default: sas].
-    #[arg(long, value_parser = parse_mode)]
-    pub mode: Option<KeyMode>,
-    /// Use the distance to the k-th nearest expert transition [default: 1].
-    #[arg(long)]
-    pub k: Option<usize>,
-    /// Reward scale alpha, > 0 [default: 1].
-    #[arg(long)]
-    pub alpha: Option<f64>,
-    /// Squashing strength beta, >= 0 [default: 0.5].
-    #[arg(long)]
-    pub beta: Option<f64>,
-    /// Distance: euclidean, manhattan or cosine [default: euclidean].
-    #[arg(long, value_parser = parse_metric)]
-    pub metric: Option<Metric>,
-    /// Do not divide the distance by the action dimension (the authors' --no_action_dim).
-    #[arg(long)]
-    pub no_action_dim: bool,
-    /// Subtract bias * alpha from every reward [default: 0].
-    #[arg(long, allow_hyphen_values = true)]
-    pub bias: Option<f64>,
-    /// Search backend: auto, kdtree, balltree, brute or pca, all exact; or hnsw, approximate, for experts
-    /// of a whole dataset (never picked by auto; its hnsw_* parameters come from the env spec's
-    /// config, else the defaults) [default: auto].
-    #[arg(long, value_parser = parse_backend)]
-    pub backend: Option<SearchBackend>,
-    /// Observation leaves in the SEABO key, for Dict / Tuple observations (training always sees
-    /// all of them): auto = every leaf but a top-level desired_goal (an expert reaches its own
-    /// goal, so the commanded goal would say nothing about behaviour), all, or a comma list of
-    /// leaf paths such as observation,achieved_goal (see `seabo info`).
-    #[arg(long, value_name = "LEAVES", default_value = "auto", value_parser = parse_key_leaves)]
-    pub key_leaves: seabo_data::KeyLeaves,
-    /// Reward labeller: seabo; otr (optimal transport per episode, Luo et al. 2023); pwil (greedy
-    /// Wasserstein matching, Dadashi et al. 2021); uds (0 for the data, the expert's transitions
-    /// added, Yu et al. 2022); or oril (a discriminator trained on the expert against the data,
-    /// Zolna et al. 2020). The flags above are SEABO's; the others keep their
-    /// authors' settings unless --set TABLE.FIELD=VALUE (docs/labellers.md lists the fields;
-    /// `python -c "import seabo.labellers as l; print(l.labeller_fields('otr'))"` their defaults).
-    #[arg(long, value_name = "NAME", default_value = "seabo")]
-    pub labeller: String,
-    /// A labeller setting, e.g. otr.use_actions=true, pwil.subsampling=1, uds.expert_reward=1
-    /// (repeatable; the fields are listed in docs/cli.md).
-    #[arg(long = "set", value_name = "TABLE.FIELD=VALUE")]
-    pub set: Vec<String>,
-    /// Seed of a trained labeller (oril's discriminator): the seed of `seabo train --seed`
-    /// gives the rewards that run trains on.
-    #[arg(long, value_name = "N", default_value_t = seabo_learn::TrainConfig::default().seed)]
-    pub seed: u64,
-}
-
-fn parse_key_leaves(s: &str) -> Result<seabo_data::KeyLeaves, String> {
-    s.parse().map_err(|e: seabo_data::DataError| e.to_string())
-}
-
-fn parse_mode(s: &str) -> Result<KeyMode, String> {
-    s.parse().map_err(|e: seabo_core::SeaboError| e.to_string())
-}
-fn parse_metric(s: &str) -> Result<Metric, String> {
-    s.parse().map_err(|e: seabo_core::SeaboError| e.to_string())
-}
-fn parse_backend(s: &str) -> Result<SearchBackend, String> {
-    s.parse().map_err(|e: seabo_core::SeaboError| e.to_string())
-}
-
-impl RewardArgs {
-    /// The kernel config: these flags over `base` (an env spec's config or the paper's).
-    pub fn config(&self, base: &SeaboConfig) -> SeaboConfig {
-        SeaboConfig {
-            alpha: self.alpha.unwrap_or(base.alpha),
-            beta: self.beta.unwrap_or(base.beta),
-            k: self.k.unwrap_or(base.k),
-            mode: self.mode.unwrap_or(base.mode),
-            metric: self.metric.unwrap_or(base.metric),
-            divide_by_action_dim: base.divide_by_action_dim && !self.no_action_dim,
-            bias: self.bias.unwrap_or(base.bias),
-            backend: self.backend.unwrap_or(base.backend),
-            hnsw_m: base.hnsw_m,
-            hnsw_ef_construction: base.hnsw_ef_construction,
-            hnsw_ef_search: base.hnsw_ef_search,
+/// Flags for `options` ([`seabo_learn::overlay::options`]: help, type and default from the
+/// schema), under `heading`, plus `--set PATH=VALUE` with `set_help`.
+pub fn add_option_flags(
+    mut cmd: Command,
+    options: impl Iterator<Item = &'static OptionSpec>,
+    heading: &'static str,
+    set_help: &'static str,
+) -> Command {
+    for o in options {
+        let mut arg = Arg::new(o.name).long(o.name.replace('_', "-")).help(overlay::help_text(o)).help_heading(heading);
+        arg = match o.kind {
+            OptionKind::Value(ValueType::Choice(words)) => {
+                arg.value_name("NAME").ignore_case(true).value_parser(clap::builder::PossibleValuesParser::new(words))
+            }
+            OptionKind::Value(ty) => {
+                arg.value_name("VALUE").allow_hyphen_values(true).value_parser(move |s: &str| check_text(ty, s))
+            }
+            OptionKind::Switch | OptionKind::NegatedSwitch => arg
+                .value_name("BOOL")
+                .num_args(0..=1)
+                .default_missing_value("true")
+                .value_parser(clap::value_parser!(bool)),
+        };
+        if o.name == "gradient_backend" {
+            arg = arg.alias("iql-backend");
         }
+        cmd = cmd.arg(arg);
+    }
+    cmd.arg(
+        Arg::new("set")
+            .long("set")
+            .value_name("PATH=VALUE")
+            .action(ArgAction::Append)
+            .help(set_help)
+            .help_heading(heading),
+    )
+}
+
+/// `text` if it reads as a value of `ty`, else what is wrong with it (clap prints it).
+fn check_text(ty: ValueType, text: &str) -> Result<String, String> {
+    let ok = match ty {
+        ValueType::Count => text.parse::<u64>().is_ok(),
+        ValueType::OptionalCount => text == "none" || text.parse::<u64>().is_ok(),
+        ValueType::Number => text.parse::<f64>().is_ok(),
+        ValueType::Text | ValueType::TextOrList | ValueType::Choice(_) => true,
+    };
+    if ok {
+        Ok(text.to_string())
+    } else {
+        Err(format!("expected {}", overlay::type_text(ty)))
     }
 }
 
-impl RewardArgs {
-    /// The labeller: SEABO with [`RewardArgs::config`] over `base`, or another one with its
-    /// authors' defaults (ORIL trained from `--seed`); `--set` fields applied last. A SEABO
-    /// flag with another labeller is an error (it would be ignored).
-    pub fn labeller(&self, base: &SeaboConfig) -> Result<LabellerSpec> {
-        let name = self.labeller.as_str();
-        if !RunLabeller::NAMES.contains(&name) {
-            bail!("unknown labeller {name:?}: expected one of {}", RunLabeller::NAMES.join(", "));
-        }
-        let seabo_flags = self.mode.is_some()
-            || self.k.is_some()
-            || self.alpha.is_some()
-            || self.beta.is_some()
-            || self.metric.is_some()
-            || self.no_action_dim
-            || self.bias.is_some()
-            || self.backend.is_some();
-        if name != "seabo" && seabo_flags {
-            bail!(
-                "--mode, --k, --alpha, --beta, --metric, --no-action-dim, --bias and --backend are SEABO's; \
-                 labeller {name} takes --set {name}.FIELD=VALUE (e.g. --set {name}.alpha=5)"
-            );
-        }
-        let mut fields = match name {
-            "seabo" => serde_json::to_value(self.config(base))?,
-            _ => serde_json::json!({}),
+/// The settings given for `options`, in the options' order, then each `--set` in its order.
+pub fn settings_given(
+    m: &ArgMatches,
+    options: impl Iterator<Item = &'static OptionSpec>,
+) -> Result<Vec<Setting>, clap::Error> {
+    let mut settings = Vec::new();
+    for o in options {
+        let value = match o.kind {
+            OptionKind::Value(_) => m.get_one::<String>(o.name).map(|s| overlay::value_of(o, s)),
+            _ => m.get_one::<bool>(o.name).map(|b| serde_json::Value::Bool(*b)),
         };
-        for item in &self.set {
-            let Some((path, value)) = item.split_once('=') else {
-                bail!("--set {item}: expected TABLE.FIELD=VALUE, e.g. {name}.alpha=5");
-            };
-            let Some((table, field)) = path.split_once('.') else {
-                bail!("--set {item}: expected TABLE.FIELD=VALUE, e.g. {name}.alpha=5");
-            };
-            if table != name {
-                bail!("--set {item}: this is a setting of labeller {table}, and the labeller is {name} (--labeller)");
-            }
-            let value = serde_json::from_str(value).unwrap_or_else(|_| serde_json::Value::String(value.into()));
-            fields.as_object_mut().expect("an object").insert(field.into(), value);
+        if let Some(value) = value {
+            settings.push(Setting { key: o.name.to_string(), value });
         }
-        if name == "oril" {
-            let config = serde_path_to_error::deserialize(fields).map_err(|e| anyhow::anyhow!("--set oril.{e}"))?;
-            return Ok(LabellerSpec::Trained(Arc::new(OrilTrainer::new(config, self.seed)?)));
-        }
-        // Deserialised through a path tracker, so that a bad value names its field.
-        let mut track = serde_path_to_error::Track::new();
-        let config =
-            LabellerConfig::deserialize_named(name, serde_path_to_error::Deserializer::new(fields, &mut track))
-                .map_err(|e| anyhow::anyhow!("--set {name}.{}: {e}", track.path()))?;
-        config.validate()?;
-        Ok(config.into())
+    }
+    for s in m.get_many::<String>("set").into_iter().flatten() {
+        let (k, v) = s.split_once('=').ok_or_else(|| {
+            clap::Error::raw(clap::error::ErrorKind::InvalidValue, format!("--set {s}: expected PATH=VALUE\n"))
+        })?;
+        settings.push(Setting { key: k.trim().to_string(), value: overlay::parse_value(v.trim()) });
+    }
+    Ok(settings)
+}
+
+/// The labelling flags of `seabo annotate` and `seabo info`: the labeller, each labeller's
+/// options ([`seabo_learn::overlay::labelling_options`], the same flags as `seabo train`'s)
+/// and `--set LABELLER.FIELD=VALUE`. A SEABO flag left out takes the value of the dataset
+/// environment's spec (`envs/*.toml`, see `seabo envs`), else the paper's default.
+#[derive(Debug, Clone, Default)]
+pub struct LabellingFlags {
+    /// The settings given, in order.
+    pub settings: Vec<Setting>,
+    /// Seed of a trained labeller (ORIL's discriminator).
+    pub seed: u64,
+}
+
+const SEED_HELP: &str = "Seed of a trained labeller (oril's discriminator): the seed of `seabo train --seed` \
+                         gives the rewards that run trains on";
+
+impl Args for LabellingFlags {
+    fn augment_args(cmd: Command) -> Command {
+        let cmd = add_option_flags(
+            cmd,
+            overlay::labelling_options(),
+            "Labelling",
+            "A labeller setting by its path, LABELLER.FIELD=VALUE (repeatable; docs/labellers.md lists every \
+             labeller's fields and defaults)",
+        );
+        cmd.arg(
+            Arg::new("seed")
+                .long("seed")
+                .value_name("N")
+                .value_parser(clap::value_parser!(u64))
+                .default_value(seabo_learn::TrainConfig::default().seed.to_string())
+                .help(SEED_HELP)
+                .help_heading("Labelling"),
+        )
+    }
+    fn augment_args_for_update(cmd: Command) -> Command {
+        Self::augment_args(cmd)
+    }
+}
+
+impl FromArgMatches for LabellingFlags {
+    fn from_arg_matches(m: &ArgMatches) -> Result<Self, clap::Error> {
+        let settings = settings_given(m, overlay::labelling_options())?;
+        Ok(Self { settings, seed: m.get_one::<u64>("seed").copied().unwrap_or_default() })
+    }
+    fn update_from_arg_matches(&mut self, m: &ArgMatches) -> Result<(), clap::Error> {
+        *self = Self::from_arg_matches(m)?;
+        Ok(())
+    }
+}
+
+impl LabellingFlags {
+    /// The labeller (SEABO's fields over `base`, an env spec's config or the paper's; ORIL
+    /// trained from `--seed`) and the key's observation leaves.
+    pub fn labelling(&self, base: &SeaboConfig) -> anyhow::Result<(LabellerSpec, KeyLeaves)> {
+        let (labeller, key_leaves) = overlay::merge_labelling(base, &self.settings)?;
+        Ok((labeller.spec(self.seed)?, key_leaves))
     }
 }
 

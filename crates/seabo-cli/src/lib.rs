@@ -170,6 +170,8 @@ mod tests {
             let Some(documented) = help.rsplit_once("[default: ").map(|(_, d)| d.trim_end_matches(['.', ']'])) else {
                 continue;
             };
+            // "the dataset env's spec (`seabo envs`), else 1.0": the config's default is the last
+            let documented = documented.rsplit_once(", else ").map_or(documented, |(_, d)| d);
             let Some(value) = defaults.get(long) else { continue };
             let want = match value {
                 serde_json::Value::String(s) => s.clone(),

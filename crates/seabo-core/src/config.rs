@@ -3,10 +3,11 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SeaboError};
+use crate::options::{OptionSpec, ValueType};
 
 /// Which parts of a transition form the search key.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
-#[serde(rename_all = "lowercase")]
+#[serde(rename_all = "lowercase", try_from = "String")]
 pub enum KeyMode {
     /// `(s, a, s')` concatenated in that order (the paper's default).
     #[default]
@@ -19,7 +20,7 @@ pub enum KeyMode {
 
 /// Distance between two keys.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
-#[serde(rename_all = "lowercase")]
+#[serde(rename_all = "lowercase", try_from = "String")]
 pub enum Metric {
     /// L2 distance (the paper's default).
     #[default]
@@ -33,7 +34,7 @@ pub enum Metric {
 /// Which search algorithm answers the queries. All but `hnsw` are exact and give the same
 /// distances; `auto` only ever picks an exact one.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
-#[serde(rename_all = "lowercase")]
+#[serde(rename_all = "lowercase", try_from = "String")]
 pub enum SearchBackend {
     /// Pick from the key width, expert size and query count.
     #[default]
@@ -111,6 +112,39 @@ impl Default for SeaboConfig {
 }
 
 impl SeaboConfig {
+    /// SEABO's named options (`seabo train --beta`, `seabo annotate --beta`); their defaults
+    /// are [`SeaboConfig::default`]'s, their ranges [`SeaboConfig::validate`]'s.
+    pub const OPTIONS: &'static [OptionSpec] = &[
+        OptionSpec::value("alpha", &["seabo.alpha"], ValueType::Number, "reward scale alpha, > 0"),
+        OptionSpec::value("beta", &["seabo.beta"], ValueType::Number, "squashing strength beta, >= 0"),
+        OptionSpec::value("k", &["seabo.k"], ValueType::Count, "distance to the k-th nearest expert transition"),
+        OptionSpec::value(
+            "mode",
+            &["seabo.mode"],
+            ValueType::Choice(&["sas", "sa", "ss"]),
+            "key layout: sas = (s, a, s'), sa = (s, a), ss = (s, s')",
+        ),
+        OptionSpec::value(
+            "metric",
+            &["seabo.metric"],
+            ValueType::Choice(&["euclidean", "manhattan", "cosine"]),
+            "distance",
+        ),
+        OptionSpec::value("bias", &["seabo.bias"], ValueType::Number, "subtract bias * alpha from every reward"),
+        OptionSpec::value(
+            "backend",
+            &["seabo.backend"],
+            ValueType::Choice(&["auto", "kdtree", "balltree", "brute", "pca", "hnsw"]),
+            "search backend: auto, kdtree, balltree, brute or pca, all exact; or hnsw, approximate, for experts of a \
+             whole dataset (never picked by auto; its hnsw_* fields come from the env spec, else the defaults)",
+        ),
+        OptionSpec::negated(
+            "no_action_dim",
+            &["seabo.divide_by_action_dim"],
+            "do not divide the distance by the action dimension (the authors' --no_action_dim)",
+        ),
+    ];
+
     /// Checks value ranges: `alpha > 0`, `beta >= 0`, `k >= 1`, all finite; `hnsw_m` in 2..=256,
     /// `hnsw_ef_*` >= 1.
     pub fn validate(&self) -> Result<()> {
@@ -218,3 +252,17 @@ impl std::fmt::Display for SearchBackend {
         })
     }
 }
+
+/// Config files and keywords read these enums as their command line does (any case, the
+/// aliases), so that a bad name gets the same error everywhere.
+macro_rules! from_string {
+    ($($t:ty),*) => {$(
+        impl TryFrom<String> for $t {
+            type Error = SeaboError;
+            fn try_from(s: String) -> Result<Self> {
+                s.parse()
+            }
+        }
+    )*};
+}
+from_string!(KeyMode, Metric, SearchBackend);

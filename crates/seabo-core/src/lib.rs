@@ -23,13 +23,15 @@ pub mod error;
 mod index;
 pub mod keys;
 pub mod labeller;
+pub mod options;
 
 pub use backend::MAX_KDTREE_WIDTH;
 pub use config::{KeyMode, Metric, SeaboConfig, SearchBackend};
 pub use error::{Result, SeaboError};
 pub use index::ExpertIndex;
 pub use keys::{build_keys, key_width, Transitions};
-pub use labeller::{Episodes, Labeller, LabellerConfig, OtrConfig, PwilConfig, PwilRewarder, UdsConfig};
+pub use labeller::{Episodes, Labeller, LabellerAbout, LabellerConfig, LabellerKind};
+pub use options::{OptionKind, OptionSpec, ValueType};
 
 /// The widest instruction set the kernels dispatch to at run time on this CPU: `"avx512"`
 /// (AVX-512 F/VL/BW with AVX2 and FMA: the brute-force screens and the GEMM microkernels),

@@ -6,7 +6,8 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use seabo_core::{Episodes, KeyMode, Labeller, LabellerConfig, UdsConfig};
+use seabo_core::labeller::UdsConfig;
+use seabo_core::{Episodes, KeyMode, Labeller, LabellerConfig};
 use seabo_data::{
     annotate_in_chunks, D4rlOptions, Dataset, Format, LabelSource, LabellerSpec, LabellerTrainer, PreparedLabelling,
     Progress, WriteOptions,

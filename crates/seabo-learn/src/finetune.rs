@@ -247,6 +247,62 @@ impl<'a> Online<'a> {
     }
 }
 
+impl Online<'_> {
+    /// One environment step of the episode under way (the env reset at its start): the
+    /// learner's exploring action, its transition pushed to the buffer. Whether the episode ended.
+    fn env_step(&mut self, env: &mut dyn OnlineEnv, episode: &mut Episode) -> Result<bool> {
+        let obs_dim = self.offline.checkpoint.header.obs_dim;
+        let o = match episode.obs.take() {
+            Some(o) => o,
+            None => env.reset(episode_seed(self.cfg.seed, self.episodes))?,
+        };
+        // the buffer holds exactly what the env got: f32 actions, as Gymnasium's Box
+        let action: Vec<f64> = self.explore(&o)?.iter().map(|&x| x as f32 as f64).collect();
+        let st = env.step(&action)?;
+        if st.observation.len() != obs_dim || !st.reward.is_finite() {
+            return Err(LearnError::Eval(format!(
+                "the environment returned an observation of {} values (expected {obs_dim}) and reward {}",
+                st.observation.len(),
+                st.reward
+            )));
+        }
+        let norm = self.learner.obs_norm();
+        let unit: Vec<f32> = action.iter().map(|&x| x as f32).collect();
+        let reward = self.offline.reward_map.apply(st.reward) as f32;
+        let (now, next) = (norm.apply(&o, obs_dim), norm.apply(&st.observation, obs_dim));
+        self.buffer.push(&now, &unit, reward, &next, st.terminated);
+        episode.ret += st.reward;
+        episode.true_ret += st.true_reward.unwrap_or(st.reward);
+        episode.len += 1;
+        let end = st.terminated || st.truncated;
+        if !end {
+            episode.obs = Some(st.observation);
+        }
+        Ok(end)
+    }
+
+    /// The `episode` line of the episode just ended (its true return normalised by `refs`),
+    /// and the next one begun.
+    fn end_episode(&mut self, episode: &mut Episode, refs: (Option<f64>, Option<f64>)) -> Result<String> {
+        let normalized = match refs {
+            (Some(lo), Some(hi)) => normalized_score(episode.true_ret, lo, hi),
+            _ => None,
+        };
+        let line = EpisodeLine {
+            kind: "episode",
+            step: self.online_step,
+            episode: self.episodes,
+            length: episode.len,
+            ret: episode.ret,
+            true_return: episode.true_ret,
+            normalized,
+        };
+        self.episodes += 1;
+        *episode = Episode::default();
+        json(&line)
+    }
+}
+
 /// Refuses `env` (called `name` in the error) unless its widths are the run's `(observations,
 /// actions)`; `run_env` is the run's dataset env.
 fn check_widths(env: &dyn OnlineEnv, name: &str, (obs, act): (usize, usize), run_env: &str) -> Result<()> {
@@ -279,116 +335,44 @@ pub fn finetune(
 ) -> Result<FinetuneSummary> {
     let h = &offline.checkpoint.header;
     check_widths(env, "the environment", (h.obs_dim, h.action_dim), &h.env_id)?;
-    std::fs::create_dir_all(out_dir).map_err(io_err(format!("creating {}", out_dir.display())))?;
-    let ckpt_path = out_dir.join(checkpoint::CHECKPOINT_FILE);
-    if options.resume && !ckpt_path.exists() {
-        return Err(LearnError::Checkpoint {
-            path: ckpt_path,
-            reason: "nothing to resume: the fine-tuning has no checkpoint yet (its first comes at the first \
-                     episode end after --checkpoint-every steps); delete the folder and fine-tune again"
-                .into(),
-        });
-    }
-    if !options.resume && ckpt_path.exists() {
-        return Err(LearnError::RunExists(out_dir.to_path_buf()));
-    }
+    let ckpt_path = checkpoint_in(out_dir, options.resume)?;
     let mut run = Online::open(offline, cfg, ckpt_path, options.resume)?;
-    let metrics_path = out_dir.join(train::METRICS_FILE);
-    let mut metrics = if options.resume {
-        train::truncate_metrics(&metrics_path, run.online_step)?;
-        train::open_metrics(&metrics_path, false)?
-    } else {
-        train::open_metrics(&metrics_path, true)?
-    };
-    let mut write_line = |line: String| -> Result<()> {
-        writeln!(metrics, "{line}").map_err(io_err(format!("writing {}", metrics_path.display())))
-    };
-
-    let steps = run.cfg.steps;
-    let start = run.online_step;
+    let mut write_line = metrics_writer(out_dir, options.resume, run.online_step)?;
+    let (steps, start) = (run.cfg.steps, run.online_step);
     let end = options.stop_after.map_or(steps, |k| (start + k).min(steps));
     let bar = train::progress_bar(options.progress, steps, start);
     let refs = (h.ref_min_score, h.ref_max_score);
-    let batch_size = run.train_cfg.batch_size();
     let mut batch = Batch::default();
-    let mut last_eval = None;
-    let mut snapshot = run.snapshot();
-    let mut last_checkpoint = start;
-    let mut obs: Option<Vec<f64>> = None;
-    let (mut ep_return, mut ep_true, mut ep_len) = (0.0, 0.0, 0u64);
+    let (mut last_eval, mut snapshot, mut last_checkpoint) = (None, run.snapshot(), start);
+    let mut episode = Episode::default();
     let t0 = Instant::now();
     for _ in start..end {
-        let o = match obs.take() {
-            Some(o) => o,
-            None => env.reset(episode_seed(run.cfg.seed, run.episodes))?,
-        };
-        // the buffer holds exactly what the env got: f32 actions, as Gymnasium's Box
-        let action: Vec<f64> = run.explore(&o)?.iter().map(|&x| x as f32 as f64).collect();
-        let st = env.step(&action)?;
-        if st.observation.len() != h.obs_dim || !st.reward.is_finite() {
-            return Err(LearnError::Eval(format!(
-                "the environment returned an observation of {} values (expected {}) and reward {}",
-                st.observation.len(),
-                h.obs_dim,
-                st.reward
-            )));
-        }
-        let norm = run.learner.obs_norm();
-        let unit: Vec<f32> = action.iter().map(|&x| x as f32).collect();
-        let reward = run.offline.reward_map.apply(st.reward) as f32;
-        run.buffer.push(
-            &norm.apply(&o, h.obs_dim),
-            &unit,
-            reward,
-            &norm.apply(&st.observation, h.obs_dim),
-            st.terminated,
-        );
-        (ep_return, ep_true, ep_len) =
-            (ep_return + st.reward, ep_true + st.true_reward.unwrap_or(st.reward), ep_len + 1);
-
-        run.buffer.sample(&mut run.sampler, batch_size, &mut batch);
+        let episode_end = run.env_step(env, &mut episode)?;
+        run.buffer.sample(&mut run.sampler, run.train_cfg.batch_size(), &mut batch);
         train::add_to_window(&mut run.window, &run.learner.update(&batch)?);
         run.online_step += 1;
         let done = run.online_step;
         bar.inc(1);
-
-        let episode_end = st.terminated || st.truncated;
         if episode_end {
-            let normalized = match refs {
-                (Some(lo), Some(hi)) => normalized_score(ep_true, lo, hi),
-                _ => None,
-            };
-            let line = EpisodeLine {
-                kind: "episode",
-                step: done,
-                episode: run.episodes,
-                length: ep_len,
-                ret: ep_return,
-                true_return: ep_true,
-                normalized,
-            };
-            write_line(json(&line)?)?;
-            run.episodes += 1;
-            (ep_return, ep_true, ep_len) = (0.0, 0.0, 0);
-        } else {
-            obs = Some(st.observation);
+            write_line(run.end_episode(&mut episode, refs)?)?;
         }
         if done % run.cfg.log_every == 0 || done == steps {
             train::log_train(&mut run.window, done, &mut write_line, None)?;
         }
-        if let Some(ev) = evaluator.as_deref_mut() {
-            if (run.cfg.eval_every > 0 && done % run.cfg.eval_every == 0) || done == steps {
-                let seed = train::eval_seed(run.cfg.seed, done);
-                let mut rec =
-                    train::evaluate_learner(run.learner.as_ref(), ev, run.cfg.eval_episodes, seed, 0.0, refs)?;
-                rec.step = done;
-                write_line(json(&train::EvalLine { kind: "eval", record: &rec })?)?;
-                bar.set_message(match rec.normalized_mean {
-                    Some(n) => format!("score {n:.1} (return {:.0})", rec.return_mean),
-                    None => format!("return {:.1}", rec.return_mean),
-                });
-                last_eval = Some(rec);
-            }
+        let eval_due = (run.cfg.eval_every > 0 && done % run.cfg.eval_every == 0) || done == steps;
+        if let Some(ev) = evaluator.as_deref_mut().filter(|_| eval_due) {
+            let mut rec = train::evaluate_learner(
+                run.learner.as_ref(),
+                ev,
+                run.cfg.eval_episodes,
+                train::eval_seed(run.cfg.seed, done),
+                0.0,
+                refs,
+            )?;
+            rec.step = done;
+            write_line(json(&train::EvalLine { kind: "eval", record: &rec })?)?;
+            train::show_eval(&bar, &rec);
+            last_eval = Some(rec);
         }
         if episode_end || done == steps {
             snapshot = run.snapshot();
@@ -412,6 +396,45 @@ pub fn finetune(
         episodes: run.episodes,
         last_eval,
     })
+}
+
+/// The checkpoint path of a fine-tuning in `out_dir` (created): a fresh one must find none,
+/// a resumed one must find it.
+fn checkpoint_in(out_dir: &Path, resume: bool) -> Result<PathBuf> {
+    std::fs::create_dir_all(out_dir).map_err(io_err(format!("creating {}", out_dir.display())))?;
+    let ckpt_path = out_dir.join(checkpoint::CHECKPOINT_FILE);
+    if resume && !ckpt_path.exists() {
+        return Err(LearnError::Checkpoint {
+            path: ckpt_path,
+            reason: "nothing to resume: the fine-tuning has no checkpoint yet (its first comes at the first \
+                     episode end after --checkpoint-every steps); delete the folder and fine-tune again"
+                .into(),
+        });
+    }
+    if !resume && ckpt_path.exists() {
+        return Err(LearnError::RunExists(out_dir.to_path_buf()));
+    }
+    Ok(ckpt_path)
+}
+
+/// A writer of `metrics.jsonl` lines in `out_dir`: a new file, or on `resume` the old one cut
+/// back to `step`.
+fn metrics_writer(out_dir: &Path, resume: bool, step: u64) -> Result<impl FnMut(String) -> Result<()>> {
+    let path = out_dir.join(train::METRICS_FILE);
+    if resume {
+        train::truncate_metrics(&path, step)?;
+    }
+    let mut file = train::open_metrics(&path, !resume)?;
+    Ok(move |line: String| writeln!(file, "{line}").map_err(io_err(format!("writing {}", path.display()))))
+}
+
+/// The online episode under way: the observation to act on (none at its start) and its sums.
+#[derive(Default)]
+struct Episode {
+    obs: Option<Vec<f64>>,
+    ret: f64,
+    true_ret: f64,
+    len: u64,
 }
 
 /// A metrics line as JSON.
@@ -454,6 +477,62 @@ pub const FINETUNE_FILE: &str = "finetune.json";
 pub const DEFAULT_FOLDER: &str = "finetune";
 
 impl FinetuneRecord {
+    /// The record of a fine-tuning starting now: `previous`'s counters and machines when it
+    /// resumes one, this machine added.
+    #[cfg(feature = "python")]
+    fn begin(
+        previous: Option<FinetuneRecord>,
+        req: &FinetuneRequest,
+        label: String,
+        env_id: String,
+        reward: String,
+        config: FinetuneConfig,
+    ) -> Self {
+        let mut record = FinetuneRecord {
+            seabo_version: env!("CARGO_PKG_VERSION").to_string(),
+            run_dir: req.run_dir.clone(),
+            label,
+            env_id,
+            reward,
+            config,
+            status: crate::run::RunStatus::Running,
+            online_step: previous.as_ref().map_or(0, |p| p.online_step),
+            wall_time_s: previous.as_ref().map_or(0.0, |p| p.wall_time_s),
+            last_eval: previous.as_ref().and_then(|p| p.last_eval.clone()),
+            machines: previous.map_or_else(Vec::new, |p| p.machines),
+        };
+        crate::machine::MachineInfo::detect().append_to(&mut record.machines);
+        record
+    }
+
+    /// Records how the call of [`finetune`] ended (interrupted: at its checkpoint's step),
+    /// saved into `out_dir`; its summary, or its error.
+    #[cfg(feature = "python")]
+    fn end(&mut self, result: Result<FinetuneSummary>, out_dir: &Path) -> Result<FinetuneSummary> {
+        use crate::run::RunStatus;
+        let summary = match result {
+            Ok(s) => s,
+            Err(e) => {
+                if e.is_interrupted() {
+                    self.status = RunStatus::Interrupted;
+                    let ckpt = checkpoint::load(&out_dir.join(checkpoint::CHECKPOINT_FILE)).ok();
+                    if let Some(s) = ckpt.and_then(|c| c.header.online) {
+                        self.online_step = s.online_step;
+                    }
+                    self.save(out_dir)?;
+                }
+                return Err(e);
+            }
+        };
+        self.status = if summary.online_steps >= self.config.steps { RunStatus::Finished } else { RunStatus::Running };
+        self.online_step = summary.online_steps;
+        if summary.last_eval.is_some() {
+            self.last_eval = summary.last_eval.clone();
+        }
+        self.save(out_dir)?;
+        Ok(summary)
+    }
+
     /// Reads `dir/finetune.json`.
     pub fn load(dir: &Path) -> Result<Self> {
         crate::run::read_record(dir, FINETUNE_FILE, "holds no fine-tuning")
@@ -507,7 +586,6 @@ pub struct FinetuneReport {
 /// before anything is written, then [`finetune`].
 #[cfg(feature = "python")]
 pub fn run_finetune(req: &FinetuneRequest, resume: bool, hooks: &crate::run::RunHooks) -> Result<FinetuneReport> {
-    use crate::run::{RunRecord, RunStatus};
     let t0 = Instant::now();
     let out_dir = req.out_dir();
     let previous = if resume { Some(FinetuneRecord::load(&out_dir)?) } else { None };
@@ -520,43 +598,14 @@ pub fn run_finetune(req: &FinetuneRequest, resume: bool, hooks: &crate::run::Run
         (None, Some(id)) => id.clone(),
         (None, None) => return Err(LearnError::Config("name the environment to fine-tune in (--env)".into())),
     };
-    let run = RunRecord::load(&req.run_dir)?;
+    let run = crate::run::RunRecord::load(&req.run_dir)?;
     let offline = checkpoint::load(&checkpoint::path_in(&req.run_dir)?)?;
     check_offline(&offline, &config)?;
     let progress = if hooks.progress { seabo_data::Progress::stderr() } else { seabo_data::Progress::hidden() };
     let mut request = run.request.clone();
     request.run_dir = req.run_dir.clone();
     let loaded = crate::run::load_data(&request, &progress)?;
-    let seabo_env = env_id.contains("SEABO-");
-    let expert = match (&request.rewards, &loaded.expert_transitions) {
-        (crate::run::Rewards::Expert { labeller, key_leaves, .. }, Some(t))
-            if seabo_env && labeller.name() == "seabo" =>
-        {
-            Some(crate::gym::OnlineExpert {
-                transitions: t.clone(),
-                obs_dim: loaded.data.obs_dim,
-                action_dim: loaded.data.action_dim,
-                config_json: serde_json::to_string(labeller).map_err(|e| LearnError::Format(e.to_string()))?,
-                key_leaves: key_leaves.to_string(),
-            })
-        }
-        _ => None,
-    };
-    let reward = match (&expert, seabo_env) {
-        (Some(_), _) => "seabo: the run's expert and labeller config".to_string(),
-        (None, true) => "seabo: the environment's default expert".to_string(),
-        (None, false) => "env: the environment's own".to_string(),
-    };
-    let offline_labelled = matches!(request.rewards, crate::run::Rewards::Expert { .. });
-    if offline_labelled != seabo_env {
-        eprintln!(
-            "warning: the run trained on {} rewards and `{env_id}` gives {}: the replay buffer will hold both \
-             reward functions",
-            if offline_labelled { "labelled" } else { "the dataset's" },
-            if seabo_env { "SEABO's" } else { "its own" }
-        );
-    }
-    let mut env = crate::gym::GymOnlineEnv::new(&env_id, expert.as_ref())?;
+    let (mut env, reward) = online_env(&env_id, &request, &loaded)?;
     check_widths(&env, &format!("`{env_id}`"), (run.obs_dim, run.action_dim), &run.env_id)?;
     let mut evaluator = match (&run.eval_env, req.evaluate) {
         (Some(recipe), true) => {
@@ -570,20 +619,8 @@ pub fn run_finetune(req: &FinetuneRequest, resume: bool, hooks: &crate::run::Run
         (_, false) => None,
     };
     std::fs::create_dir_all(&out_dir).map_err(io_err(format!("creating {}", out_dir.display())))?;
-    let mut record = FinetuneRecord {
-        seabo_version: env!("CARGO_PKG_VERSION").to_string(),
-        run_dir: req.run_dir.clone(),
-        label: format!("{}, fine-tuned in {env_id}", run.label),
-        env_id,
-        reward,
-        config: config.clone(),
-        status: RunStatus::Running,
-        online_step: previous.as_ref().map_or(0, |p| p.online_step),
-        wall_time_s: previous.as_ref().map_or(0.0, |p| p.wall_time_s),
-        last_eval: previous.as_ref().and_then(|p| p.last_eval.clone()),
-        machines: previous.as_ref().map_or_else(Vec::new, |p| p.machines.clone()),
-    };
-    crate::machine::MachineInfo::detect().append_to(&mut record.machines);
+    let label = format!("{}, fine-tuned in {env_id}", run.label);
+    let mut record = FinetuneRecord::begin(previous, req, label, env_id, reward, config.clone());
     record.save(&out_dir)?;
     let wall_before = record.wall_time_s;
     let start = OfflineStart {
@@ -594,36 +631,10 @@ pub fn run_finetune(req: &FinetuneRequest, resume: bool, hooks: &crate::run::Run
     };
     let options =
         TrainOptions { resume, progress: hooks.progress, stop_after: hooks.stop_after, should_stop: hooks.should_stop };
-    let result = finetune(
-        &start,
-        config.clone(),
-        &out_dir,
-        &mut env,
-        evaluator.as_mut().map(|e| e as &mut dyn Evaluator),
-        &options,
-    );
+    let ev = evaluator.as_mut().map(|e| e as &mut dyn Evaluator);
+    let result = finetune(&start, config, &out_dir, &mut env, ev, &options);
     record.wall_time_s = wall_before + t0.elapsed().as_secs_f64();
-    let summary = match result {
-        Ok(s) => s,
-        Err(e) => {
-            if e.is_interrupted() {
-                record.status = RunStatus::Interrupted;
-                if let Some(s) =
-                    checkpoint::load(&out_dir.join(checkpoint::CHECKPOINT_FILE)).ok().and_then(|c| c.header.online)
-                {
-                    record.online_step = s.online_step;
-                }
-                record.save(&out_dir)?;
-            }
-            return Err(e);
-        }
-    };
-    record.status = if summary.online_steps >= config.steps { RunStatus::Finished } else { RunStatus::Running };
-    record.online_step = summary.online_steps;
-    if summary.last_eval.is_some() {
-        record.last_eval = summary.last_eval.clone();
-    }
-    record.save(&out_dir)?;
+    let summary = record.end(result, &out_dir)?;
     let learning_curve = if evaluator.is_some() { crate::run::plot(&out_dir, &record.label) } else { None };
     let call = crate::run::CallSummary {
         label: record.label,
@@ -632,6 +643,45 @@ pub fn run_finetune(req: &FinetuneRequest, resume: bool, hooks: &crate::run::Run
         learning_curve,
     };
     Ok(FinetuneReport { out_dir, online_steps: summary.online_steps, episodes: summary.episodes, summary: call })
+}
+
+/// The Gymnasium env `env_id` to fine-tune in, and what its reward is, in words. A `SEABO-*`
+/// env rewards with the run's own expert and SEABO config when the run trained on SEABO's.
+#[cfg(feature = "python")]
+fn online_env(
+    env_id: &str,
+    request: &crate::run::RunRequest,
+    loaded: &crate::run::RunData,
+) -> Result<(crate::gym::GymOnlineEnv, String)> {
+    use crate::run::Rewards;
+    let seabo_env = env_id.contains("SEABO-");
+    let expert = match (&request.rewards, &loaded.expert_transitions) {
+        (Rewards::Expert { labeller, key_leaves, .. }, Some(t)) if seabo_env && labeller.name() == "seabo" => {
+            Some(crate::gym::OnlineExpert {
+                transitions: t.clone(),
+                obs_dim: loaded.data.obs_dim,
+                action_dim: loaded.data.action_dim,
+                config_json: serde_json::to_string(labeller).map_err(|e| LearnError::Format(e.to_string()))?,
+                key_leaves: key_leaves.to_string(),
+            })
+        }
+        _ => None,
+    };
+    let reward = match (&expert, seabo_env) {
+        (Some(_), _) => "seabo: the run's expert and labeller config",
+        (None, true) => "seabo: the environment's default expert",
+        (None, false) => "env: the environment's own",
+    };
+    let offline_labelled = matches!(request.rewards, Rewards::Expert { .. });
+    if offline_labelled != seabo_env {
+        eprintln!(
+            "warning: the run trained on {} rewards and `{env_id}` gives {}: the replay buffer will hold both \
+             reward functions",
+            if offline_labelled { "labelled" } else { "the dataset's" },
+            if seabo_env { "SEABO's" } else { "its own" }
+        );
+    }
+    Ok((crate::gym::GymOnlineEnv::new(env_id, expert.as_ref())?, reward.to_string()))
 }
 
 #[cfg(test)]

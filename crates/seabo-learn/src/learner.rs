@@ -20,10 +20,14 @@ pub struct LearnerEntry {
     pub name: &'static str,
     /// The name in titles and summaries.
     pub display_name: &'static str,
-    /// The scaling its authors applied to the dataset's own rewards.
+    /// What it is, with its source, in a few words (`--algo`'s help).
+    pub summary: &'static str,
+    /// Its named options (`--expectile`), besides `--set NAME.FIELD=VALUE`.
+    pub options: &'static [seabo_core::OptionSpec],
+    /// The scaling its authors applied to the dataset's own rewards, and to a labeller's
+    /// whose rewards are on that scale ([`seabo_core::LabellerKind::LIKE_DATASET_REWARDS`]);
+    /// other labellers' rewards are not scaled.
     pub dataset_scaling: RewardScaling,
-    /// The scaling its authors applied to the rewards of these labellers (others: none).
-    pub labeller_scaling: &'static [(&'static str, RewardScaling)],
 }
 
 /// The learning algorithm: one registered learner ([`crate::algos::LEARNERS`]; each learner's
@@ -51,21 +55,27 @@ impl Algo {
     /// (`labeller` `None`) or to a labeller's.
     pub fn default_scaling(self, labeller: Option<&str>) -> RewardScaling {
         match labeller {
-            None => self.0.dataset_scaling,
-            Some(l) => self.0.labeller_scaling.iter().find(|(n, _)| *n == l).map_or(RewardScaling::None, |e| e.1),
+            Some(l) if !crate::labellers::RunLabeller::about(l).like_dataset_rewards => RewardScaling::None,
+            _ => self.0.dataset_scaling,
         }
     }
 }
 
 impl LearnerEntry {
-    /// The entry of the learner called `name` (`display_name` in titles) that scales no rewards.
-    pub const fn new(name: &'static str, display_name: &'static str) -> Self {
-        Self { name, display_name, dataset_scaling: RewardScaling::None, labeller_scaling: &[] }
+    /// The entry of the learner called `name` (`display_name` in titles; `summary` in help
+    /// texts) that scales no rewards and has no named options of its own.
+    pub const fn new(name: &'static str, display_name: &'static str, summary: &'static str) -> Self {
+        Self { name, display_name, summary, options: &[], dataset_scaling: RewardScaling::None }
     }
 
-    /// This entry with the scaling of the dataset's rewards and of some labellers' rewards.
-    pub const fn scaling(self, dataset: RewardScaling, labellers: &'static [(&'static str, RewardScaling)]) -> Self {
-        Self { dataset_scaling: dataset, labeller_scaling: labellers, ..self }
+    /// This entry with the scaling of the dataset's rewards ([`LearnerEntry::dataset_scaling`]).
+    pub const fn scaling(self, dataset: RewardScaling) -> Self {
+        Self { dataset_scaling: dataset, ..self }
+    }
+
+    /// This entry with its named options.
+    pub const fn options(self, options: &'static [seabo_core::OptionSpec]) -> Self {
+        Self { options, ..self }
     }
 }
 

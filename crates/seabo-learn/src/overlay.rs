@@ -1,14 +1,13 @@
-//! The run's options as one table ([`OPTIONS`]), and the one place where they are merged into
-//! the configuration ([`merge`]).
+//! The run's options ([`options`]: each declared once, beside the config it sets) and the one
+//! place where they are merged into the configuration ([`merge`]).
 //!
 //! An option is a name (`seabo train --expectile`, `seabo.train(expectile=...)`) for one or
 //! more dotted paths into the run's configuration document: the [`TrainConfig`] fields
 //! (`steps`, `iql.expectile`, `eval.every`, ...) plus `seabo.*`, the SEABO kernel's
 //! [`SeaboConfig`] and `seabo.key_leaves`, the observation leaves of its key ([`KeyLeaves`]),
-//! and `labeller` with one table per other labeller of [`LabellerConfig`] (`otr.*`,
-//! `pwil.*`, `uds.*`).
-//! `--set PATH=VALUE` reaches any path. Defaults are never written here: the help texts read
-//! them from the types' `Default` ([`default_text`]).
+//! and `labeller` with one table per other labeller (`otr.*`, `pwil.*`, `uds.*`, `oril.*`).
+//! `--set PATH=VALUE` reaches any path, in every subcommand. Defaults are never written here:
+//! the help texts read them from the types' `Default` ([`default_text`]).
 
 use serde_json::{Map, Value};
 
@@ -19,99 +18,132 @@ use crate::config::TrainConfig;
 use crate::error::{LearnError, Result};
 use crate::labellers::RunLabeller;
 
-/// How an option takes its value.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum OptionKind {
-    /// `--name VALUE`.
-    Value,
-    /// `--name` alone sets `true` (`--name false` also works).
-    Switch,
-    /// `--name` alone sets `false` (e.g. `--no-action-dim`).
-    NegatedSwitch,
+pub use seabo_core::options::{OptionKind, OptionSpec, ValueType};
+
+const fn opt(name: &'static str, paths: &'static [&'static str], ty: ValueType, help: &'static str) -> OptionSpec {
+    OptionSpec::value(name, paths, ty, help)
 }
 
-/// One named option.
-#[derive(Clone, Copy, Debug)]
-pub struct RunOption {
-    /// Name with `_` (Python keyword); the flag is the same with `-`.
-    pub name: &'static str,
-    /// Paths it sets. `{algo}` stands for the chosen algorithm's table (`iql`), `{rewards}`
-    /// for `seabo` or `dataset` after the reward source; paths the document lacks are skipped.
-    pub paths: &'static [&'static str],
-    /// What it does (the default is appended from the config structs).
-    pub help: &'static str,
-    /// How it takes its value.
-    pub kind: OptionKind,
-}
-
-const fn opt(name: &'static str, paths: &'static [&'static str], help: &'static str) -> RunOption {
-    RunOption { name, paths, help, kind: OptionKind::Value }
-}
-
-/// Every named option of a run.
-pub const OPTIONS: &[RunOption] = &[
-    opt("algo", &["algo"], "Learner: iql, td3bc, bc (TD3+BC's actor on the squared error to the dataset's actions; no rewards), or rebrac (TD3+BC with LayerNorm critics and BC penalties in both losses, Tarasov et al. 2023)"),
-    opt("steps", &["steps"], "Gradient steps"),
-    opt("seed", &["seed"], "Seed of initialisation, minibatches and evaluation episodes"),
-    opt("eval_every", &["eval.every"], "Evaluate every N steps (0: only at the end)"),
-    opt("eval_episodes", &["eval.episodes"], "Episodes per evaluation"),
-    opt("lockstep", &["eval.lockstep"], "Evaluation episodes run in lockstep as one policy batch (none: all)"),
-    opt("eval_obs_noise", &["eval.obs_noise"], "Std of Gaussian noise added to the observations the policy sees in evaluation"),
-    RunOption {
-        name: "tensorboard",
-        paths: &["tensorboard"],
-        help: "Also write TensorBoard event files into RUN_DIR/tensorboard (needs tensorboardX: pip install 'seabo[logging]')",
-        kind: OptionKind::Switch,
-    },
-    opt("wandb", &["wandb"], "Also log to this Weights & Biases project (needs wandb; WANDB_MODE=offline works without network)"),
-    opt("checkpoint_every", &["checkpoint_every"], "Checkpoint every N steps (0: only at the end)"),
-    opt("log_every", &["log_every"], "Average and log training losses every N steps"),
-    RunOption {
-        name: "normalize_states",
-        paths: &["{algo}.normalize_states"],
-        help: "Normalise observations with the dataset's mean and std",
-        kind: OptionKind::Switch,
-    },
-    opt("reward_scaling", &["reward.{rewards}_scaling"], "Scaling of the training rewards: none, locomotion (IQL: r * 1000 / return spread), antmaze (IQL: r - 1) or times100 (ReBRAC's AntMaze: r * 100) (unset: the preset's for the learner, else the learner's own: IQL locomotion for true rewards, none for SEABO's)"),
-    opt("batch_size", &["{algo}.batch_size"], "Minibatch size"),
-    opt("hidden_size", &["{algo}.hidden_size"], "Width of the hidden layers of every network"),
-    opt("discount", &["{algo}.discount"], "Discount"),
-    opt("tau", &["{algo}.tau"], "Polyak rate of the target networks"),
-    opt("lr", &["{algo}.actor_lr", "{algo}.critic_lr", "{algo}.value_lr", "{algo}.lr"], "Learning rate of every Adam optimiser"),
-    opt("gradient_backend", &["{algo}.backend"], "Gradient implementation: fused (hand-written on gemm, the fastest on CPU), burn (burn's autodiff, the reference), wgpu or cuda (burn on a GPU; needs the cargo feature of that name)"),
-    opt("expectile", &["iql.expectile"], "IQL: expectile of the value regression"),
-    opt("temperature", &["iql.temperature"], "IQL: AWR inverse temperature (0 gives behaviour cloning)"),
-    opt("actor", &["iql.actor"], "IQL: deterministic or gaussian actor"),
-    opt("actor_dropout", &["iql.actor_dropout"], "IQL: dropout rate on the actor's hidden layers in training, never in evaluation (0: off)"),
-    opt("td3bc_alpha", &["td3bc.alpha"], "TD3+BC: alpha of lambda = alpha / mean abs(Q), the weight of Q against BC"),
-    opt("policy_noise", &["{algo}.policy_noise"], "TD3+BC, ReBRAC: std of the target policy smoothing noise"),
-    opt("noise_clip", &["{algo}.noise_clip"], "TD3+BC, ReBRAC: clip of the smoothing noise"),
-    opt("policy_delay", &["{algo}.policy_delay"], "TD3+BC, ReBRAC: critic updates per actor and target update"),
-    opt("actor_bc_coef", &["rebrac.actor_bc_coef"], "ReBRAC: weight of the actor's BC penalty sum (pi(s) - a)^2 (tuned per dataset: docs/learners.md)"),
-    opt("critic_bc_coef", &["rebrac.critic_bc_coef"], "ReBRAC: weight of the critic target's BC penalty sum (a' - a_next)^2 (tuned per dataset: docs/learners.md)"),
-    opt("top_fraction", &["bc.top_fraction"], "BC: train on this fraction of the episodes, those of highest return (0.1: the paper's 10%-BC)"),
-    opt("labeller", &["labeller"], "Reward labeller, with an expert: seabo; otr (optimal transport, Luo et al. 2023); pwil (greedy Wasserstein matching, Dadashi et al. 2021); oril (a positive-unlabeled discriminator, Zolna et al. 2020); or uds (0 for the data, the expert's transitions added at 1, Yu et al. 2022). Each one's settings are its own table, e.g. `--set otr.epsilon=0.01` (docs/labellers.md lists them)"),
-    RunOption {
-        name: "otr_use_actions",
-        paths: &["otr.use_actions"],
-        help: "OTR: atoms are observations with actions (the SEABO paper's Table 2), not observations alone (OTR's own)",
-        kind: OptionKind::Switch,
-    },
-    opt("alpha", &["seabo.alpha"], "SEABO: reward scale alpha, > 0"),
-    opt("beta", &["seabo.beta"], "SEABO: squashing strength beta, >= 0"),
-    opt("k", &["seabo.k"], "SEABO: distance to the k-th nearest expert transition"),
-    opt("mode", &["seabo.mode"], "SEABO: key layout sas, sa or ss"),
-    opt("metric", &["seabo.metric"], "SEABO: distance euclidean, manhattan or cosine"),
-    opt("bias", &["seabo.bias"], "SEABO: subtract bias * alpha from every reward"),
-    opt("backend", &["seabo.backend"], "SEABO: search backend auto, kdtree, balltree, brute or pca (all exact), or hnsw (approximate, never picked by auto)"),
-    opt("key_leaves", &[KEY_LEAVES_PATH], "SEABO: observation leaves in the key, for Dict / Tuple observations (training sees all): auto (every leaf but a top-level desired_goal: an expert reaches its own goal), all, or a comma list of leaf paths such as observation,achieved_goal (see `seabo info`)"),
-    RunOption {
-        name: "no_action_dim",
-        paths: &["seabo.divide_by_action_dim"],
-        help: "SEABO: do not divide the distance by the action dimension (the authors' --no_action_dim)",
-        kind: OptionKind::NegatedSwitch,
-    },
+/// The options of a run that are not one learner's or one labeller's: steps, evaluation,
+/// logging, and the hyper-parameters of every learner that has the field (`{algo}.*`).
+const RUN_OPTIONS: &[OptionSpec] = &[
+    opt("steps", &["steps"], ValueType::Count, "Gradient steps"),
+    opt("seed", &["seed"], ValueType::Count, "Seed of initialisation, minibatches and evaluation episodes"),
+    opt("eval_every", &["eval.every"], ValueType::Count, "Evaluate every N steps (0: only at the end)"),
+    opt("eval_episodes", &["eval.episodes"], ValueType::Count, "Episodes per evaluation"),
+    opt("lockstep", &["eval.lockstep"], ValueType::OptionalCount, "Evaluation episodes run in lockstep as one policy batch (none: all)"),
+    opt("eval_obs_noise", &["eval.obs_noise"], ValueType::Number, "Std of Gaussian noise added to the observations the policy sees in evaluation"),
+    OptionSpec::switch("tensorboard", &["tensorboard"], "Also write TensorBoard event files into RUN_DIR/tensorboard (needs tensorboardX: pip install 'seabo[logging]')"),
+    opt("wandb", &["wandb"], ValueType::Text, "Also log to this Weights & Biases project (needs wandb; WANDB_MODE=offline works without network)"),
+    opt("checkpoint_every", &["checkpoint_every"], ValueType::Count, "Checkpoint every N steps (0: only at the end)"),
+    opt("log_every", &["log_every"], ValueType::Count, "Average and log training losses every N steps"),
+    OptionSpec::switch("normalize_states", &["{algo}.normalize_states"], "Normalise observations with the dataset's mean and std"),
+    opt("reward_scaling", &["reward.{rewards}_scaling"], ValueType::Choice(&["none", "locomotion", "antmaze", "times100"]), "Scaling of the training rewards: none, locomotion (IQL: r * 1000 / return spread), antmaze (IQL: r - 1) or times100 (ReBRAC's AntMaze: r * 100) (unset: the preset's for the learner, else the learner's own: IQL locomotion for true rewards, none for SEABO's)"),
+    opt("batch_size", &["{algo}.batch_size"], ValueType::Count, "Minibatch size"),
+    opt("hidden_size", &["{algo}.hidden_size"], ValueType::Count, "Width of the hidden layers of every network"),
+    opt("discount", &["{algo}.discount"], ValueType::Number, "Discount"),
+    opt("tau", &["{algo}.tau"], ValueType::Number, "Polyak rate of the target networks"),
+    opt("lr", &["{algo}.actor_lr", "{algo}.critic_lr", "{algo}.value_lr", "{algo}.lr"], ValueType::Number, "Learning rate of every Adam optimiser"),
+    opt("gradient_backend", &["{algo}.backend"], ValueType::Choice(&["fused", "burn", "wgpu", "cuda"]), "Gradient implementation: fused (hand-written on gemm, the fastest on CPU), burn (burn's autodiff, the reference), wgpu or cuda (burn on a GPU; needs the cargo feature of that name)"),
+    opt("policy_noise", &["{algo}.policy_noise"], ValueType::Number, "std of the target policy smoothing noise"),
+    opt("noise_clip", &["{algo}.noise_clip"], ValueType::Number, "clip of the smoothing noise"),
+    opt("policy_delay", &["{algo}.policy_delay"], ValueType::Count, "critic updates per actor and target update"),
 ];
+
+/// The option naming the run's learner; its help lists the registry's.
+const ALGO: &str = "algo";
+
+/// Every named option of a run, in the order of `--help`: `algo`, the run's own, each
+/// learner's ([`crate::learner::LearnerEntry::options`]), then the labelling ones
+/// ([`labelling_options`]).
+pub fn options() -> &'static [OptionSpec] {
+    static ALL: std::sync::OnceLock<Vec<OptionSpec>> = std::sync::OnceLock::new();
+    ALL.get_or_init(|| {
+        let learners: Vec<String> = crate::algos::LEARNERS
+            .iter()
+            .map(|e| if e.summary.is_empty() { e.name.to_string() } else { format!("{} ({})", e.name, e.summary) })
+            .collect();
+        let algo_help = leak(format!("Learner: {} (docs/learners.md)", learners.join("; ")));
+        let labellers: Vec<String> =
+            RunLabeller::NAMES.iter().map(|n| format!("{n} ({})", RunLabeller::about(n).summary)).collect();
+        let labeller_help = leak(format!(
+            "Reward labeller, with an expert: {}. Each one's settings are its own table, `--set \
+             LABELLER.FIELD=VALUE` (docs/labellers.md lists them)",
+            labellers.join("; ")
+        ));
+        let mut all = vec![opt(ALGO, &["algo"], ValueType::Choice(&crate::Algo::NAMES), algo_help)];
+        all.extend_from_slice(RUN_OPTIONS);
+        all.extend(crate::algos::LEARNERS.iter().flat_map(|e| e.options.iter().copied()));
+        all.push(opt(LABELLER_PATH, &[LABELLER_PATH], ValueType::Choice(&RunLabeller::NAMES), labeller_help));
+        all.extend(RunLabeller::options());
+        all.push(opt(
+            "key_leaves",
+            &[KEY_LEAVES_PATH],
+            ValueType::TextOrList,
+            "Observation leaves in the key, for Dict / Tuple observations (training sees all): auto (every leaf but \
+             a top-level desired_goal: an expert reaches its own goal), all, or a comma list of leaf paths such as \
+             observation,achieved_goal (see `seabo info`)",
+        ));
+        all
+    })
+}
+
+/// A help text made once, for the life of the process.
+fn leak(s: String) -> &'static str {
+    Box::leak(s.into_boxed_str())
+}
+
+/// The options `seabo annotate` and `seabo info` take: the labeller, each labeller's own,
+/// and the key's observation leaves (every option whose paths are a labeller's).
+pub fn labelling_options() -> impl Iterator<Item = &'static OptionSpec> {
+    options().iter().filter(|o| o.paths.iter().all(|p| is_labelling_path(p)))
+}
+
+/// Whether `path` is the labeller's name or a field of a labeller's table.
+fn is_labelling_path(path: &str) -> bool {
+    let head = path.split('.').next().unwrap_or("");
+    head == LABELLER_PATH || RunLabeller::NAMES.contains(&head)
+}
+
+/// Who an option belongs to: the learners or the labeller whose tables it sets (`["iql"]`,
+/// `["td3bc", "rebrac"]` for `policy_noise`, `["seabo"]`), empty for an option of every run.
+pub fn owners(o: &OptionSpec) -> Vec<&'static str> {
+    if o.paths == [KEY_LEAVES_PATH] {
+        return Vec::new(); // every labeller's key, though kept in SEABO's table
+    }
+    let head = o.paths.first().and_then(|p| p.split('.').next()).unwrap_or("");
+    if let Some(n) = RunLabeller::NAMES.into_iter().find(|n| *n == head) {
+        return vec![n];
+    }
+    if let Some(n) = crate::Algo::NAMES.into_iter().find(|n| *n == head) {
+        return vec![n];
+    }
+    if head != "{algo}" {
+        return Vec::new();
+    }
+    let doc = document(&TrainConfig::default(), &SeaboConfig::default(), &KeyLeaves::default());
+    let having: Vec<&'static str> = crate::Algo::NAMES
+        .into_iter()
+        .filter(|a| o.paths.iter().any(|p| lookup(&doc, &p.replace("{algo}", a)).is_some()))
+        .collect();
+    if having.len() == crate::Algo::NAMES.len() {
+        Vec::new()
+    } else {
+        having
+    }
+}
+
+/// The display names of [`owners`], as `--help` prefixes them (`TD3+BC, ReBRAC`).
+fn owner_text(o: &OptionSpec) -> String {
+    let names: Vec<&str> = owners(o)
+        .into_iter()
+        .map(|n| match crate::Algo::named(n) {
+            Some(a) => a.display_name(),
+            None => RunLabeller::about(n).display_name,
+        })
+        .collect();
+    names.join(", ")
+}
 
 /// The config path of the SEABO key's observation leaves (not a [`SeaboConfig`] field: the
 /// kernel sees only the chosen columns).
@@ -133,9 +165,9 @@ pub fn key_leaves_from(v: &Value) -> std::result::Result<KeyLeaves, String> {
 }
 
 /// The option called `name` (`_` or `-`), if any.
-pub fn option(name: &str) -> Option<&'static RunOption> {
+pub fn option(name: &str) -> Option<&'static OptionSpec> {
     let name = name.replace('-', "_");
-    OPTIONS.iter().find(|o| o.name == name)
+    options().iter().find(|o| o.name == name)
 }
 
 /// The config path of the chosen labeller's name.
@@ -185,7 +217,7 @@ fn lookup_mut<'a>(doc: &'a mut Map<String, Value>, path: &str) -> Option<&'a mut
 }
 
 /// The paths of `o` in `doc`, with `{algo}` and `{rewards}` filled in.
-fn paths_of(o: &RunOption, doc: &Map<String, Value>, seabo_rewards: bool) -> Vec<String> {
+fn paths_of(o: &OptionSpec, doc: &Map<String, Value>, seabo_rewards: bool) -> Vec<String> {
     let algo = doc.get("algo").and_then(Value::as_str).unwrap_or("iql");
     let table = crate::config::Algo::table_of(algo);
     let rewards = if seabo_rewards { "seabo" } else { "dataset" };
@@ -205,10 +237,32 @@ pub fn parse_value(text: &str) -> Value {
     }
 }
 
+/// A command-line value of option `o`: by its type (text stays text, `none` is none),
+/// else as [`parse_value`] reads it.
+pub fn value_of(o: &OptionSpec, text: &str) -> Value {
+    match o.value_type() {
+        Some(ValueType::Text | ValueType::TextOrList | ValueType::Choice(_)) => Value::String(text.to_string()),
+        Some(ValueType::OptionalCount) if text == "none" => Value::Null,
+        _ => parse_value(text),
+    }
+}
+
+/// A value type in words, as errors and docs name it (`a whole number >= 0`).
+pub fn type_text(ty: ValueType) -> String {
+    match ty {
+        ValueType::Count => "a whole number >= 0".into(),
+        ValueType::OptionalCount => "a whole number >= 0, or none".into(),
+        ValueType::Number => "a number".into(),
+        ValueType::Text => "a text".into(),
+        ValueType::Choice(words) => format!("one of {}", words.join(", ")),
+        ValueType::TextOrList => "a text or a list of texts".into(),
+    }
+}
+
 /// One requested change: a named option or (`--set`) a dotted path, and its value.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Setting {
-    /// Option name ([`OPTIONS`]) or dotted path.
+    /// Option name ([`options`]) or dotted path.
     pub key: String,
     /// The value (a switch's `true`/`false`).
     pub value: Value,
@@ -230,9 +284,9 @@ pub struct Merged {
 /// of the wrong type, or one out of range is an error that names it.
 pub fn merge(train: &TrainConfig, seabo: &SeaboConfig, settings: &[Setting], seabo_rewards: bool) -> Result<Merged> {
     let mut doc = document(train, seabo, &KeyLeaves::default());
-    let mut ordered: Vec<&Setting> =
-        settings.iter().filter(|s| option(&s.key).is_some_and(|o| o.name == "algo")).collect();
-    ordered.extend(settings.iter().filter(|s| !option(&s.key).is_some_and(|o| o.name == "algo")));
+    let chooses = |s: &&Setting| option(&s.key).is_some_and(|o| o.name == ALGO || o.name == LABELLER_PATH);
+    let mut ordered: Vec<&Setting> = settings.iter().filter(chooses).collect();
+    ordered.extend(settings.iter().filter(|s| !chooses(s)));
     for s in ordered {
         let (paths, value, label) = match option(&s.key) {
             Some(o) => {
@@ -257,6 +311,15 @@ pub fn merge(train: &TrainConfig, seabo: &SeaboConfig, settings: &[Setting], sea
                     let algo = doc.get("algo").and_then(Value::as_str).unwrap_or("iql").to_string();
                     return Err(LearnError::Config(format!("option `{}` does not apply to algo {algo}", o.name)));
                 }
+                let labeller = doc.get(LABELLER_PATH).and_then(Value::as_str).unwrap_or("seabo");
+                if let Some(other) = owners(o).into_iter().find(|n| RunLabeller::NAMES.contains(n) && n != &labeller) {
+                    return Err(LearnError::Config(format!(
+                        "option `{}` is {}'s; this run's labeller is {labeller}, whose settings are \
+                         --set {labeller}.FIELD=VALUE (docs/labellers.md)",
+                        o.name,
+                        RunLabeller::about(other).display_name
+                    )));
+                }
                 (paths, value, format!("option `{}`", o.name))
             }
             None => {
@@ -264,7 +327,7 @@ pub fn merge(train: &TrainConfig, seabo: &SeaboConfig, settings: &[Setting], sea
                     return Err(LearnError::Config(format!(
                         "unknown option or config path `{}` (options: {}; paths: see `seabo train --help` or a run's run.json)",
                         s.key,
-                        OPTIONS.iter().map(|o| o.name).collect::<Vec<_>>().join(", ")
+                        options().iter().map(|o| o.name).collect::<Vec<_>>().join(", ")
                     )));
                 }
                 (vec![s.key.clone()], s.value.clone(), format!("config path `{}`", s.key))
@@ -280,6 +343,27 @@ pub fn merge(train: &TrainConfig, seabo: &SeaboConfig, settings: &[Setting], sea
     merged.train.validate()?;
     merged.labeller.validate()?;
     Ok(merged)
+}
+
+/// The labelling that `settings` ask for (`seabo annotate`, `seabo info`): [`merge`] over the
+/// default run, taking only labelling options ([`labelling_options`]) and labeller paths
+/// (`otr.epsilon`); a run option is an error that says where it belongs.
+pub fn merge_labelling(seabo: &SeaboConfig, settings: &[Setting]) -> Result<(RunLabeller, KeyLeaves)> {
+    for s in settings {
+        let labelling = match option(&s.key) {
+            Some(o) => o.paths.iter().all(|p| is_labelling_path(p)),
+            None => is_labelling_path(&s.key) && s.key.contains('.'),
+        };
+        if !labelling {
+            return Err(LearnError::Config(format!(
+                "`{}` is not a labelling setting: this command takes the labeller's options and \
+                 --set LABELLER.FIELD=VALUE (its --help lists them); training options belong to `seabo train`",
+                s.key
+            )));
+        }
+    }
+    let m = merge(&TrainConfig::default(), seabo, settings, true)?;
+    Ok((m.labeller, m.key_leaves))
 }
 
 fn split(mut doc: Map<String, Value>) -> std::result::Result<Merged, String> {
@@ -318,7 +402,7 @@ fn split(mut doc: Map<String, Value>) -> std::result::Result<Merged, String> {
 
 /// The default of option `o`, as `--help` shows it: read from `TrainConfig::default()` and
 /// `SeaboConfig::default()` (an env spec may change the `seabo.*` ones for its datasets).
-pub fn default_text(o: &RunOption) -> String {
+pub fn default_text(o: &OptionSpec) -> String {
     let show = |v: &Value| match v {
         Value::String(s) => s.clone(),
         Value::Null => "none".into(),
@@ -346,7 +430,7 @@ pub fn default_text(o: &RunOption) -> String {
 }
 
 /// `help` of `o` with its default appended, `[default: ...]`.
-pub fn help_text(o: &RunOption) -> String {
+pub fn help_text(o: &OptionSpec) -> String {
     // Env specs (`envs/*.toml`) give a `SeaboConfig`, not the key leaves.
     let from_env = |p: &&str| p.starts_with("seabo.") && *p != KEY_LEAVES_PATH;
     let env = if o.name != "no_action_dim" && o.paths.iter().any(from_env) {
@@ -354,7 +438,9 @@ pub fn help_text(o: &RunOption) -> String {
     } else {
         ""
     };
-    format!("{} [default: {env}{}]", o.help, default_text(o))
+    let owner = owner_text(o);
+    let owner = if owner.is_empty() { owner } else { format!("{owner}: ") };
+    format!("{owner}{} [default: {env}{}]", o.help, default_text(o))
 }
 
 #[cfg(test)]
@@ -480,6 +566,77 @@ mod tests {
                 assert!(doc.contains(&entry), "docs/learners.md does not list {entry} (stale or missing)");
             }
         }
+    }
+
+    /// Every word of every choice option is a value its config reads, under a learner that
+    /// has the option (so the schema's choices cannot drift from the configs' enums).
+    #[test]
+    fn every_choice_of_the_schema_merges() {
+        for o in options() {
+            let Some(ValueType::Choice(words)) = o.value_type() else { continue };
+            let algo = owners(o).into_iter().find(|n| crate::Algo::named(n).is_some()).unwrap_or("iql");
+            for w in words {
+                let word = set(o.name, Value::String((*w).into()));
+                let settings = if o.name == ALGO { vec![word] } else { vec![set(ALGO, algo.into()), word] };
+                // a GPU backend needs its cargo feature: reading the name is what is checked here
+                match merge(&TrainConfig::default(), &SeaboConfig::default(), &settings, true) {
+                    Ok(_) => {}
+                    Err(e) if o.name == "gradient_backend" && e.to_string().contains("feature") => {}
+                    Err(e) => panic!("{} = {w}: {e}", o.name),
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn owners_come_from_the_tables_an_option_sets() {
+        let owners_of = |n: &str| owners(option(n).unwrap());
+        assert_eq!(owners_of("expectile"), ["iql"]);
+        assert_eq!(owners_of("policy_noise"), ["td3bc", "rebrac"]);
+        assert_eq!(owners_of("alpha"), ["seabo"]);
+        assert_eq!(owners_of("otr_use_actions"), ["otr"]);
+        assert!(
+            owners_of("steps").is_empty() && owners_of("batch_size").is_empty() && owners_of("key_leaves").is_empty()
+        );
+        assert!(help_text(option("policy_noise").unwrap()).starts_with("TD3+BC, ReBRAC: std"));
+        assert!(help_text(option("beta").unwrap()).starts_with("SEABO: squashing"));
+        let labelling: Vec<&str> = labelling_options().map(|o| o.name).collect();
+        assert!(labelling.contains(&"labeller") && labelling.contains(&"beta") && labelling.contains(&"key_leaves"));
+        assert!(!labelling.contains(&"steps") && !labelling.contains(&"expectile"));
+        for name in crate::Algo::NAMES.into_iter().chain(RunLabeller::NAMES) {
+            let help = if crate::Algo::named(name).is_some() { "algo" } else { "labeller" };
+            assert!(option(help).unwrap().help.contains(name), "--{help}'s help does not name {name}");
+        }
+    }
+
+    #[test]
+    fn another_labellers_option_and_a_training_option_in_annotate_are_errors() {
+        let e = merge(
+            &TrainConfig::default(),
+            &SeaboConfig::default(),
+            &[set("beta", parse_value("2")), set("labeller", parse_value("otr"))],
+            true,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("option `beta` is SEABO's") && e.contains("--set otr.FIELD=VALUE"), "{e}");
+        let e = merge_labelling(&SeaboConfig::default(), &[set("steps", parse_value("5"))]).unwrap_err().to_string();
+        assert!(e.contains("`steps` is not a labelling setting"), "{e}");
+        let e = merge_labelling(&SeaboConfig::default(), &[set("iql.expectile", parse_value("0.5"))]).unwrap_err();
+        assert!(e.to_string().contains("`iql.expectile`"), "{e}");
+        let (l, leaves) = merge_labelling(
+            &SeaboConfig { beta: 5.0, ..Default::default() },
+            &[set("k", parse_value("2")), set("key_leaves", parse_value("all"))],
+        )
+        .unwrap();
+        let RunLabeller::Kernel(seabo_core::LabellerConfig::Seabo(c)) = l else { panic!("{l:?}") };
+        assert_eq!((c.k, c.beta, leaves), (2, 5.0, KeyLeaves::All));
+        let (l, _) = merge_labelling(
+            &SeaboConfig::default(),
+            &[set("labeller", parse_value("pwil")), set("pwil.subsampling", parse_value("1"))],
+        )
+        .unwrap();
+        assert_eq!(l.fields()["subsampling"], 1);
     }
 
     struct IqlDefaults;

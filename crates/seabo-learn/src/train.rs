@@ -354,10 +354,7 @@ pub fn train(
         let done = step + 1;
         bar.inc(1);
         if let Some(rec) = run.log_and_evaluate(done, evaluator.as_deref_mut(), logger.as_deref_mut())? {
-            bar.set_message(match rec.normalized_mean {
-                Some(n) => format!("score {n:.1} (return {:.0})", rec.return_mean),
-                None => format!("return {:.1}", rec.return_mean),
-            });
+            show_eval(&bar, &rec);
             last_eval = Some(rec);
         }
         let stop = options.should_stop.is_some_and(|f| f());
@@ -582,6 +579,14 @@ pub(crate) fn open_metrics(path: &Path, fresh: bool) -> Result<std::fs::File> {
         std::fs::write(path, "").map_err(io_err(format!("writing {}", path.display())))?;
     }
     std::fs::OpenOptions::new().append(true).open(path).map_err(io_err(format!("opening {}", path.display())))
+}
+
+/// An evaluation's score (else its return) as the progress bar's message.
+pub(crate) fn show_eval(bar: &ProgressBar, rec: &EvalRecord) {
+    bar.set_message(match rec.normalized_mean {
+        Some(n) => format!("score {n:.1} (return {:.0})", rec.return_mean),
+        None => format!("return {:.1}", rec.return_mean),
+    });
 }
 
 /// A progress bar over `steps` at `start` (hidden without `show`).

@@ -4,7 +4,8 @@
 use numpy::PyArray1;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use seabo_core::{Episodes, LabellerConfig, PwilConfig, PwilRewarder as CorePwil, SeaboError, Transitions};
+use seabo_core::labeller::{PwilConfig, PwilRewarder as CorePwil};
+use seabo_core::{Episodes, LabellerConfig, SeaboError, Transitions};
 
 use crate::{vector, Matrix};
 

@@ -2,7 +2,7 @@
 //! becomes a `ValueError` carrying its message; no panic crosses the boundary.
 
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
-use pyo3::exceptions::PyValueError;
+use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 /// mimalloc keeps the trainer's MiB-sized tensors instead of returning them to the kernel
@@ -104,44 +104,46 @@ fn append_vector(obj: &Bound<'_, PyAny>, name: &str, out: &mut Vec<f64>) -> PyRe
     Ok(out.len() - start)
 }
 
-fn parse<T: std::str::FromStr<Err = SeaboError>>(s: &str) -> PyResult<T> {
-    s.parse().map_err(value_error)
+/// A Python scalar (bool, int, float, str, None, numpy's too) as JSON.
+fn scalar_json(v: &Bound<'_, PyAny>) -> PyResult<serde_json::Value> {
+    use serde_json::Value;
+    if v.is_none() {
+        return Ok(Value::Null);
+    }
+    if let Ok(b) = v.cast::<pyo3::types::PyBool>() {
+        return Ok(Value::Bool(b.is_true()));
+    }
+    if let Ok(i) = v.extract::<i64>() {
+        return Ok(Value::from(i));
+    }
+    if let Ok(x) = v.extract::<f64>() {
+        return Ok(Value::from(x));
+    }
+    if let Ok(s) = v.extract::<String>() {
+        return Ok(Value::String(s));
+    }
+    Err(PyTypeError::new_err(format!("expected a number, a string or a bool, got {}", v.repr()?)))
 }
 
-/// The `hnsw` backend's parameters as keywords; `None` takes [`SeaboConfig`]'s default.
-#[derive(Clone, Copy, Default)]
-struct HnswArgs {
-    m: Option<usize>,
-    ef_construction: Option<usize>,
-    ef_search: Option<usize>,
-}
-
-#[allow(clippy::too_many_arguments)]
-fn make_config(
-    alpha: f64,
-    beta: f64,
-    k: usize,
-    mode: &str,
-    metric: &str,
-    divide_by_action_dim: bool,
-    bias: f64,
-    backend: &str,
-    hnsw: HnswArgs,
-) -> PyResult<SeaboConfig> {
-    let d = SeaboConfig::default();
-    let config = SeaboConfig {
-        alpha,
-        beta,
-        k,
-        mode: parse(mode)?,
-        metric: parse(metric)?,
-        divide_by_action_dim,
-        bias,
-        backend: parse(backend)?,
-        hnsw_m: hnsw.m.unwrap_or(d.hnsw_m),
-        hnsw_ef_construction: hnsw.ef_construction.unwrap_or(d.hnsw_ef_construction),
-        hnsw_ef_search: hnsw.ef_search.unwrap_or(d.hnsw_ef_search),
-    };
+/// The SEABO config of keyword arguments: [`SeaboConfig::default`] with the fields given (a
+/// field the config lacks is a `TypeError` naming the fields it has), checked.
+fn make_config(config: Option<&Bound<'_, PyDict>>) -> PyResult<SeaboConfig> {
+    let mut fields = serde_json::Map::new();
+    for (k, v) in config.into_iter().flat_map(|d| d.iter()) {
+        let key: String = k.extract()?;
+        let value = scalar_json(&v).map_err(|e| PyTypeError::new_err(format!("{key}: {e}")))?;
+        if !value.is_null() {
+            fields.insert(key, value);
+        }
+    }
+    let config: SeaboConfig = serde_path_to_error::deserialize(serde_json::Value::Object(fields)).map_err(|e| {
+        let msg = format!("SEABO config: {e}");
+        if msg.contains("unknown field") {
+            PyTypeError::new_err(msg)
+        } else {
+            PyValueError::new_err(msg)
+        }
+    })?;
     config.validate().map_err(value_error)?;
     Ok(config)
 }
@@ -214,28 +216,16 @@ struct Annotator {
 #[pymethods]
 impl Annotator {
     #[new]
-    #[pyo3(signature = (expert_observations, expert_actions, expert_next_observations, *, alpha=1.0, beta=0.5, k=1, mode="sas", metric="euclidean", divide_by_action_dim=true, bias=0.0, backend="auto", action_dim=None, hnsw_m=None, hnsw_ef_construction=None, hnsw_ef_search=None))]
-    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (expert_observations, expert_actions, expert_next_observations, *, action_dim=None, **config))]
     fn new(
         py: Python<'_>,
         expert_observations: &Bound<'_, PyAny>,
         expert_actions: Option<&Bound<'_, PyAny>>,
         expert_next_observations: &Bound<'_, PyAny>,
-        alpha: f64,
-        beta: f64,
-        k: usize,
-        mode: &str,
-        metric: &str,
-        divide_by_action_dim: bool,
-        bias: f64,
-        backend: &str,
         action_dim: Option<usize>,
-        hnsw_m: Option<usize>,
-        hnsw_ef_construction: Option<usize>,
-        hnsw_ef_search: Option<usize>,
+        config: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
-        let hnsw = HnswArgs { m: hnsw_m, ef_construction: hnsw_ef_construction, ef_search: hnsw_ef_search };
-        let config = make_config(alpha, beta, k, mode, metric, divide_by_action_dim, bias, backend, hnsw)?;
+        let config = make_config(config)?;
         let obs = Matrix::new(expert_observations, "expert_observations")?;
         let act = optional_matrix(expert_actions, "expert_actions")?;
         let next = Matrix::new(expert_next_observations, "expert_next_observations")?;
@@ -251,26 +241,14 @@ impl Annotator {
 
     /// Builds an annotator from a ready ``(n, width)`` key matrix; ``action_dim`` is ``|A|``.
     #[staticmethod]
-    #[pyo3(signature = (keys, action_dim, *, alpha=1.0, beta=0.5, k=1, mode="sas", metric="euclidean", divide_by_action_dim=true, bias=0.0, backend="auto", hnsw_m=None, hnsw_ef_construction=None, hnsw_ef_search=None))]
-    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (keys, action_dim, **config))]
     fn from_keys(
         py: Python<'_>,
         keys: &Bound<'_, PyAny>,
         action_dim: usize,
-        alpha: f64,
-        beta: f64,
-        k: usize,
-        mode: &str,
-        metric: &str,
-        divide_by_action_dim: bool,
-        bias: f64,
-        backend: &str,
-        hnsw_m: Option<usize>,
-        hnsw_ef_construction: Option<usize>,
-        hnsw_ef_search: Option<usize>,
+        config: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
-        let hnsw = HnswArgs { m: hnsw_m, ef_construction: hnsw_ef_construction, ef_search: hnsw_ef_search };
-        let config = make_config(alpha, beta, k, mode, metric, divide_by_action_dim, bias, backend, hnsw)?;
+        let config = make_config(config)?;
         let m = Matrix::new(keys, "keys")?;
         Self::build(py, m.slice().to_vec(), m.cols(), action_dim, config)
     }
@@ -485,44 +463,16 @@ fn _annotator_from_state(
     action_dim: usize,
     config: &Bound<'_, PyDict>,
 ) -> PyResult<Annotator> {
-    let get = |k: &str| -> PyResult<Bound<'_, PyAny>> {
-        config.get_item(k)?.ok_or_else(|| PyValueError::new_err(format!("pickled Annotator lacks {k}")))
-    };
-    let config = make_config(
-        get("alpha")?.extract()?,
-        get("beta")?.extract()?,
-        get("k")?.extract()?,
-        &get("mode")?.extract::<String>()?,
-        &get("metric")?.extract::<String>()?,
-        get("divide_by_action_dim")?.extract()?,
-        get("bias")?.extract()?,
-        &get("backend")?.extract::<String>()?,
-        // pickles from before the hnsw backend lack its keys
-        HnswArgs {
-            m: config.get_item("hnsw_m")?.map(|v| v.extract()).transpose()?,
-            ef_construction: config.get_item("hnsw_ef_construction")?.map(|v| v.extract()).transpose()?,
-            ef_search: config.get_item("hnsw_ef_search")?.map(|v| v.extract()).transpose()?,
-        },
-    )?;
+    // pickles from before the hnsw backend lack its keys: the defaults fill them in
+    let config = make_config(Some(config))?;
     let m = Matrix::new(keys, "keys")?;
     Annotator::build(py, m.slice().to_vec(), m.cols(), action_dim, config)
 }
 
-/// A kernel config as the dict `Annotator.config` returns.
+/// A kernel config as the dict `Annotator.config` returns (its serde fields).
 fn config_dict<'py>(py: Python<'py>, c: &SeaboConfig) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("alpha", c.alpha)?;
-    d.set_item("beta", c.beta)?;
-    d.set_item("k", c.k)?;
-    d.set_item("mode", c.mode.to_string())?;
-    d.set_item("metric", c.metric.to_string())?;
-    d.set_item("divide_by_action_dim", c.divide_by_action_dim)?;
-    d.set_item("bias", c.bias)?;
-    d.set_item("backend", c.backend.to_string())?;
-    d.set_item("hnsw_m", c.hnsw_m)?;
-    d.set_item("hnsw_ef_construction", c.hnsw_ef_construction)?;
-    d.set_item("hnsw_ef_search", c.hnsw_ef_search)?;
-    Ok(d)
+    let json = serde_json::to_string(c).expect("SeaboConfig serialises");
+    Ok(py.import("json")?.call_method1("loads", (json,))?.cast_into::<PyDict>()?)
 }
 
 /// `SeaboConfig::default()` as a dict: the one source of the reward defaults Python fills in.

@@ -9,7 +9,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use seabo_learn::config::FinetuneConfig;
 use seabo_learn::finetune::{run_finetune, FinetuneRequest};
-use seabo_learn::overlay::{self, Setting, OPTIONS};
+use seabo_learn::overlay::{self, Setting};
 use seabo_learn::run::{DatasetRef, RunHooks, RunSpec};
 use seabo_learn::LearnError;
 
@@ -30,7 +30,7 @@ fn to_json(v: &Bound<'_, PyAny>) -> PyResult<serde_json::Value> {
 }
 
 /// The run spec of `seabo.train`'s keywords: the spec's own fields by name, every other
-/// keyword a run option ([`seabo_learn::overlay::OPTIONS`]), and `set={path: value}` for any
+/// keyword a run option ([`seabo_learn::overlay::options`]), and `set={path: value}` for any
 /// config path.
 fn spec_of(
     dataset: String,
@@ -74,7 +74,7 @@ fn spec_of(
                     return Err(PyValueError::new_err(format!(
                         "seabo.train() got an unknown keyword `{name}`; run options: {}; also: expert_episodes, \
                          expert_ids, expert_rule, env_id, max_episode_steps, preset, config, no_eval, set",
-                        OPTIONS.iter().map(|o| o.name).collect::<Vec<_>>().join(", ")
+                        overlay::options().iter().map(|o| o.name).collect::<Vec<_>>().join(", ")
                     )));
                 }
                 spec.settings.push(Setting { key: name.to_string(), value: to_json(&v)? });
@@ -191,10 +191,58 @@ fn _finetune_defaults() -> String {
     serde_json::to_string(&FinetuneConfig::default()).expect("the config serialises")
 }
 
-/// The run options: `[(name, help with its default), ...]`, for docs and stubs.
+/// The option schema as JSON: one object per run option, in `--help`'s order, with its
+/// `name`, `flag`, `paths`, `type` (`count`, `optional_count`, `number`, `text`, `choice`,
+/// `text_or_list`, `switch`, `negated_switch`), `choices`, `owners` (the learners or the
+/// labeller it belongs to; empty: every run), `labelling` (whether `seabo annotate` takes it
+/// too), `help` (with its default) and `default` (as `--help` shows it).
 #[pyfunction]
-fn _run_options() -> Vec<(String, String)> {
-    OPTIONS.iter().map(|o| (o.name.to_string(), overlay::help_text(o))).collect()
+fn _option_schema() -> String {
+    use seabo_learn::overlay::OptionKind;
+    let labelling: Vec<&str> = overlay::labelling_options().map(|o| o.name).collect();
+    let rows: Vec<serde_json::Value> = overlay::options()
+        .iter()
+        .map(|o| {
+            let ty = match o.kind {
+                OptionKind::Value(t) => t.name(),
+                OptionKind::Switch => "switch",
+                OptionKind::NegatedSwitch => "negated_switch",
+            };
+            serde_json::json!({
+                "name": o.name,
+                "flag": format!("--{}", o.name.replace('_', "-")),
+                "paths": o.paths,
+                "type": ty,
+                "choices": o.value_type().map(|t| t.choices()).unwrap_or_default(),
+                "owners": overlay::owners(o),
+                "labelling": labelling.contains(&o.name),
+                "help": overlay::help_text(o),
+                "default": overlay::default_text(o),
+            })
+        })
+        .collect();
+    serde_json::to_string(&rows).expect("the schema serialises")
+}
+
+/// The labellers' registry as JSON: `{name: {display_name, summary, offline_only,
+/// like_dataset_rewards, trained}}`, the kernel's first.
+#[pyfunction]
+fn _labellers() -> String {
+    let rows: serde_json::Map<String, serde_json::Value> = seabo_learn::labellers::RunLabeller::NAMES
+        .iter()
+        .map(|n| {
+            let a = seabo_learn::labellers::RunLabeller::about(n);
+            let row = serde_json::json!({
+                "display_name": a.display_name,
+                "summary": a.summary,
+                "offline_only": a.offline_only,
+                "like_dataset_rewards": a.like_dataset_rewards,
+                "trained": !seabo_core::LabellerConfig::NAMES.contains(n),
+            });
+            (n.to_string(), row)
+        })
+        .collect();
+    serde_json::to_string(&rows).expect("the registry serialises")
 }
 
 /// `TrainConfig::default()` as JSON (every default of a run, read from the struct).
@@ -232,7 +280,8 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(_evaluate, m)?)?;
     m.add_function(wrap_pyfunction!(_finetune, m)?)?;
     m.add_function(wrap_pyfunction!(_finetune_defaults, m)?)?;
-    m.add_function(wrap_pyfunction!(_run_options, m)?)?;
+    m.add_function(wrap_pyfunction!(_option_schema, m)?)?;
+    m.add_function(wrap_pyfunction!(_labellers, m)?)?;
     m.add_function(wrap_pyfunction!(_machine_info, m)?)?;
     m.add_function(wrap_pyfunction!(_run_files, m)?)?;
     m.add_function(wrap_pyfunction!(_train_defaults, m)?)

@@ -4,7 +4,7 @@ use anyhow::{bail, Context, Result};
 use seabo_core::LabellerConfig;
 use seabo_data::{AnnotateOptions, Format, LabellerSpec};
 
-use crate::args::{env_spec_of, D4rlArgs, ExpertArgs, OutputArgs, RewardArgs, RootArgs};
+use crate::args::{env_spec_of, D4rlArgs, ExpertArgs, LabellingFlags, OutputArgs, RootArgs};
 
 /// Arguments of `seabo annotate`.
 #[derive(Debug, clap::Args)]
@@ -24,7 +24,7 @@ pub struct Args {
     #[arg(long)]
     pub force: bool,
     #[command(flatten)]
-    pub reward: RewardArgs,
+    pub labelling: LabellingFlags,
     #[command(flatten)]
     pub d4rl: D4rlArgs,
     #[command(flatten)]
@@ -55,16 +55,17 @@ pub fn run(a: &Args) -> Result<()> {
             env.id
         );
     }
+    let (labeller, key_leaves) = a.labelling.labelling(&env.as_ref().map(|e| e.seabo.clone()).unwrap_or_default())?;
     let opts = AnnotateOptions {
         dataset: a.dataset.clone(),
         expert: expert.spec()?.expect("or_env_default names an expert"),
         out_id: a.out.clone(),
-        labeller: a.reward.labeller(&env.map(|e| e.seabo).unwrap_or_default())?,
+        labeller,
         format: a.format,
         force: a.force,
         root: a.root.root.clone(),
         d4rl: a.d4rl.options(),
-        key_leaves: a.reward.key_leaves.clone(),
+        key_leaves,
     };
     let report =
         seabo_data::annotate(&opts, &a.output.progress()).with_context(|| format!("cannot annotate {}", a.dataset))?;

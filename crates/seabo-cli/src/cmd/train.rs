@@ -4,12 +4,12 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use clap::{Arg, ArgAction, ArgMatches, Args, Command, FromArgMatches};
+use clap::{ArgMatches, Args, Command, FromArgMatches};
 use seabo_learn::gym::init_embedded_python;
-use seabo_learn::overlay::{self, OptionKind, Setting, OPTIONS};
+use seabo_learn::overlay::{self, Setting};
 use seabo_learn::run::{DatasetRef, RunHooks, RunRecord, RunReport, RunSpec};
 
-use crate::args::{D4rlArgs, ExpertArgs, OutputArgs};
+use crate::args::{add_option_flags, settings_given, D4rlArgs, ExpertArgs, OutputArgs};
 
 /// The flags of `seabo train` that define a run, which --resume takes from its run.json instead.
 const RUN_DEFINING: [&str; 8] =
@@ -61,8 +61,8 @@ fn preset_help() -> String {
     format!("Learner preset of a task family, applied before --config and the flags: {}", list.join("; "))
 }
 
-/// The run options of [`seabo_learn::overlay::OPTIONS`] as flags (help and defaults from the
-/// config structs), plus `--set PATH=VALUE`; what the user gave, in order.
+/// The run options of [`seabo_learn::overlay::options`] as flags (help, type and default from
+/// the schema), plus `--set PATH=VALUE`; what the user gave, in order.
 #[derive(Debug, Clone, Default)]
 pub struct ConfigFlags {
     /// The settings given.
@@ -70,30 +70,12 @@ pub struct ConfigFlags {
 }
 
 impl Args for ConfigFlags {
-    fn augment_args(mut cmd: Command) -> Command {
-        for o in OPTIONS {
-            let mut arg =
-                Arg::new(o.name).long(o.name.replace('_', "-")).help(overlay::help_text(o)).help_heading("Run options");
-            arg = match o.kind {
-                OptionKind::Value => arg.value_name("VALUE").allow_hyphen_values(true),
-                OptionKind::Switch | OptionKind::NegatedSwitch => arg
-                    .value_name("BOOL")
-                    .num_args(0..=1)
-                    .default_missing_value("true")
-                    .value_parser(clap::value_parser!(bool)),
-            };
-            if o.name == "gradient_backend" {
-                arg = arg.alias("iql-backend");
-            }
-            cmd = cmd.arg(arg);
-        }
-        cmd.arg(
-            Arg::new("set")
-                .long("set")
-                .value_name("PATH=VALUE")
-                .action(ArgAction::Append)
-                .help("Set any config field by its dotted path, e.g. --set iql.max_weight=50 (see a run's run.json)")
-                .help_heading("Run options"),
+    fn augment_args(cmd: Command) -> Command {
+        add_option_flags(
+            cmd,
+            overlay::options().iter(),
+            "Run options",
+            "Set any config field by its dotted path, e.g. --set iql.max_weight=50 (see a run's run.json)",
         )
     }
     fn augment_args_for_update(cmd: Command) -> Command {
@@ -103,23 +85,7 @@ impl Args for ConfigFlags {
 
 impl FromArgMatches for ConfigFlags {
     fn from_arg_matches(m: &ArgMatches) -> Result<Self, clap::Error> {
-        let mut settings = Vec::new();
-        for o in OPTIONS {
-            let value = match o.kind {
-                OptionKind::Value => m.get_one::<String>(o.name).map(|s| overlay::parse_value(s)),
-                _ => m.get_one::<bool>(o.name).map(|b| serde_json::Value::Bool(*b)),
-            };
-            if let Some(value) = value {
-                settings.push(Setting { key: o.name.to_string(), value });
-            }
-        }
-        for s in m.get_many::<String>("set").into_iter().flatten() {
-            let (k, v) = s.split_once('=').ok_or_else(|| {
-                clap::Error::raw(clap::error::ErrorKind::InvalidValue, format!("--set {s}: expected PATH=VALUE\n"))
-            })?;
-            settings.push(Setting { key: k.trim().to_string(), value: overlay::parse_value(v.trim()) });
-        }
-        Ok(Self { settings })
+        Ok(Self { settings: settings_given(m, overlay::options().iter())? })
     }
     fn update_from_arg_matches(&mut self, m: &ArgMatches) -> Result<(), clap::Error> {
         *self = Self::from_arg_matches(m)?;

@@ -8,8 +8,9 @@
 //! | `pwil` | greedy Wasserstein matching (Dadashi et al., 2021) | [`PwilConfig`] |
 //! | `uds` | unlabeled at 0, the expert's own transitions added at 1 (Yu et al., 2022) | [`UdsConfig`] |
 //!
-//! A labeller is one module here plus one variant of [`LabellerConfig`] (the registry); a
-//! labeller that is trained (ORIL's discriminator) lives with the learners in `seabo-learn`.
+//! A labeller is one module here (its config, implementing [`LabellerKind`]) plus one line in
+//! [`labellers!`], the registry; a labeller that is trained (ORIL's discriminator) lives with
+//! the learners in `seabo-learn`.
 
 mod otr;
 mod pwil;
@@ -22,6 +23,7 @@ pub use pwil::{PwilConfig, PwilLabeller, PwilRewarder};
 pub use uds::UdsConfig;
 
 use crate::error::{Result, SeaboError};
+use crate::options::OptionSpec;
 use crate::{ExpertIndex, KeyMode, SeaboConfig, Transitions};
 
 /// Consecutive episodes as one block of transitions: episode `e` is the next `lengths[e]`
@@ -83,18 +85,138 @@ pub trait Labeller: Send + Sync {
     }
 }
 
-/// Which labeller, with its hyper-parameters: the registry of labellers.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "name", rename_all = "lowercase", deny_unknown_fields)]
-pub enum LabellerConfig {
-    /// SEABO: the squashed distance to the nearest expert transition.
+/// What a labeller's config tells the registry ([`labellers!`]): its names, its named
+/// options, what it can do, and how it is fit to an expert. Each labeller's module
+/// implements it for its config.
+pub trait LabellerKind: Sized {
+    /// The name the command line and config files use (also its config table's).
+    const NAME: &'static str;
+    /// The name in titles and summaries.
+    const DISPLAY_NAME: &'static str;
+    /// What it does, with its source, in a few words (`--labeller`'s help).
+    const SUMMARY: &'static str;
+    /// Its named options (`--otr-use-actions`), besides `--set NAME.FIELD=VALUE`.
+    const OPTIONS: &'static [OptionSpec] = &[];
+    /// Why it cannot reward one environment step at a time (`None`: it can).
+    const OFFLINE_ONLY: Option<&'static str> = None;
+    /// Whether its rewards are on the scale of a dataset's own rewards, so that a learner
+    /// scales them as it scales those (OTR's are; SEABO's lie in `(0, alpha]`).
+    const LIKE_DATASET_REWARDS: bool = false;
+
+    /// Checks every hyper-parameter's range.
+    fn check(&self) -> Result<()>;
+
+    /// Which parts of a transition it reads (for checking widths and actions).
+    fn key_mode(&self) -> KeyMode;
+
+    /// The labeller fit to `expert` (one or more expert episodes); `self` is checked.
+    fn fit(&self, expert: &Episodes<'_>) -> Result<Box<dyn Labeller>>;
+}
+
+/// The registry from one line per labeller, `Variant(Config)`: [`LabellerConfig`], whose
+/// methods reach each config's [`LabellerKind`].
+macro_rules! labellers {
+    ($($variant:ident($config:ty)),* $(,)?) => {
+        /// Which labeller, with its hyper-parameters; as JSON `{"name": "otr", ...fields}`.
+        #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+        #[serde(tag = "name", rename_all = "lowercase", deny_unknown_fields)]
+        pub enum LabellerConfig {
+            $(#[doc = concat!("`", stringify!($config), "`.")] $variant($config),)*
+        }
+
+        impl LabellerConfig {
+            /// Every labeller's name, as the command line and config files spell it (`oril`
+            /// is trained, in `seabo-learn`).
+            pub const NAMES: [&'static str; [$(stringify!($variant)),*].len()] =
+                [$(<$config as LabellerKind>::NAME),*];
+
+            /// The labeller called `name` from its table of fields (without the name), read
+            /// from `d`, so that errors name the field (`epsilon: invalid type ...`).
+            pub fn deserialize_named<'de, D: serde::Deserializer<'de>>(
+                name: &str,
+                d: D,
+            ) -> std::result::Result<Self, D::Error> {
+                $(if name == <$config as LabellerKind>::NAME {
+                    return Ok(Self::$variant(<$config>::deserialize(d)?));
+                })*
+                Err(serde::de::Error::custom(format!(
+                    "unknown labeller {name:?}: expected one of {}",
+                    Self::NAMES.join(", ")
+                )))
+            }
+
+            /// The named options of every labeller ([`LabellerKind::OPTIONS`]), in registry order.
+            pub fn options() -> impl Iterator<Item = &'static OptionSpec> {
+                [$(<$config as LabellerKind>::OPTIONS),*].into_iter().flatten()
+            }
+
+            /// The registry's facts about the labeller called `name`: its display name, why it
+            /// is offline only, whether its rewards are on the dataset's scale.
+            pub fn about(name: &str) -> Option<LabellerAbout> {
+                $(if name == <$config as LabellerKind>::NAME {
+                    return Some(LabellerAbout::of::<$config>());
+                })*
+                None
+            }
+
+            /// The labeller's name.
+            pub fn name(&self) -> &'static str {
+                match self { $(Self::$variant(_) => <$config as LabellerKind>::NAME,)* }
+            }
+
+            /// The name in titles and summaries.
+            pub fn display_name(&self) -> &'static str {
+                match self { $(Self::$variant(_) => <$config as LabellerKind>::DISPLAY_NAME,)* }
+            }
+
+            /// Checks every hyper-parameter's range.
+            pub fn validate(&self) -> Result<()> {
+                match self { $(Self::$variant(c) => c.check(),)* }
+            }
+
+            /// Which parts of a transition the labeller reads (for checking widths and actions).
+            pub fn key_mode(&self) -> KeyMode {
+                match self { $(Self::$variant(c) => c.key_mode(),)* }
+            }
+
+            /// The labeller fit to `expert` (one or more expert episodes).
+            pub fn fit(&self, expert: &Episodes<'_>) -> Result<Box<dyn Labeller>> {
+                self.validate()?;
+                match self { $(Self::$variant(c) => c.fit(expert),)* }
+            }
+        }
+    };
+}
+
+labellers! {
     Seabo(SeaboConfig),
-    /// OTR: optimal transport between each episode and the expert episodes.
-    Otr(OtrConfig),
-    /// PWIL: greedy matching of each step to the expert mass left.
-    Pwil(PwilConfig),
-    /// UDS: unlabeled data at one reward, the expert's transitions added at another.
-    Uds(UdsConfig),
+    Otr(otr::OtrConfig),
+    Pwil(pwil::PwilConfig),
+    Uds(uds::UdsConfig),
+}
+
+/// What the registry knows of a labeller besides its config ([`LabellerConfig::about`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LabellerAbout {
+    /// [`LabellerKind::DISPLAY_NAME`].
+    pub display_name: &'static str,
+    /// [`LabellerKind::SUMMARY`].
+    pub summary: &'static str,
+    /// [`LabellerKind::OFFLINE_ONLY`].
+    pub offline_only: Option<&'static str>,
+    /// [`LabellerKind::LIKE_DATASET_REWARDS`].
+    pub like_dataset_rewards: bool,
+}
+
+impl LabellerAbout {
+    fn of<K: LabellerKind>() -> Self {
+        Self {
+            display_name: K::DISPLAY_NAME,
+            summary: K::SUMMARY,
+            offline_only: K::OFFLINE_ONLY,
+            like_dataset_rewards: K::LIKE_DATASET_REWARDS,
+        }
+    }
 }
 
 impl Default for LabellerConfig {
@@ -103,86 +225,23 @@ impl Default for LabellerConfig {
     }
 }
 
-impl LabellerConfig {
-    /// Every labeller's name, as the command line and config files spell it (`oril` is
-    /// trained, in `seabo-learn`).
-    pub const NAMES: [&'static str; 4] = ["seabo", "otr", "pwil", "uds"];
+/// SEABO in the registry: the kernel's own labeller.
+impl LabellerKind for SeaboConfig {
+    const NAME: &'static str = "seabo";
+    const DISPLAY_NAME: &'static str = "SEABO";
+    const SUMMARY: &'static str = "the squashed distance to the nearest expert transition, Lyu et al. 2024";
+    const OPTIONS: &'static [OptionSpec] = SeaboConfig::OPTIONS;
 
-    /// The labeller called `name` from its table of fields (without the name), read from `d`,
-    /// so that errors name the field (`epsilon: invalid type ...`).
-    pub fn deserialize_named<'de, D: serde::Deserializer<'de>>(
-        name: &str,
-        d: D,
-    ) -> std::result::Result<Self, D::Error> {
-        Ok(match name {
-            "seabo" => Self::Seabo(SeaboConfig::deserialize(d)?),
-            "otr" => Self::Otr(OtrConfig::deserialize(d)?),
-            "pwil" => Self::Pwil(PwilConfig::deserialize(d)?),
-            "uds" => Self::Uds(UdsConfig::deserialize(d)?),
-            other => {
-                return Err(serde::de::Error::custom(format!(
-                    "unknown labeller {other:?}: expected one of {}",
-                    Self::NAMES.join(", ")
-                )))
-            }
-        })
+    fn check(&self) -> Result<()> {
+        self.validate()
     }
 
-    /// The labeller's name.
-    pub fn name(&self) -> &'static str {
-        match self {
-            Self::Seabo(_) => "seabo",
-            Self::Otr(_) => "otr",
-            Self::Pwil(_) => "pwil",
-            Self::Uds(_) => "uds",
-        }
+    fn key_mode(&self) -> KeyMode {
+        self.mode
     }
 
-    /// The name in titles and summaries.
-    pub fn display_name(&self) -> &'static str {
-        match self {
-            Self::Seabo(_) => "SEABO",
-            Self::Otr(_) => "OTR",
-            Self::Pwil(_) => "PWIL",
-            Self::Uds(_) => "UDS",
-        }
-    }
-
-    /// Checks every hyper-parameter's range.
-    pub fn validate(&self) -> Result<()> {
-        match self {
-            Self::Seabo(c) => c.validate(),
-            Self::Otr(c) => c.validate(),
-            Self::Pwil(c) => c.validate(),
-            Self::Uds(c) => c.validate(),
-        }
-    }
-
-    /// Whether the labeller can reward one step at a time, as an environment wrapper must.
-    pub fn online(&self) -> bool {
-        !matches!(self, Self::Otr(_))
-    }
-
-    /// Which parts of a transition the labeller reads (for checking widths and actions).
-    pub fn key_mode(&self) -> KeyMode {
-        match self {
-            Self::Seabo(c) => c.mode,
-            Self::Otr(c) if !c.use_actions => KeyMode::Ss,
-            Self::Pwil(c) if c.observation_only => KeyMode::Ss,
-            Self::Uds(_) => KeyMode::Ss,
-            _ => KeyMode::Sa,
-        }
-    }
-
-    /// The labeller fit to `expert` (one or more expert episodes).
-    pub fn fit(&self, expert: &Episodes<'_>) -> Result<Box<dyn Labeller>> {
-        self.validate()?;
-        Ok(match self {
-            Self::Seabo(c) => Box::new(ExpertIndex::from_transitions(&expert.transitions, c.clone())?),
-            Self::Otr(c) => Box::new(OtrLabeller::new(expert, c.clone())?),
-            Self::Pwil(c) => Box::new(PwilLabeller::new(expert, c.clone())?),
-            Self::Uds(c) => Box::new(uds::UdsLabeller::new(expert, c.clone())?),
-        })
+    fn fit(&self, expert: &Episodes<'_>) -> Result<Box<dyn Labeller>> {
+        Ok(Box::new(ExpertIndex::from_transitions(&expert.transitions, self.clone())?))
     }
 }
 

@@ -29,8 +29,9 @@
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::{atoms, check_finite, Episodes, Labeller};
+use super::{atoms, check_finite, Episodes, Labeller, LabellerKind};
 use crate::error::{Result, SeaboError};
+use crate::options::OptionSpec;
 use crate::KeyMode;
 
 /// OTR's hyper-parameters, with its authors' defaults (`otr/configs/otr_iql_mujoco.py`,
@@ -110,6 +111,39 @@ impl Atoms {
     }
     fn len(&self) -> usize {
         self.norms.len()
+    }
+}
+
+/// OTR in the registry.
+impl LabellerKind for OtrConfig {
+    const NAME: &'static str = "otr";
+    const DISPLAY_NAME: &'static str = "OTR";
+    const SUMMARY: &'static str = "optimal transport per episode, Luo et al. 2023";
+    const OPTIONS: &'static [OptionSpec] = &[OptionSpec::switch(
+        "otr_use_actions",
+        &["otr.use_actions"],
+        "atoms are observations with actions (the SEABO paper's Table 2), not observations alone (OTR's own)",
+    )];
+    const OFFLINE_ONLY: Option<&'static str> = Some(
+        "it solves optimal transport between a whole episode and the expert's, so a step's reward exists only \
+         once its episode has ended",
+    );
+    const LIKE_DATASET_REWARDS: bool = true;
+
+    fn check(&self) -> Result<()> {
+        self.validate()
+    }
+
+    fn key_mode(&self) -> KeyMode {
+        if self.use_actions {
+            KeyMode::Sa
+        } else {
+            KeyMode::Ss
+        }
+    }
+
+    fn fit(&self, expert: &Episodes<'_>) -> Result<Box<dyn Labeller>> {
+        Ok(Box::new(OtrLabeller::new(expert, self.clone())?))
     }
 }
 

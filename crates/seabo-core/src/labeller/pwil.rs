@@ -19,7 +19,7 @@
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::{atoms, check_finite, Episodes, Labeller};
+use super::{atoms, check_finite, Episodes, Labeller, LabellerKind};
 use crate::error::{Result, SeaboError};
 use crate::KeyMode;
 
@@ -77,6 +77,29 @@ impl PwilConfig {
         } else {
             KeyMode::Sa
         }
+    }
+}
+
+/// PWIL in the registry.
+impl LabellerKind for PwilConfig {
+    const NAME: &'static str = "pwil";
+    const DISPLAY_NAME: &'static str = "PWIL";
+    const SUMMARY: &'static str = "greedy Wasserstein matching, Dadashi et al. 2021";
+
+    fn check(&self) -> Result<()> {
+        self.validate()
+    }
+
+    fn key_mode(&self) -> KeyMode {
+        if self.observation_only {
+            KeyMode::Ss
+        } else {
+            KeyMode::Sa
+        }
+    }
+
+    fn fit(&self, expert: &Episodes<'_>) -> Result<Box<dyn Labeller>> {
+        Ok(Box::new(PwilLabeller::new(expert, self.clone())?))
     }
 }
 

@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{Episodes, Labeller};
+use super::{Episodes, Labeller, LabellerKind};
 use crate::error::{Result, SeaboError};
 use crate::KeyMode;
 
@@ -34,6 +34,29 @@ impl UdsConfig {
             )));
         }
         Ok(())
+    }
+}
+
+/// UDS in the registry.
+impl LabellerKind for UdsConfig {
+    const NAME: &'static str = "uds";
+    const DISPLAY_NAME: &'static str = "UDS";
+    const SUMMARY: &'static str = "0 for the data, the expert's transitions added at 1, Yu et al. 2022";
+    const OFFLINE_ONLY: Option<&'static str> = Some(
+        "it gives the data one reward and adds the expert's transitions at another, which changes the dataset, \
+         not a step's reward",
+    );
+
+    fn check(&self) -> Result<()> {
+        self.validate()
+    }
+
+    fn key_mode(&self) -> KeyMode {
+        KeyMode::Ss
+    }
+
+    fn fit(&self, expert: &Episodes<'_>) -> Result<Box<dyn Labeller>> {
+        Ok(Box::new(UdsLabeller::new(expert, self.clone())?))
     }
 }
 

@@ -10,7 +10,10 @@ use serde_json::Value;
 use std::sync::Arc;
 
 pub use oril::{OrilConfig, OrilTrainer};
-use seabo_core::{LabellerConfig, SeaboConfig};
+use seabo_core::{LabellerAbout, LabellerConfig, SeaboConfig};
+
+/// The trained labeller's name.
+const ORIL: &str = "oril";
 use seabo_data::LabellerSpec;
 
 /// A run's labeller, with its hyper-parameters; as JSON, `{"name": "otr", ...}` like
@@ -30,14 +33,40 @@ impl Default for RunLabeller {
 }
 
 impl RunLabeller {
-    /// Every labeller's name, the kernel's and the trained ones.
-    pub const NAMES: [&'static str; 5] = ["seabo", "otr", "pwil", "uds", "oril"];
+    /// Every labeller's name, the kernel's ([`LabellerConfig::NAMES`]) and then the trained ones.
+    pub const NAMES: [&'static str; LabellerConfig::NAMES.len() + 1] = {
+        let mut names = [ORIL; LabellerConfig::NAMES.len() + 1];
+        let mut i = 0;
+        while i < LabellerConfig::NAMES.len() {
+            names[i] = LabellerConfig::NAMES[i];
+            i += 1;
+        }
+        names
+    };
+
+    /// The registry's facts about the labeller called `name` (a registered one).
+    pub fn about(name: &str) -> LabellerAbout {
+        if name == ORIL {
+            return LabellerAbout {
+                display_name: "ORIL",
+                summary: "a positive-unlabeled discriminator, Zolna et al. 2020",
+                offline_only: Some("its discriminator is trained on a dataset against the expert"),
+                like_dataset_rewards: false,
+            };
+        }
+        LabellerConfig::about(name).unwrap_or_else(|| panic!("{name} is not a registered labeller"))
+    }
+
+    /// Every labeller's named options ([`seabo_core::LabellerKind::OPTIONS`]).
+    pub fn options() -> impl Iterator<Item = &'static seabo_core::OptionSpec> {
+        LabellerConfig::options()
+    }
 
     /// The labeller's name.
     pub fn name(&self) -> &'static str {
         match self {
             Self::Kernel(c) => c.name(),
-            Self::Oril(_) => "oril",
+            Self::Oril(_) => ORIL,
         }
     }
 
@@ -45,7 +74,7 @@ impl RunLabeller {
     pub fn display_name(&self) -> &'static str {
         match self {
             Self::Kernel(c) => c.display_name(),
-            Self::Oril(_) => "ORIL",
+            Self::Oril(_) => Self::about(ORIL).display_name,
         }
     }
 
@@ -65,7 +94,7 @@ impl RunLabeller {
         let table = Value::Object(std::mem::take(m));
         let path = |e: serde_path_to_error::Error<serde_json::Error>| format!("{name}.{e}");
         Ok(match name.as_str() {
-            "oril" => Self::Oril(serde_path_to_error::deserialize(table).map_err(path)?),
+            ORIL => Self::Oril(serde_path_to_error::deserialize(table).map_err(path)?),
             "seabo" => {
                 let mut base = serde_json::to_value(seabo).expect("SeaboConfig serialises");
                 if let (Some(b), Value::Object(t)) = (base.as_object_mut(), table) {

@@ -9,6 +9,8 @@ mod nets;
 pub use agent::{IqlAgent, UpdateStats};
 pub use config::{ActorKind, IqlConfig};
 
+use seabo_core::{OptionSpec, ValueType};
+
 use crate::dataset::{OfflineDataset, RewardScaling};
 use crate::error::Result;
 use crate::learner::{Algo, Learner, LearnerConfig, LearnerEntry};
@@ -17,8 +19,29 @@ use crate::nets::host::ObsNorm;
 /// IQL in the registry ([`crate::algos::LEARNERS`]), with the IQL authors' locomotion scaling
 /// for true rewards and for OTR's (otr/train_offline.py scales its rewards so); SEABO's and the
 /// other labellers' are used as they are.
-pub const ENTRY: LearnerEntry =
-    LearnerEntry::new("iql", "IQL").scaling(RewardScaling::Locomotion, &[("otr", RewardScaling::Locomotion)]);
+pub const ENTRY: LearnerEntry = LearnerEntry::new("iql", "IQL", "implicit Q-learning, Kostrikov et al. 2022")
+    .scaling(RewardScaling::Locomotion)
+    .options(&[
+        OptionSpec::value("expectile", &["iql.expectile"], ValueType::Number, "expectile of the value regression"),
+        OptionSpec::value(
+            "temperature",
+            &["iql.temperature"],
+            ValueType::Number,
+            "AWR inverse temperature (0 gives behaviour cloning)",
+        ),
+        OptionSpec::value(
+            "actor",
+            &["iql.actor"],
+            ValueType::Choice(&["deterministic", "gaussian"]),
+            "deterministic or gaussian actor",
+        ),
+        OptionSpec::value(
+            "actor_dropout",
+            &["iql.actor_dropout"],
+            ValueType::Number,
+            "dropout rate on the actor's hidden layers in training, never in evaluation (0: off)",
+        ),
+    ]);
 
 impl Algo {
     /// IQL.

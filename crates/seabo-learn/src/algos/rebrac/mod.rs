@@ -11,13 +11,33 @@ pub mod reference;
 pub use agent::RebracAgent;
 pub use config::RebracConfig;
 
+use seabo_core::{OptionSpec, ValueType};
+
 use crate::dataset::OfflineDataset;
 use crate::error::Result;
 use crate::learner::{Algo, Learner, LearnerConfig, LearnerEntry};
 use crate::nets::host::ObsNorm;
 
 /// ReBRAC in the registry ([`crate::algos::LEARNERS`]).
-pub const ENTRY: LearnerEntry = LearnerEntry::new("rebrac", "ReBRAC");
+pub const ENTRY: LearnerEntry = LearnerEntry::new(
+    "rebrac",
+    "ReBRAC",
+    "TD3+BC with LayerNorm critics and BC penalties in both losses, Tarasov et al. 2023",
+)
+.options(&[
+    OptionSpec::value(
+        "actor_bc_coef",
+        &["rebrac.actor_bc_coef"],
+        ValueType::Number,
+        "weight of the actor's BC penalty sum (pi(s) - a)^2 (tuned per dataset: docs/learners.md)",
+    ),
+    OptionSpec::value(
+        "critic_bc_coef",
+        &["rebrac.critic_bc_coef"],
+        ValueType::Number,
+        "weight of the critic target's BC penalty sum (a' - a_next)^2 (tuned per dataset: docs/learners.md)",
+    ),
+]);
 
 impl Algo {
     /// ReBRAC.

@@ -9,13 +9,23 @@ pub use crate::nets::actor::{bc_loss, td3bc_actor_loss};
 pub use agent::Td3BcAgent;
 pub use config::Td3BcConfig;
 
+use seabo_core::{OptionSpec, ValueType};
+
 use crate::dataset::OfflineDataset;
 use crate::error::Result;
 use crate::learner::{Algo, Learner, LearnerConfig, LearnerEntry};
 use crate::nets::host::ObsNorm;
 
 /// TD3+BC in the registry ([`crate::algos::LEARNERS`]).
-pub const ENTRY: LearnerEntry = LearnerEntry::new("td3bc", "TD3+BC");
+pub const ENTRY: LearnerEntry =
+    LearnerEntry::new("td3bc", "TD3+BC", "TD3 with a behaviour-cloning term, Fujimoto and Gu 2021").options(&[
+        OptionSpec::value(
+            "td3bc_alpha",
+            &["td3bc.alpha"],
+            ValueType::Number,
+            "alpha of lambda = alpha / mean abs(Q), the weight of Q against BC",
+        ),
+    ]);
 
 impl Algo {
     /// TD3+BC.
