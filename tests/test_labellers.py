@@ -205,6 +205,32 @@ def test_uds_dataset_holds_the_expert_at_1_and_the_rest_at_0(tmp_path, monkeypat
     assert meta["labeller"] == "uds" and meta["config"] == {"unlabeled_reward": 0.0, "expert_reward": 1.0}
 
 
+def test_sqil_dataset_holds_the_expert_at_half_the_steps(tmp_path, monkeypatch):
+    root = copy_shared(tmp_path, ids=("medium-v0",))
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
+    src_id, out = "seabo-bench/hopper/medium-v0", "seabo-bench/hopper/medium-sqil-v0"
+    res = run(["annotate", src_id, "--expert", "self", "--labeller", "sqil", "--out", out, "--json"], root)
+    report = json.loads(res.stdout)
+    import minari
+
+    src, ds = minari.load_dataset(src_id), minari.load_dataset(out)
+    copies = round(src.total_steps / report["expert"]["transitions"])
+    assert ds.total_episodes == src.total_episodes + copies
+    assert report["expert_steps_added"] == copies * report["expert"]["transitions"]
+    rewards = np.concatenate([e.rewards for e in ds.iterate_episodes()])
+    assert abs(float(np.mean(rewards == 1.0)) - 0.5) < 0.01, "the expert is half the steps"
+    assert set(np.unique(rewards)) == {0.0, 1.0}
+    with pytest.raises(ValueError, match="SQIL cannot reward an environment step"):
+        from seabo.wrappers import make_labelled_env
+
+        _, best = _episodes()
+        make_labelled_env(
+            gym.make("Hopper-v5"),
+            (best["observations"][:-1], best["actions"], best["observations"][1:]),
+            labeller="sqil",
+        )
+
+
 # --- errors ----------------------------------------------------------------------------------------
 
 
@@ -253,7 +279,7 @@ def test_every_paper_sweep_file_expands_and_validates_offline():
         points = expand(spec, check_datasets=False)
         assert points, f
         labellers = {p["labeller"] for p in points if p["rewards"] == "seabo"}
-        assert labellers <= {"seabo", "otr", "pwil", "oril", "uds"}, (f, labellers)
+        assert labellers <= {"seabo", "otr", "pwil", "oril", "uds", "sqil"}, (f, labellers)
     spec, _ = load_spec(files[[f.name for f in files].index("labellers-hopper.toml")])
     methods = {(p["labeller"], p["algo"], p["flags"].get("top_fraction")) for p in expand(spec, check_datasets=False)}
     assert {("otr", "iql", None), ("pwil", "iql", None), ("oril", "iql", None), ("uds", "iql", None)} <= methods
@@ -263,7 +289,7 @@ def test_every_paper_sweep_file_expands_and_validates_offline():
 # --- every labeller through seabo.train --------------------------------------------------------
 
 
-@pytest.mark.parametrize("labeller", ["otr", "pwil", "uds", "oril"])
+@pytest.mark.parametrize("labeller", ["otr", "pwil", "uds", "oril", "sqil"])
 def test_every_labeller_trains_and_is_recorded(tmp_path, monkeypatch, labeller):
     root = copy_shared(tmp_path, ids=("medium-v0",))
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
@@ -295,6 +321,9 @@ def test_docs_list_every_labeller_setting():
     from seabo.labellers import labeller_fields
 
     doc = (Path(__file__).resolve().parents[1] / "docs" / "labellers.md").read_text()
-    for name in ("otr", "pwil", "uds"):
+    from seabo.config import NAMES
+
+    for name in (n for n in NAMES if n != "seabo"):  # SEABO's are flags, in docs/cli.md
+        assert f"| `{name}` |" in doc, f"docs/labellers.md's table has no row for {name}"
         for field in labeller_fields(name):
             assert f"`{name}.{field}`" in doc, f"docs/labellers.md does not list {name}.{field}"

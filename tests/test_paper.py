@@ -73,6 +73,12 @@ def test_only_d4rl_files_of_the_papers_version_are_its_data():
         ({"algo": "iql", "rewards": "seabo", "labeller": "otr", "flags": {}}, "iql-otr"),
         ({"algo": "bc", "rewards": "dataset", "flags": {"top_fraction": 0.1}}, "bc-10"),
         ({"algo": "bc", "rewards": "none"}, "bc"),
+        ({"algo": "td3bc", "rewards": "seabo", "labeller": "sqil"}, "td3bc-sqil"),
+        (
+            {"algo": "iql", "rewards": "seabo", "labeller": "pwil", "flags": {"set": {"pwil.observation_only": True}}},
+            "iql-pwil-state",
+        ),
+        ({"algo": "iql", "rewards": "seabo", "labeller": "pwil", "flags": {"otr_use_actions": True}}, "iql-pwil"),
     ],
 )
 def test_method_key_names_runs_as_the_paper_file_does(point, key):

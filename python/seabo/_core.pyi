@@ -97,7 +97,9 @@ class Labeller:
         """The reward of every step of the episodes (float64, one per row)."""
     @property
     def expert_reward(self) -> float | None:
-        """The reward UDS gives the expert's own transitions, added to the data (else None)."""
+        """The reward UDS and SQIL give the expert's own transitions, added to the data (else None)."""
+    def expert_copies(self, data_steps: int, expert_steps: int) -> int:
+        """How many times the expert's episodes are added to data of ``data_steps`` steps."""
     @property
     def name(self) -> str: ...
     @property

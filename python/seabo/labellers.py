@@ -1,4 +1,4 @@
-"""Every reward labeller of the Rust kernel over numpy episodes: SEABO, OTR, PWIL and UDS.
+"""Every reward labeller of the Rust kernel over numpy episodes: SEABO, OTR, PWIL, UDS and SQIL.
 
 Example:
     >>> import numpy as np, seabo
@@ -41,8 +41,9 @@ def label(
 ) -> np.ndarray:
     """The reward of every step of consecutive episodes (``lengths[i]`` rows each) by
     ``labeller`` against ``expert`` (arrays ``(s, a, s')`` of one episode, ``(s, a, s',
-    lengths)`` of several, or a Minari dataset id / path: its best episode). UDS gives every
-    step its ``unlabeled_reward``; the expert's transitions it would add are the caller's to add."""
+    lengths)`` of several, or a Minari dataset id / path: its best episode). UDS and SQIL give every
+    step their ``unlabeled_reward``; the expert's transitions they would add
+    (``Labeller.expert_reward``, ``Labeller.expert_copies``) are the caller's to add."""
     s, a, s2, n = _expert_episodes(expert)
     fitted = Labeller(config_json(labeller, config), s, a, s2, [int(k) for k in n])
     return fitted.label(observations, actions, next_observations, [int(k) for k in lengths])

@@ -169,6 +169,13 @@ impl LabelSource<'_> {
         }
     }
 
+    fn total_steps(&self) -> Result<usize> {
+        match self {
+            Self::Loaded(ds) => Ok(ds.total_steps()),
+            Self::Streamed(r) => r.total_steps(),
+        }
+    }
+
     /// Every episode's return (a streamed dataset's read from its rewards alone where the
     /// format stores them apart).
     fn returns(&mut self, progress: &Progress) -> Result<Vec<f64>> {
@@ -259,7 +266,11 @@ impl PreparedLabelling {
             }
         };
         let added = match fitted.expert_reward() {
-            Some(r) => expert_copies(&expert_ds.episodes, r, source.total_episodes()),
+            Some(r) => {
+                let expert_steps = expert_ds.total_steps();
+                let copies = fitted.expert_copies(source.total_steps()?, expert_steps);
+                expert_copies(&expert_ds.episodes, r, copies, source.total_episodes())
+            }
             None => Vec::new(),
         };
         let header = source.header();
@@ -396,11 +407,11 @@ fn expert_info<'a>(id: &str, from_self: bool, episodes: impl Iterator<Item = &'a
     ExpertInfo { dataset_id: id.to_string(), from_self, episode_ids, episode_returns, transitions }
 }
 
-/// The expert's episodes as new episodes of the labelled data (UDS): ids from `first_id` on,
-/// every reward `reward`.
-fn expert_copies(episodes: &[Episode], reward: f64, first_id: usize) -> Vec<Episode> {
-    episodes
-        .iter()
+/// The expert's episodes, `copies` times, as new episodes of the labelled data (UDS, SQIL):
+/// ids from `first_id` on, every reward `reward`.
+fn expert_copies(episodes: &[Episode], reward: f64, copies: usize, first_id: usize) -> Vec<Episode> {
+    std::iter::repeat_n(episodes, copies)
+        .flatten()
         .enumerate()
         .map(|(k, e)| {
             let mut e = e.clone();

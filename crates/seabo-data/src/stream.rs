@@ -93,6 +93,24 @@ impl DatasetReader {
         self.total_episodes
     }
 
+    /// Number of steps: a D4RL file's counted, a Minari dataset's from its metadata's
+    /// `total_steps`.
+    pub fn total_steps(&self) -> Result<usize> {
+        match &self.episodes {
+            Episodes::InMemory(v) => Ok(v.iter().map(Episode::steps).sum()),
+            Episodes::Stored(_) => self
+                .header
+                .metadata
+                .get("total_steps")
+                .and_then(serde_json::Value::as_u64)
+                .map(|n| n as usize)
+                .ok_or_else(|| DataError::Unsupported {
+                    what: format!("dataset {}", self.header.id),
+                    detail: "its metadata.json has no total_steps, which the expert's share of the data needs".into(),
+                }),
+        }
+    }
+
     /// Reads episode `id` whole, checked against the spaces' widths.
     pub fn read(&mut self, id: usize) -> Result<Episode> {
         let e = match &mut self.episodes {

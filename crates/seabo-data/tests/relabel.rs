@@ -6,7 +6,7 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use seabo_core::labeller::UdsConfig;
+use seabo_core::labeller::{SqilConfig, UdsConfig};
 use seabo_core::{Episodes, KeyMode, Labeller, LabellerConfig};
 use seabo_data::{
     annotate_in_chunks, D4rlOptions, Dataset, Format, LabelSource, LabellerSpec, LabellerTrainer, PreparedLabelling,
@@ -150,4 +150,34 @@ fn uds_adds_the_same_expert_episodes_in_memory_as_annotate_writes() {
     assert_eq!(rep.expert_steps_added, rep.expert.transitions);
     let (s, _, _) = &labels.expert_transitions;
     assert_eq!(s.len(), rep.expert.transitions * 3, "the expert's observations whole");
+}
+
+/// SQIL adds the expert's episodes until they are its share of the data's steps, the same
+/// streamed (annotate, which reads the step count from metadata.json) as in memory.
+#[test]
+fn sqil_copies_the_expert_to_its_share_streamed_and_in_memory() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    let src = synthetic("tt/src-v0", &[20, 1, 7, 30, 3], 3, 2, 8);
+    write(&src, root, "tt/src-v0", Format::Hdf5);
+    let mut o = opts(root, "tt/src-v0", None, "tt/sqil-v0");
+    o.expert.select = seabo_data::ExpertSelect::Best(1); // the 30-step episode
+    o.labeller = LabellerConfig::Sqil(SqilConfig { expert_share: 0.6, ..Default::default() }).into();
+    let rep = annotate_in_chunks(&o, 1, &Progress::hidden()).unwrap();
+    let written = load(root, "tt/sqil-v0");
+    let mut whole = load(root, "tt/src-v0");
+    let p = Progress::hidden();
+    let prepared =
+        PreparedLabelling::prepare(LabelSource::Loaded(&whole), &o.expert, &o.labeller, &o.key_leaves, &o.d4rl, &p)
+            .unwrap();
+    let labels = prepared.label_dataset(&mut whole, &p).unwrap();
+    // 61 data steps at a 0.6 share: 0.6 / 0.4 * 61 / 30 = 3.05, so 3 copies (90 of 151 steps)
+    assert_eq!(rep.expert_steps_added, 90);
+    assert_eq!(whole.episodes.len(), src.episodes.len() + 3);
+    let flat: Vec<f64> = written.episodes.iter().flat_map(|e| e.rewards.iter().copied()).collect();
+    assert_eq!(labels.rewards, flat);
+    assert_eq!(flat.iter().filter(|&&r| r == 1.0).count(), 90);
+    assert_eq!(flat.iter().filter(|&&r| r == 0.0).count(), 61);
+    let ids: Vec<usize> = written.episodes.iter().map(|e| e.id).collect();
+    assert_eq!(ids, (0..8).collect::<Vec<_>>(), "the copies take the next ids");
 }

@@ -109,10 +109,16 @@ impl Labeller {
         Ok(PyArray1::from_vec(py, r))
     }
 
-    /// The reward UDS gives the expert's own transitions, added to the data (else None).
+    /// The reward UDS and SQIL give the expert's own transitions, added to the data (else None).
     #[getter]
     fn expert_reward(&self) -> Option<f64> {
         self.inner.expert_reward()
+    }
+
+    /// How many times the expert's episodes are added to data of ``data_steps`` steps when the
+    /// expert holds ``expert_steps`` (UDS: 1; SQIL: enough for its ``expert_share``).
+    fn expert_copies(&self, data_steps: usize, expert_steps: usize) -> usize {
+        self.inner.expert_copies(data_steps, expert_steps)
     }
 
     /// The labeller's name.

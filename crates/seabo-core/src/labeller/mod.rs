@@ -7,6 +7,7 @@
 //! | `otr` | entropic optimal transport per episode (Luo et al., 2023) | [`OtrConfig`] |
 //! | `pwil` | greedy Wasserstein matching (Dadashi et al., 2021) | [`PwilConfig`] |
 //! | `uds` | unlabeled at 0, the expert's own transitions added at 1 (Yu et al., 2022) | [`UdsConfig`] |
+//! | `sqil` | the expert's transitions at 1 and half the data, the rest at 0 (Reddy et al., 2020) | [`SqilConfig`] |
 //!
 //! A labeller is one module here (its config, implementing [`LabellerKind`]) plus one line in
 //! [`labellers!`], the registry; a labeller that is trained (ORIL's discriminator) lives with
@@ -14,12 +15,14 @@
 
 mod otr;
 mod pwil;
+mod sqil;
 mod uds;
 
 use serde::{Deserialize, Serialize};
 
 pub use otr::{OtrConfig, OtrLabeller};
 pub use pwil::{PwilConfig, PwilLabeller, PwilRewarder};
+pub use sqil::SqilConfig;
 pub use uds::UdsConfig;
 
 use crate::error::{Result, SeaboError};
@@ -82,6 +85,12 @@ pub trait Labeller: Send + Sync {
     /// Whether the expert's own transitions are added to the data, and at what reward (UDS).
     fn expert_reward(&self) -> Option<f64> {
         None
+    }
+
+    /// How many times the expert's episodes are added ([`Labeller::expert_reward`]) to data
+    /// of `data_steps` steps, the expert holding `expert_steps` (UDS: once).
+    fn expert_copies(&self, _data_steps: usize, _expert_steps: usize) -> usize {
+        1
     }
 }
 
@@ -193,6 +202,7 @@ labellers! {
     Otr(otr::OtrConfig),
     Pwil(pwil::PwilConfig),
     Uds(uds::UdsConfig),
+    Sqil(sqil::SqilConfig),
 }
 
 /// What the registry knows of a labeller besides its config ([`LabellerConfig::about`]).
