@@ -189,7 +189,23 @@ def test_force_replaces_and_info_reports(root):
     assert "455" in text and "200066" in text
     lo, hi = src.storage.metadata["ref_min_score"], src.storage.metadata["ref_max_score"]
     norm = 100 * (np.mean([e.rewards.sum() for e in eps]) - lo) / (hi - lo)
-    assert f"(normalized mean return {norm:.1f})" in text
+    assert f"(dataset; normalized mean return {norm:.1f})" in text
+
+
+def test_info_scores_with_the_reference_table_where_the_dataset_has_none(root):
+    """A dataset without ref_min_score / ref_max_score (Minari's mujoco/* sets) is scored with
+    seabo's reference table of its env, and says so."""
+    import json
+
+    meta_path = root / MEDIUM / "data" / "metadata.json"
+    meta = json.loads(meta_path.read_text())
+    del meta["ref_min_score"], meta["ref_max_score"]
+    meta_path.write_text(json.dumps(meta))
+    info = json.loads(run(["info", MEDIUM, "--json"], root).stdout)
+    ref = info["score_reference"]
+    assert info["ref_min_score"] is None and ref["source"].startswith("seabo reference table")
+    assert ref["min"] < ref["max"]
+    assert "seabo reference table" in run(["info", MEDIUM], root).stdout
 
 
 def test_info_plot_writes_a_png(root, tmp_path):

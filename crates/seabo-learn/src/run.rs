@@ -386,7 +386,8 @@ pub fn score_reference(own: (Option<f64>, Option<f64>), env_id: &str) -> Option<
     Some(ScoreReference { min: r.random, max: r.expert, source: format!("seabo reference table ({})", r.source) })
 }
 
-fn dataset_reference(ds: &Dataset, env_id: &str) -> Option<ScoreReference> {
+/// [`score_reference`] of dataset `ds`, recorded in `env_id`.
+pub fn dataset_reference(ds: &Dataset, env_id: &str) -> Option<ScoreReference> {
     let num = |k: &str| ds.metadata.get(k).and_then(|v| v.as_f64());
     score_reference((num("ref_min_score"), num("ref_max_score")), env_id)
 }

@@ -72,10 +72,15 @@ fn dataset_json(ds: &seabo_data::Dataset) -> Value {
     let terminated = ds.episodes.iter().filter(|e| e.terminations.last().copied().unwrap_or(false)).count();
     let truncated = ds.episodes.iter().filter(|e| e.truncations.last().copied().unwrap_or(false)).count();
     let best = returns.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map(|(i, _)| i);
+    let env_id = seabo_data::env_id_of(&ds.metadata);
+    // the dataset's own reference returns, else the reference table of its env's spec
+    let reference = env_id.as_deref().and_then(|e| seabo_learn::run::dataset_reference(ds, e)).map(|r| {
+        json!({"min": r.min, "max": r.max, "source": r.source})
+    });
     json!({
         "dataset_id": ds.id,
         "format": ds.metadata.get("data_format"),
-        "env_id": seabo_data::env_id_of(&ds.metadata),
+        "env_id": env_id,
         "episodes": ds.episodes.len(),
         "steps": ds.total_steps(),
         "observation_space": ds.observation_space.structure(),
@@ -87,6 +92,7 @@ fn dataset_json(ds: &seabo_data::Dataset) -> Value {
         "episodes_truncated": truncated,
         "ref_min_score": ds.metadata.get("ref_min_score"),
         "ref_max_score": ds.metadata.get("ref_max_score"),
+        "score_reference": reference,
         "seabo": ds.metadata.get("seabo"),
         "has_eval_env_spec": ds.eval_env_spec().is_some(),
     })
@@ -162,10 +168,14 @@ fn print_dataset(ds: &seabo_data::Dataset, out: &Value, key_leaves: &[String]) {
         f(r, "min"),
         f(r, "max"),
     );
-    if let (Some(lo), Some(hi)) = (out["ref_min_score"].as_f64(), out["ref_max_score"].as_f64()) {
+    let reference = &out["score_reference"];
+    if let (Some(lo), Some(hi)) = (reference["min"].as_f64(), reference["max"].as_f64()) {
         let score = seabo_learn::dataset::normalized_score(f(r, "mean"), lo, hi);
         let score = score.map_or("-".into(), |s| format!("{s:.1}"));
-        println!("ref score min {lo:.2}  max {hi:.2}  (normalized mean return {score})");
+        let source = reference["source"].as_str().unwrap_or("?");
+        println!("ref score min {lo:.2}  max {hi:.2}  ({source}; normalized mean return {score})");
+    } else {
+        println!("ref score none: neither the dataset nor seabo's reference table has its env's (scores stay raw)");
     }
     let p = &out["seabo"]; // a Value: a key another writer left out prints as null
     if p.is_object() {
