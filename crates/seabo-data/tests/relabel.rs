@@ -118,6 +118,23 @@ fn a_trained_labeller_learns_from_the_expert_and_every_episode_and_annotate_writ
     assert_eq!(report["config"], json!({ "name": "centred", "shift": 0.25 }));
 }
 
+/// `o` annotated one episode at a time (streamed), and its source labelled whole in memory:
+/// the report, the written dataset, the source with the added episodes, and its labels.
+fn streamed_and_in_memory(
+    o: &seabo_data::AnnotateOptions,
+    root: &Path,
+) -> (seabo_data::AnnotateReport, Dataset, Dataset, seabo_data::DatasetLabels) {
+    let rep = annotate_in_chunks(o, 1, &Progress::hidden()).unwrap();
+    let written = load(root, &o.out_id);
+    let mut whole = load(root, &o.dataset);
+    let p = Progress::hidden();
+    let prepared =
+        PreparedLabelling::prepare(LabelSource::Loaded(&whole), &o.expert, &o.labeller, &o.key_leaves, &o.d4rl, &p)
+            .unwrap();
+    let labels = prepared.label_dataset(&mut whole, &p).unwrap();
+    (rep, written, whole, labels)
+}
+
 #[test]
 fn uds_adds_the_same_expert_episodes_in_memory_as_annotate_writes() {
     let dir = tempfile::tempdir().unwrap();
@@ -127,14 +144,7 @@ fn uds_adds_the_same_expert_episodes_in_memory_as_annotate_writes() {
     let mut o = opts(root, "tt/src-v0", None, "tt/uds-v0");
     o.expert.select = seabo_data::ExpertSelect::Best(2);
     o.labeller = LabellerConfig::Uds(UdsConfig { unlabeled_reward: -1.0, expert_reward: 2.0 }).into();
-    let rep = annotate_in_chunks(&o, 1, &Progress::hidden()).unwrap();
-    let written = load(root, "tt/uds-v0");
-    let mut whole = load(root, "tt/src-v0");
-    let p = Progress::hidden();
-    let prepared =
-        PreparedLabelling::prepare(LabelSource::Loaded(&whole), &o.expert, &o.labeller, &o.key_leaves, &o.d4rl, &p)
-            .unwrap();
-    let labels = prepared.label_dataset(&mut whole, &p).unwrap();
+    let (rep, written, whole, labels) = streamed_and_in_memory(&o, root);
     assert_eq!(labels.expert, rep.expert);
     assert_eq!(whole.episodes.len(), src.episodes.len() + 2);
     assert_eq!(written.episodes.len(), whole.episodes.len());
@@ -163,14 +173,7 @@ fn sqil_copies_the_expert_to_its_share_streamed_and_in_memory() {
     let mut o = opts(root, "tt/src-v0", None, "tt/sqil-v0");
     o.expert.select = seabo_data::ExpertSelect::Best(1); // the 30-step episode
     o.labeller = LabellerConfig::Sqil(SqilConfig { expert_share: 0.6, ..Default::default() }).into();
-    let rep = annotate_in_chunks(&o, 1, &Progress::hidden()).unwrap();
-    let written = load(root, "tt/sqil-v0");
-    let mut whole = load(root, "tt/src-v0");
-    let p = Progress::hidden();
-    let prepared =
-        PreparedLabelling::prepare(LabelSource::Loaded(&whole), &o.expert, &o.labeller, &o.key_leaves, &o.d4rl, &p)
-            .unwrap();
-    let labels = prepared.label_dataset(&mut whole, &p).unwrap();
+    let (rep, written, whole, labels) = streamed_and_in_memory(&o, root);
     // 61 data steps at a 0.6 share: 0.6 / 0.4 * 61 / 30 = 3.05, so 3 copies (90 of 151 steps)
     assert_eq!(rep.expert_steps_added, 90);
     assert_eq!(whole.episodes.len(), src.episodes.len() + 3);

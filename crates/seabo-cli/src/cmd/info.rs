@@ -74,9 +74,10 @@ fn dataset_json(ds: &seabo_data::Dataset) -> Value {
     let best = returns.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map(|(i, _)| i);
     let env_id = seabo_data::env_id_of(&ds.metadata);
     // the dataset's own reference returns, else the reference table of its env's spec
-    let reference = env_id.as_deref().and_then(|e| seabo_learn::run::dataset_reference(ds, e)).map(|r| {
-        json!({"min": r.min, "max": r.max, "source": r.source})
-    });
+    let reference = env_id
+        .as_deref()
+        .and_then(|e| seabo_learn::run::dataset_reference(ds, e))
+        .map(|r| json!({"min": r.min, "max": r.max, "source": r.source}));
     json!({
         "dataset_id": ds.id,
         "format": ds.metadata.get("data_format"),
