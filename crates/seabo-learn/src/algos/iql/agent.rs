@@ -368,15 +368,58 @@ impl IqlAgent {
         );
     }
 
+    /// Stacked network `slice`'s output on `x` (`rows` rows of the stack's input width,
+    /// row-major), `rows x` its output width, on the host: the same gemm products, bias adds
+    /// and ReLUs as burn's forward of [`mlp`].
+    fn host_mlp(&self, slice: usize, x: &[f32], rows: usize) -> Vec<f32> {
+        let mut h = x.to_vec();
+        let mut width = self.shapes[0][1];
+        for layer in 0..3 {
+            let [_, r, c] = self.shapes[2 * layer];
+            debug_assert_eq!(r, width);
+            let w = &self.params[2 * layer][slice * r * c..(slice + 1) * r * c];
+            let b = &self.params[2 * layer + 1][slice * c..(slice + 1) * c];
+            let mut out = vec![0f32; rows * c];
+            crate::nets::host::matmul(
+                &mut out,
+                c,
+                crate::nets::host::Mat::row_major(&h, rows, r),
+                crate::nets::host::Mat::row_major(w, r, c),
+                false,
+            );
+            for row in out.chunks_mut(c) {
+                for (y, bias) in row.iter_mut().zip(b) {
+                    *y += bias;
+                    if layer < 2 {
+                        *y = y.max(0.0);
+                    }
+                }
+            }
+            (h, width) = (out, c);
+        }
+        h
+    }
+
     /// Deterministic actions `tanh(μ(s))` for `n` raw observations (row-major, `n x obs_dim`).
     pub fn act(&self, observations: &[f64]) -> Result<Vec<f64>> {
         let obs = act_input(&self.core.obs_norm, observations, self.core.obs_dim)?;
         let n = observations.len() / self.core.obs_dim;
-        let x = self.input(n, &obs, None, 1, 0);
-        let actor = self.slice_tensors(ACTOR, 1);
-        let out = mlp(&actor, x).reshape([n, self.core.action_dim]).tanh();
-        let v = out.into_data().try_to_vec::<f32>().map_err(|e| LearnError::Eval(format!("{e:?}")))?;
-        Ok(v.into_iter().map(|x| x as f64).collect())
+        let x = self.host_input(n, &obs, None);
+        Ok(self.host_mlp(ACTOR, &x, n).into_iter().map(|x| x.tanh() as f64).collect())
+    }
+
+    /// `rows` rows of the stack's input width: the observations, then the actions (zeros
+    /// without them), as [`IqlAgent::input`] lays out one slice.
+    fn host_input(&self, rows: usize, obs: &[f32], actions: Option<&[f32]>) -> Vec<f32> {
+        let (o, a) = (self.core.obs_dim, self.core.action_dim);
+        let mut x = vec![0f32; rows * (o + a)];
+        for (r, dst) in x.chunks_mut(o + a).enumerate() {
+            dst[..o].copy_from_slice(&obs[r * o..(r + 1) * o]);
+            if let Some(act) = actions {
+                dst[o..].copy_from_slice(&act[r * a..(r + 1) * a]);
+            }
+        }
+        x
     }
 
     /// `V(s)` and `min(Q1, Q2)(s, a)` of the online networks, for inspection and tests.
@@ -384,12 +427,14 @@ impl IqlAgent {
         let n = observations.len() / self.core.obs_dim;
         let obs = self.normalize(observations);
         let act: Vec<f32> = actions.iter().map(|&x| x as f32).collect();
-        let x = self.input(n, &obs, Some(&act), 3, 2);
-        let p = self.slice_tensors(0, 3);
-        let out = mlp(&p, x).narrow(2, 0, 1).into_data().try_to_vec::<f32>().unwrap();
-        let q: Vec<f64> = (0..n).map(|i| out[i].min(out[n + i]) as f64).collect();
-        let v: Vec<f64> = (0..n).map(|i| out[2 * n + i] as f64).collect();
-        Ok((v, q))
+        let (with, without) = (self.host_input(n, &obs, Some(&act)), self.host_input(n, &obs, None));
+        let first = |out: Vec<f32>| -> Vec<f32> {
+            let c = out.len() / n.max(1);
+            out.chunks(c.max(1)).map(|row| row[0]).collect()
+        };
+        let (q1, q2) = (first(self.host_mlp(Q1, &with, n)), first(self.host_mlp(Q2, &with, n)));
+        let v = first(self.host_mlp(VALUE, &without, n));
+        Ok((v.iter().map(|&x| x as f64).collect(), q1.iter().zip(&q2).map(|(a, b)| a.min(*b) as f64).collect()))
     }
 
     /// The tensors of group `g` (`slices` stacked networks), named per network and layer in
@@ -570,6 +615,49 @@ mod tests {
             ..IqlConfig::default()
         };
         IqlAgent::new(cfg, 5, 2, 1000, 3).unwrap()
+    }
+
+    /// The host forward gives burn's actions and values bit for bit, at every batch size the
+    /// evaluation uses and after training has moved the weights.
+    #[test]
+    fn the_host_forward_equals_burns_bit_for_bit() {
+        let wide = |actor| {
+            let cfg = IqlConfig { actor, ..IqlConfig::default() }; // 256 units, as runs have
+            IqlAgent::new(cfg, 5, 2, 1000, 3).unwrap()
+        };
+        let agents = [ActorKind::Deterministic, ActorKind::Gaussian]
+            .into_iter()
+            .flat_map(|actor| [(actor, agent(actor, GradientBackend::Fused)), (actor, wide(actor))]);
+        for (actor, mut ag) in agents {
+            for round in 0..2 {
+                for rows in [1usize, 7, 10, 100, 256, 1000] {
+                    let mut rng = ChaCha8Rng::seed_from_u64(rows as u64 + 17 * round);
+                    let obs: Vec<f64> = (0..rows * 5).map(|_| rng.random_range(-2.0..2.0)).collect();
+                    let x: Vec<f32> = {
+                        let n = ag.normalize(&obs);
+                        n.chunks(5).flat_map(|r| r.iter().copied().chain([0.0, 0.0])).collect()
+                    };
+                    let host = ag.act(&obs).unwrap();
+                    let t = mlp(&ag.slice_tensors(ACTOR, 1), ag.input(rows, &ag.normalize(&obs), None, 1, 0));
+                    let burn = t.reshape([rows, 2]).tanh().into_data().try_to_vec::<f32>().unwrap();
+                    let burn: Vec<f64> = burn.into_iter().map(|v| v as f64).collect();
+                    assert_eq!(host, burn, "{actor:?}, {rows} rows, round {round}");
+                    assert_eq!(x.len(), rows * 7);
+                    let acts: Vec<f64> = (0..rows * 2).map(|_| rng.random_range(-1.0..1.0)).collect();
+                    let a32: Vec<f32> = acts.iter().map(|&v| v as f32).collect();
+                    let stacked = ag.input(rows, &ag.normalize(&obs), Some(&a32), 3, 2);
+                    let out = mlp(&ag.slice_tensors(0, 3), stacked).narrow(2, 0, 1).into_data();
+                    let out = out.try_to_vec::<f32>().unwrap();
+                    let q: Vec<f64> = (0..rows).map(|i| out[i].min(out[rows + i]) as f64).collect();
+                    let v: Vec<f64> = (0..rows).map(|i| out[2 * rows + i] as f64).collect();
+                    assert_eq!(ag.values(&obs, &acts).unwrap(), (v, q), "values, {rows} rows");
+                }
+                let mut rng = ChaCha8Rng::seed_from_u64(1000 + round);
+                for _ in 0..20 {
+                    ag.update(&random_batch(&mut rng, 64, 5, 2)).unwrap();
+                }
+            }
+        }
     }
 
     fn assert_close(what: &str, a: &[f32], b: &[f32]) {
