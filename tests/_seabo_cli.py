@@ -49,17 +49,27 @@ def seabo_bin() -> str:
     raise RuntimeError("no seabo command: set SEABO_BIN, `pip install .`, or `cargo build --release -p seabo-cli`")
 
 
-def run(args, root, check=True, **kw):
-    """Runs `seabo ARGS` with MINARI_DATASETS_PATH=root; returns the CompletedProcess."""
+def cargo_bin() -> str:
+    """The cargo-built `seabo` of this checkout (built if missing): its default features include
+    burn's autodiff reference (`--gradient-backend burn`), which the Python package leaves out."""
+    target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", REPO / "target"))
+    exe = target / "release" / "seabo"
+    if not (exe.exists() and _works(exe)):
+        subprocess.run(["cargo", "build", "--release", "-p", "seabo-cli"], cwd=REPO, check=True)
+    return str(exe)
+
+
+def run(args, root, check=True, exe=None, **kw):
+    """Runs `seabo ARGS` (or `exe ARGS`) with MINARI_DATASETS_PATH=root; returns the CompletedProcess."""
     env = dict(os.environ, MINARI_DATASETS_PATH=str(root))
-    p = subprocess.run([seabo_bin(), *map(str, args)], env=env, capture_output=True, text=True, **kw)
+    p = subprocess.run([exe or seabo_bin(), *map(str, args)], env=env, capture_output=True, text=True, **kw)
     if check and p.returncode != 0:
         raise AssertionError(f"seabo {' '.join(map(str, args))} failed ({p.returncode}):\n{p.stderr}")
     return p
 
 
-def run_json(args, root):
-    return json.loads(run([*args, "--json"], root).stdout)
+def run_json(args, root, exe=None):
+    return json.loads(run([*args, "--json"], root, exe=exe).stdout)
 
 
 def copy_shared(tmp_path: pathlib.Path, ids=("expert-v0", "medium-v0")) -> pathlib.Path:

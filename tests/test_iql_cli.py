@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-from _seabo_cli import copy_shared, run, run_json
+from _seabo_cli import cargo_bin, copy_shared, run, run_json, seabo_bin
 
 STEPS = 200
 
@@ -163,8 +163,11 @@ def test_bad_inputs_are_named(root, tmp_path):
 
 
 def test_burn_backend_trains_like_the_fused_one(root, tmp_path):
-    """The reference backend (burn autodiff) runs end to end and lands near the fused one."""
+    """The reference backend (burn autodiff) runs end to end and lands near the fused one, in
+    the cargo-built binary; the Python package's command line, built without it, says how to
+    get it."""
     _env()
+    exe = cargo_bin()
     losses = {}
     for backend in ("fused", "burn"):
         out = tmp_path / backend
@@ -185,9 +188,27 @@ def test_burn_backend_trains_like_the_fused_one(root, tmp_path):
                 out,
             ],
             root,
+            exe=exe,
         )
         losses[backend] = next(r for r in _lines(out) if r["kind"] == "train")["critic_loss"]
     assert losses["fused"] == pytest.approx(losses["burn"], rel=1e-3), losses
+    if seabo_bin() != exe:  # the pip-installed command
+        p = run(
+            [
+                "train",
+                "seabo-bench/hopper/medium-v0",
+                "--gradient-backend",
+                "burn",
+                "--steps",
+                1,
+                "--no-eval",
+                "--out",
+                tmp_path / "nb",
+            ],
+            root,
+            check=False,
+        )
+        assert p.returncode == 1 and "--features burn-reference" in p.stderr, p.stderr
 
 
 def test_python_train_is_the_command(root, tmp_path, monkeypatch):

@@ -1,4 +1,5 @@
-//! Which implementation computes a learner's gradients, and its burn device.
+//! Which implementation computes a learner's gradients, and its burn device (a placeholder in a
+//! build without the `burn-reference` feature, which has the fused gradients alone).
 
 use serde::{Deserialize, Serialize};
 
@@ -27,27 +28,51 @@ impl GradientBackend {
 
     /// The burn device this backend computes on, or an error naming the cargo feature a
     /// GPU backend needs when this build lacks it.
-    pub fn device(self) -> Result<burn::tensor::Device> {
-        let missing = |feature: &str| {
-            Err(LearnError::Config(format!(
-                "this build has no `{feature}` backend: rebuild with the cargo feature `{feature}` \
-                 (e.g. `cargo install --path crates/seabo-cli --features {feature}`), or use \
-                 --gradient-backend fused"
-            )))
-        };
+    #[cfg(feature = "burn-reference")]
+    pub fn device(self) -> Result<Device> {
         match self {
-            GradientBackend::Fused | GradientBackend::Burn => Ok(burn::tensor::Device::flex()),
+            GradientBackend::Fused | GradientBackend::Burn => Ok(Device::flex()),
             #[cfg(feature = "wgpu")]
             GradientBackend::Wgpu => Ok(burn::tensor::Device::wgpu(burn::tensor::DeviceKind::DefaultDevice)),
             #[cfg(not(feature = "wgpu"))]
-            GradientBackend::Wgpu => missing("wgpu"),
+            GradientBackend::Wgpu => missing("wgpu", "wgpu"),
             #[cfg(feature = "cuda")]
             GradientBackend::Cuda => Ok(burn::tensor::Device::cuda(0)),
             #[cfg(not(feature = "cuda"))]
-            GradientBackend::Cuda => missing("cuda"),
+            GradientBackend::Cuda => missing("cuda", "cuda"),
+        }
+    }
+
+    /// The fused backend's placeholder device, or the error of a backend that needs burn.
+    #[cfg(not(feature = "burn-reference"))]
+    pub fn device(self) -> Result<Device> {
+        match self {
+            GradientBackend::Fused => Ok(Device),
+            GradientBackend::Burn => missing("burn", "burn-reference"),
+            GradientBackend::Wgpu => missing("wgpu", "wgpu"),
+            GradientBackend::Cuda => missing("cuda", "cuda"),
         }
     }
 }
+
+/// The error of a backend whose cargo feature this build lacks (the Python package's command
+/// line lacks `burn-reference`; every build lacks the GPU ones unless asked for).
+#[allow(dead_code)] // a build with every backend has no use for it
+fn missing(backend: &str, feature: &str) -> Result<Device> {
+    Err(LearnError::Config(format!(
+        "this build has no `{backend}` gradient backend: rebuild with the cargo feature `{feature}` (e.g. \
+         `cargo install --path crates/seabo-cli --features {feature}`), or use --gradient-backend fused"
+    )))
+}
+
+/// The device of burn's gradients.
+#[cfg(feature = "burn-reference")]
+pub type Device = burn::tensor::Device;
+
+/// No device: this build has the fused gradients alone.
+#[cfg(not(feature = "burn-reference"))]
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Device;
 
 impl std::str::FromStr for GradientBackend {
     type Err = String;

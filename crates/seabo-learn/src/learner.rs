@@ -1,12 +1,11 @@
 //! The interface every learner (IQL, TD3+BC, BC, ReBRAC) implements, so that the trainer, the
 //! checkpoints and the evaluation are written once.
 
-use burn::tensor::Device;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::backend::GradientBackend;
+use crate::backend::{Device, GradientBackend};
 use crate::dataset::{OfflineDataset, RewardScaling};
 use crate::error::{LearnError, Result};
 use crate::nets::host::{Batch, NamedArray, ObsNorm};

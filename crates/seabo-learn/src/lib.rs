@@ -23,7 +23,9 @@ pub mod presets;
 pub mod run;
 
 /// The former module paths of the learners.
-pub use algos::iql::{agent, losses};
+pub use algos::iql::agent;
+#[cfg(feature = "burn-reference")]
+pub use algos::iql::losses;
 pub use algos::{bc, td3bc};
 
 pub use agent::{IqlAgent, UpdateStats};

@@ -15,9 +15,10 @@
 //!    targets (towards the updated critics) and of the actor target (towards the actor after
 //!    or before its step).
 
-use burn::tensor::{Device, Tensor};
+#[cfg(feature = "burn-reference")]
+use burn::tensor::Tensor;
 
-use crate::backend::GradientBackend;
+use crate::backend::{Device, GradientBackend};
 use crate::error::{LearnError, Result};
 use crate::learner::{no_online_form, Exploration, Learner, LearnerCore, OnlinePhase, Stats};
 use crate::nets::adam::{adam_polyak, AdamJob, AdamRule, Polyak};
@@ -34,6 +35,7 @@ pub(crate) const Q2: usize = 2;
 pub(crate) const NAMES: [&str; 3] = ["actor", "q1", "q2"];
 
 /// The twin critics' loss `mean (q1 - y)² + mean (q2 - y)²` (burn's autodiff reference).
+#[cfg(feature = "burn-reference")]
 pub fn twin_critic_loss(q1: Tensor<2>, q2: Tensor<2>, y: Tensor<2>) -> Tensor<1> {
     let d1 = q1 - y.clone();
     let d2 = q2 - y;
@@ -116,6 +118,7 @@ pub(crate) struct ActorCritic<N> {
     /// The seed of the initialisation and of the target policy noise.
     pub seed: u64,
     /// burn's device, for the burn gradients.
+    #[cfg_attr(not(feature = "burn-reference"), allow(dead_code))] // read by burn's gradients alone
     pub device: Device,
     /// Actor, Q1, Q2.
     pub nets: [N; 3],
@@ -223,10 +226,12 @@ pub(crate) trait Td3Style: Send {
     /// `[critic loss, mean Q]`; `noise` is the clipped smoothing noise (`b x A`).
     fn fused_critic(&mut self, batch: &Batch, noise: &[f32]) -> [f64; 2];
     /// The same by burn's autodiff: the gradients of Q1 and Q2, and the statistics.
+    #[cfg(feature = "burn-reference")]
     fn burn_critic(&self, batch: &Batch, noise: &[f32]) -> Result<([Self::Net; 2], [f64; 2])>;
     /// The fused actor gradient at the current networks and the actor statistics.
     fn fused_actor(&mut self, batch: &Batch) -> [f64; 3];
     /// The same by burn's autodiff.
+    #[cfg(feature = "burn-reference")]
     fn burn_actor(&self, batch: &Batch) -> Result<(Self::Net, [f64; 3])>;
     /// The online phase its losses read while fine-tuning; `None`: it has no online form.
     fn online_phase(&mut self) -> Option<&mut Option<OnlinePhase>> {
@@ -245,11 +250,14 @@ fn critic_gradients<T: Td3Style>(learner: &mut T, h: &Hyper, batch: &Batch, t: u
     let noise = target_noise(base.seed, t, batch.size * base.core.action_dim, h.noise.0, h.noise.1);
     flush_subnormals(|| match h.backend {
         GradientBackend::Fused => Ok(learner.fused_critic(batch, &noise)),
+        #[cfg(feature = "burn-reference")]
         _ => {
             let (g, stats) = learner.burn_critic(batch, &noise)?;
             learner.parts().0.critic_grads = g;
             Ok(stats)
         }
+        #[cfg(not(feature = "burn-reference"))]
+        other => Err(other.device().expect_err("only the fused backend has no burn")),
     })
 }
 
@@ -257,11 +265,14 @@ fn critic_gradients<T: Td3Style>(learner: &mut T, h: &Hyper, batch: &Batch, t: u
 fn actor_gradients<T: Td3Style>(learner: &mut T, h: &Hyper, batch: &Batch) -> Result<[f64; 3]> {
     flush_subnormals(|| match h.backend {
         GradientBackend::Fused => Ok(learner.fused_actor(batch)),
+        #[cfg(feature = "burn-reference")]
         _ => {
             let (g, stats) = learner.burn_actor(batch)?;
             learner.parts().0.actor_grads = g;
             Ok(stats)
         }
+        #[cfg(not(feature = "burn-reference"))]
+        other => Err(other.device().expect_err("only the fused backend has no burn")),
     })
 }
 

@@ -4,10 +4,13 @@
 //! gradient, summed at the end; one synchronisation for `λ`), and by burn's autodiff (the
 //! reference). Chunks have a fixed size, so the results do not depend on the thread count.
 
+#[cfg(feature = "burn-reference")]
 use burn::tensor::{Device, Tensor};
 use rayon::prelude::*;
 
+#[cfg(feature = "burn-reference")]
 use crate::error::Result;
+#[cfg(feature = "burn-reference")]
 use crate::nets::burn::{burn_grads, burn_mlp, burn_net, matrix, to_host};
 use crate::nets::host::{flush_subnormals, matmul, Acts, Batch, Mat};
 use crate::nets::mlp::Mlp;
@@ -158,6 +161,7 @@ pub(crate) fn actor_gradients(
 }
 
 /// Behaviour cloning loss `mean (π - a)²` over every element (PyTorch's `F.mse_loss`).
+#[cfg(feature = "burn-reference")]
 pub fn bc_loss(pi: Tensor<2>, actions: Tensor<2>) -> Tensor<1> {
     let d = pi - actions;
     (d.clone() * d).mean()
@@ -165,6 +169,7 @@ pub fn bc_loss(pi: Tensor<2>, actions: Tensor<2>) -> Tensor<1> {
 
 /// TD3+BC's actor loss `-λ mean(q) + w mean (π - a)²` with `λ = α / mean |q|` detached and
 /// `w` the behaviour cloning weight; returns `(loss, λ)`.
+#[cfg(feature = "burn-reference")]
 pub fn td3bc_actor_loss(
     q: Tensor<2>,
     pi: Tensor<2>,
@@ -179,6 +184,7 @@ pub fn td3bc_actor_loss(
 
 /// The actor's gradient by burn's autodiff at `actor`: TD3+BC's loss with `critic =
 /// Some(Td3Term)`, behaviour cloning's alone with `None`. Returns the gradient and `[loss, bc loss, λ]`.
+#[cfg(feature = "burn-reference")]
 pub(crate) fn burn_actor_gradients(
     dev: &Device,
     actor: &Mlp,

@@ -7,6 +7,7 @@
 
 pub(crate) mod actor;
 pub(crate) mod adam;
+#[cfg(feature = "burn-reference")]
 pub(crate) mod burn;
 pub mod host;
 pub(crate) mod input;

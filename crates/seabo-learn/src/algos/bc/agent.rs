@@ -3,13 +3,13 @@
 //! The gradients come from the fused CPU kernels of [`crate::nets::actor`] or from burn's autodiff
 //! ([`GradientBackend`]); the tests check both against each other.
 
-use burn::tensor::Device;
-
 use super::config::BcConfig;
-use crate::backend::GradientBackend;
+use crate::backend::{Device, GradientBackend};
 use crate::error::{LearnError, Result};
 use crate::learner::{Learner, LearnerCore, Stats};
-use crate::nets::actor::{actor_gradients, burn_actor_gradients, ActorWorkspace};
+#[cfg(feature = "burn-reference")]
+use crate::nets::actor::burn_actor_gradients;
+use crate::nets::actor::{actor_gradients, ActorWorkspace};
 use crate::nets::adam::{adam_polyak, AdamJob, AdamRule};
 use crate::nets::host::{flush_subnormals, Batch, NamedArray};
 use crate::nets::input::check_batch;
@@ -23,6 +23,7 @@ const NAMES: [&str; 1] = ["actor"];
 pub struct BcAgent {
     cfg: BcConfig,
     core: LearnerCore,
+    #[cfg_attr(not(feature = "burn-reference"), allow(dead_code))] // read by burn's gradients alone
     device: Device,
     actor: [Mlp; 1],
     adam_m: [Mlp; 1],
@@ -62,6 +63,9 @@ impl BcAgent {
         let [actor] = &self.actor;
         match self.cfg.backend {
             GradientBackend::Fused => Ok(actor_gradients(actor, None, batch, &mut self.ws)[0]),
+            #[cfg(not(feature = "burn-reference"))]
+            other => Err(other.device().expect_err("only the fused backend has no burn")),
+            #[cfg(feature = "burn-reference")]
             _ => {
                 let (g, s) = burn_actor_gradients(&self.device, actor, None, batch)?;
                 self.grads = g;
@@ -117,6 +121,7 @@ impl Learner for BcAgent {
 }
 
 #[cfg(test)]
+#[cfg(feature = "burn-reference")]
 mod tests {
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;

@@ -6,16 +6,19 @@
 //! (independent) losses gives each network its own gradient. Adam and the Polyak update of the
 //! target critics are shared.
 
+#[cfg(feature = "burn-reference")]
 use burn::tensor::activation::relu;
-use burn::tensor::{Device, Tensor, TensorData};
+#[cfg(feature = "burn-reference")]
+use burn::tensor::{Tensor, TensorData};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::config::{ActorKind, IqlConfig};
 use super::fused;
+#[cfg(feature = "burn-reference")]
 use super::losses::{awr_deterministic_loss, awr_gaussian_loss, awr_weights, critic_loss, expectile_loss};
 use super::nets::{ACTOR, NETS, Q1, Q2, STACK, VALUE};
-use crate::backend::GradientBackend;
+use crate::backend::{Device, GradientBackend};
 use crate::error::{LearnError, Result};
 use crate::learner::{Learner, LearnerCore, Stats};
 use crate::nets::adam::{adam_polyak_tensors, AdamRule, Polyak, TensorJob};
@@ -68,6 +71,7 @@ pub struct IqlAgent {
     total_steps: u64,
     /// Seed of the initialisation and of the actor's dropout masks.
     seed: u64,
+    #[cfg_attr(not(feature = "burn-reference"), allow(dead_code))] // read by burn's gradients alone
     device: Device,
     /// Shapes of `params`: `[w0, b0, w1, b1, w2, b2]` stacked over the four networks
     /// (`[4, in, out]`, `[4, 1, out]`), plus `log_std` `[1, 1, A]` for a Gaussian actor.
@@ -166,6 +170,7 @@ impl IqlAgent {
     }
 
     /// The first `slices` networks of stacked parameter `i`, as a tensor.
+    #[cfg(feature = "burn-reference")]
     fn tensor(&self, i: usize, slices: usize) -> Tensor<3> {
         let [k, r, c] = self.shapes[i];
         let k = slices.min(k);
@@ -173,6 +178,7 @@ impl IqlAgent {
         Tensor::from_data(TensorData::new(v, [k, r, c]), &self.device)
     }
 
+    #[cfg(all(test, feature = "burn-reference"))]
     fn slice_tensors(&self, slice: usize, count: usize) -> Vec<Tensor<3>> {
         (0..6)
             .map(|i| {
@@ -183,6 +189,7 @@ impl IqlAgent {
             .collect()
     }
 
+    #[cfg(feature = "burn-reference")]
     fn input(&self, rows: usize, obs: &[f32], actions: Option<&[f32]>, copies: usize, with_action: usize) -> Tensor<3> {
         // `copies` slices of `[obs, action]` rows; the first `with_action` carry the action,
         // the others zeros in its place.
@@ -244,15 +251,19 @@ impl IqlAgent {
                 let stats = fused::gradients(dims, &self.cfg, p, t, batch, dropout.as_ref(), &mut self.workspace);
                 Ok((std::mem::take(&mut self.workspace.grads), stats))
             }
+            #[cfg(feature = "burn-reference")]
             GradientBackend::Burn | GradientBackend::Wgpu | GradientBackend::Cuda => {
                 self.burn_gradients(batch, dropout.as_ref())
             }
+            #[cfg(not(feature = "burn-reference"))]
+            other => Err(other.device().expect_err("only the fused backend has no burn")),
         }
     }
 
     /// [`IqlAgent::gradients`] by burn's autodiff: one forward of the four stacked networks
     /// (`dropout` on the actor's hidden layers), one backward over the sum of their
     /// (independent) losses.
+    #[cfg(feature = "burn-reference")]
     fn burn_gradients(&self, batch: &Batch, dropout: Option<&Dropout>) -> Result<(Vec<Vec<f32>>, [f64; 6])> {
         let b = batch.size;
         let a = self.core.action_dim;
@@ -578,11 +589,13 @@ impl Learner for IqlAgent {
     }
 }
 
+#[cfg(feature = "burn-reference")]
 fn mlp(p: &[Tensor<3>], x: Tensor<3>) -> Tensor<3> {
     mlp_dropout(p, x, None)
 }
 
 /// [`mlp`] with each hidden layer's ReLU output multiplied by its mask (inverted dropout).
+#[cfg(feature = "burn-reference")]
 fn mlp_dropout(p: &[Tensor<3>], x: Tensor<3>, masks: Option<[Tensor<3>; 2]>) -> Tensor<3> {
     let [m1, m2] = masks.map_or([None, None], |m| m.map(Some));
     let drop = |h: Tensor<3>, m: Option<Tensor<3>>| match m {
@@ -595,6 +608,7 @@ fn mlp_dropout(p: &[Tensor<3>], x: Tensor<3>, masks: Option<[Tensor<3>; 2]>) -> 
 }
 
 #[cfg(test)]
+#[cfg(feature = "burn-reference")]
 mod tests {
     use super::*;
     use crate::nets::testing::random_batch;

@@ -3,6 +3,7 @@
 pub mod agent;
 pub mod config;
 mod fused;
+#[cfg(feature = "burn-reference")]
 pub mod losses;
 mod nets;
 

@@ -24,6 +24,7 @@ use rand_chacha::ChaCha8Rng;
 use super::config::RebracConfig;
 use super::deep_mlp::DeepMlp;
 use super::fused;
+#[cfg(feature = "burn-reference")]
 use super::reference;
 use crate::algos::actor_critic::{ActorCritic, ActorSchedule, Hyper, Td3Style};
 use crate::error::{LearnError, Result};
@@ -108,6 +109,7 @@ impl Td3Style for RebracAgent {
         fused::critic_gradients(&self.cfg, &self.base.nets, &self.base.targets, batch, noise, &mut self.ws)
     }
 
+    #[cfg(feature = "burn-reference")]
     fn burn_critic(&self, batch: &Batch, noise: &[f32]) -> Result<([DeepMlp; 2], [f64; 2])> {
         let (nets, targets) = (&self.base.nets, &self.base.targets);
         reference::critic_gradients(&self.cfg, &self.base.device, nets, targets, batch, noise)
@@ -117,10 +119,12 @@ impl Td3Style for RebracAgent {
         fused::actor_gradients(&self.cfg, &self.base.nets, batch, &mut self.ws)
     }
 
+    #[cfg(feature = "burn-reference")]
     fn burn_actor(&self, batch: &Batch) -> Result<(DeepMlp, [f64; 3])> {
         reference::actor_gradients(&self.cfg, &self.base.device, &self.base.nets, batch)
     }
 }
 
 #[cfg(test)]
+#[cfg(feature = "burn-reference")]
 mod tests;

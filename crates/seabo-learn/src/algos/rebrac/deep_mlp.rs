@@ -107,6 +107,7 @@ impl DeepMlp {
     }
 
     /// The shape of each tensor of `t`, 2-d (vectors `[1, n]`).
+    #[cfg(feature = "burn-reference")]
     pub fn shapes(&self) -> Vec<[usize; 2]> {
         let mut out = Vec::new();
         for l in 0..=self.depth {

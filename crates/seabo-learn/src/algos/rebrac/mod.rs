@@ -6,6 +6,7 @@ pub mod agent;
 pub mod config;
 mod deep_mlp;
 pub(crate) mod fused;
+#[cfg(feature = "burn-reference")]
 pub mod reference;
 
 pub use agent::RebracAgent;

@@ -19,15 +19,21 @@
 //! `flex` CPU backend, or a GPU with a cargo feature). The tests check both gradients element
 //! by element.
 
+#[cfg(feature = "burn-reference")]
 use burn::tensor::Tensor;
 
 use super::config::Td3BcConfig;
 use super::fused;
-use crate::algos::actor_critic::{twin_critic_loss, ActorCritic, ActorSchedule, Hyper, Td3Style, ACTOR, Q1, Q2};
+#[cfg(feature = "burn-reference")]
+use crate::algos::actor_critic::{twin_critic_loss, Q2};
+use crate::algos::actor_critic::{ActorCritic, ActorSchedule, Hyper, Td3Style, ACTOR, Q1};
 use crate::error::Result;
 use crate::learner::{Exploration, LearnerCore, OnlinePhase};
-use crate::nets::actor::{actor_gradients, burn_actor_gradients, Td3Term};
+#[cfg(feature = "burn-reference")]
+use crate::nets::actor::burn_actor_gradients;
+use crate::nets::actor::{actor_gradients, Td3Term};
 use crate::nets::adam::{AdamRule, Polyak};
+#[cfg(feature = "burn-reference")]
 use crate::nets::burn::{burn_grads, burn_mlp, burn_net, matrix, to_host};
 use crate::nets::host::Batch;
 use crate::nets::mlp::Mlp;
@@ -109,6 +115,7 @@ impl Td3Style for Td3BcAgent {
     }
 
     /// [`Td3Style::fused_critic`] by burn's autodiff.
+    #[cfg(feature = "burn-reference")]
     fn burn_critic(&self, batch: &Batch, noise: &[f32]) -> Result<([Mlp; 2], [f64; 2])> {
         let (b, o, a) = (batch.size, self.base.core.obs_dim, self.base.core.action_dim);
         let (dev, nets, targets) = (&self.base.device, &self.base.nets, &self.base.targets);
@@ -143,6 +150,7 @@ impl Td3Style for Td3BcAgent {
         actor_gradients(&self.base.nets[ACTOR], Some(critic), batch, &mut self.ws.actor)
     }
 
+    #[cfg(feature = "burn-reference")]
     fn burn_actor(&self, batch: &Batch) -> Result<(Mlp, [f64; 3])> {
         let critic = td3_term(&self.cfg, &self.base, self.online);
         burn_actor_gradients(&self.base.device, &self.base.nets[ACTOR], Some(critic), batch)
@@ -165,4 +173,5 @@ impl Td3Style for Td3BcAgent {
 }
 
 #[cfg(test)]
+#[cfg(feature = "burn-reference")]
 mod tests;

@@ -4,7 +4,9 @@ pub mod agent;
 pub mod config;
 pub(crate) mod fused;
 
+#[cfg(feature = "burn-reference")]
 pub use crate::algos::actor_critic::twin_critic_loss;
+#[cfg(feature = "burn-reference")]
 pub use crate::nets::actor::{bc_loss, td3bc_actor_loss};
 pub use agent::Td3BcAgent;
 pub use config::Td3BcConfig;
