@@ -44,7 +44,7 @@ const RUN_OPTIONS: &[OptionSpec] = &[
     opt("discount", &["{algo}.discount"], ValueType::Number, "Discount"),
     opt("tau", &["{algo}.tau"], ValueType::Number, "Polyak rate of the target networks"),
     opt("lr", &["{algo}.actor_lr", "{algo}.critic_lr", "{algo}.value_lr", "{algo}.lr"], ValueType::Number, "Learning rate of every Adam optimiser"),
-    opt("gradient_backend", &["{algo}.backend"], ValueType::Choice(&["fused", "burn", "wgpu", "cuda"]), "Gradient implementation: fused (hand-written on gemm, the fastest on CPU), burn (burn's autodiff, the reference), wgpu or cuda (burn on a GPU; needs the cargo feature of that name)"),
+    opt("gradient_backend", &["{algo}.backend"], ValueType::Choice(&crate::backend::GradientBackend::NAMES), "Gradient implementation: fused (hand-written on gemm, the fastest on CPU), burn (burn's autodiff, the reference), wgpu or cuda (burn on a GPU; needs the cargo feature of that name)"),
     opt("policy_noise", &["{algo}.policy_noise"], ValueType::Number, "std of the target policy smoothing noise"),
     opt("noise_clip", &["{algo}.noise_clip"], ValueType::Number, "clip of the smoothing noise"),
     opt("policy_delay", &["{algo}.policy_delay"], ValueType::Count, "critic updates per actor and target update"),
@@ -59,10 +59,8 @@ const ALGO: &str = "algo";
 pub fn options() -> &'static [OptionSpec] {
     static ALL: std::sync::OnceLock<Vec<OptionSpec>> = std::sync::OnceLock::new();
     ALL.get_or_init(|| {
-        let learners: Vec<String> = crate::algos::LEARNERS
-            .iter()
-            .map(|e| if e.summary.is_empty() { e.name.to_string() } else { format!("{} ({})", e.name, e.summary) })
-            .collect();
+        let learners: Vec<String> =
+            crate::algos::LEARNERS.iter().map(|e| format!("{} ({})", e.name, e.summary)).collect();
         let algo_help = leak(format!("Learner: {} (docs/learners.md)", learners.join("; ")));
         let labellers: Vec<String> =
             RunLabeller::NAMES.iter().map(|n| format!("{n} ({})", RunLabeller::about(n).summary)).collect();
