@@ -121,20 +121,15 @@ impl SeaboConfig {
         OptionSpec::value(
             "mode",
             &["seabo.mode"],
-            ValueType::Choice(&["sas", "sa", "ss"]),
+            ValueType::Choice(&KeyMode::NAMES),
             "key layout: sas = (s, a, s'), sa = (s, a), ss = (s, s')",
         ),
-        OptionSpec::value(
-            "metric",
-            &["seabo.metric"],
-            ValueType::Choice(&["euclidean", "manhattan", "cosine"]),
-            "distance",
-        ),
+        OptionSpec::value("metric", &["seabo.metric"], ValueType::Choice(&Metric::NAMES), "distance"),
         OptionSpec::value("bias", &["seabo.bias"], ValueType::Number, "subtract bias * alpha from every reward"),
         OptionSpec::value(
             "backend",
             &["seabo.backend"],
-            ValueType::Choice(&["auto", "kdtree", "balltree", "brute", "pca", "hnsw"]),
+            ValueType::Choice(&SearchBackend::NAMES),
             "search backend: auto, kdtree, balltree, brute or pca, all exact; or hnsw, approximate, for experts of a \
              whole dataset (never picked by auto; its hnsw_* fields come from the env spec, else the defaults)",
         ),
@@ -187,6 +182,21 @@ impl std::fmt::Display for KeyMode {
     }
 }
 
+impl KeyMode {
+    /// Every key layout's name, as config files and the command line spell it.
+    pub const NAMES: [&'static str; 3] = ["sas", "sa", "ss"];
+}
+
+impl Metric {
+    /// Every distance's name (`l2`, `l1` and `cityblock` are read as aliases).
+    pub const NAMES: [&'static str; 3] = ["euclidean", "manhattan", "cosine"];
+}
+
+impl SearchBackend {
+    /// Every search backend's name.
+    pub const NAMES: [&'static str; 6] = ["auto", "kdtree", "balltree", "brute", "pca", "hnsw"];
+}
+
 impl std::str::FromStr for KeyMode {
     type Err = SeaboError;
     fn from_str(s: &str) -> Result<Self> {
@@ -194,7 +204,10 @@ impl std::str::FromStr for KeyMode {
             "sas" => Ok(KeyMode::Sas),
             "sa" => Ok(KeyMode::Sa),
             "ss" => Ok(KeyMode::Ss),
-            _ => Err(SeaboError::InvalidConfig(format!("unknown mode {s:?}: expected \"sas\", \"sa\" or \"ss\""))),
+            _ => Err(SeaboError::InvalidConfig(format!(
+                "unknown mode {s:?}: expected one of {}",
+                Self::NAMES.join(", ")
+            ))),
         }
     }
 }
@@ -207,7 +220,8 @@ impl std::str::FromStr for Metric {
             "manhattan" | "l1" | "cityblock" => Ok(Metric::Manhattan),
             "cosine" => Ok(Metric::Cosine),
             _ => Err(SeaboError::InvalidConfig(format!(
-                "unknown metric {s:?}: expected \"euclidean\", \"manhattan\" or \"cosine\""
+                "unknown metric {s:?}: expected one of {}",
+                Self::NAMES.join(", ")
             ))),
         }
     }
@@ -224,7 +238,8 @@ impl std::str::FromStr for SearchBackend {
             "pca" => Ok(SearchBackend::Pca),
             "hnsw" => Ok(SearchBackend::Hnsw),
             _ => Err(SeaboError::InvalidConfig(format!(
-                "unknown backend {s:?}: expected \"auto\", \"kdtree\", \"balltree\", \"brute\", \"pca\" (exact) or \"hnsw\" (approximate)"
+                "unknown backend {s:?}: expected one of {} (all exact but hnsw)",
+                Self::NAMES.join(", ")
             ))),
         }
     }

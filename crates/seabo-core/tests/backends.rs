@@ -473,5 +473,5 @@ fn balltree_name_parses_and_prints() {
     assert_eq!("ball-tree".parse::<SearchBackend>().unwrap(), SearchBackend::Balltree);
     assert_eq!(SearchBackend::Balltree.to_string(), "balltree");
     let err = "balltrees".parse::<SearchBackend>().unwrap_err();
-    assert!(err.to_string().contains("\"balltree\""), "{err}");
+    assert!(err.to_string().contains("one of auto, kdtree, balltree, brute"), "{err}");
 }
