@@ -143,23 +143,16 @@ def test_bad_inputs_are_named(root, tmp_path):
     assert p.returncode == 1 and "not a seabo run directory" in p.stderr
     # a GPU backend this build was compiled without names the cargo feature to turn on (given
     # through the old flag name, which stays an alias of --gradient-backend)
-    p = run(
-        [
-            "train",
-            "seabo-bench/hopper/medium-v0",
-            "--steps",
-            10,
-            "--no-eval",
-            "--iql-backend",
-            "cuda",
-            "--out",
-            tmp_path / "z",
-        ],
-        root,
-        check=False,
-    )
-    assert p.returncode == 1 and "--features cuda" in p.stderr, p.stderr
-    assert not (tmp_path / "z").exists()
+    _refuses_backend(root, tmp_path / "z", "--iql-backend", "cuda", "cuda")
+
+
+def _refuses_backend(root, out, flag, backend, feature):
+    """`seabo train FLAG BACKEND` in a build without that backend: exit code 1, the cargo
+    feature to turn on named, nothing written."""
+    args = ["train", "seabo-bench/hopper/medium-v0", "--steps", 10, "--no-eval", flag, backend, "--out", out]
+    p = run(args, root, check=False)
+    assert p.returncode == 1 and f"--features {feature}" in p.stderr, p.stderr
+    assert not out.exists()
 
 
 def test_burn_backend_trains_like_the_fused_one(root, tmp_path):
@@ -193,22 +186,7 @@ def test_burn_backend_trains_like_the_fused_one(root, tmp_path):
         losses[backend] = next(r for r in _lines(out) if r["kind"] == "train")["critic_loss"]
     assert losses["fused"] == pytest.approx(losses["burn"], rel=1e-3), losses
     if seabo_bin() != exe:  # the pip-installed command
-        p = run(
-            [
-                "train",
-                "seabo-bench/hopper/medium-v0",
-                "--gradient-backend",
-                "burn",
-                "--steps",
-                1,
-                "--no-eval",
-                "--out",
-                tmp_path / "nb",
-            ],
-            root,
-            check=False,
-        )
-        assert p.returncode == 1 and "--features burn-reference" in p.stderr, p.stderr
+        _refuses_backend(root, tmp_path / "nb", "--gradient-backend", "burn", "burn-reference")
 
 
 def test_python_train_is_the_command(root, tmp_path, monkeypatch):

@@ -131,6 +131,13 @@ def same_data(dataset: str, paper_version: str, path: str | Path = PAPER_FILE) -
     return d["version"] == paper_version and d["source"].startswith("D4RL ")
 
 
+@cache
+def _option_of_path() -> dict[str, str]:
+    """config path -> the name of the run option that sets it (``otr.use_actions`` ->
+    ``otr_use_actions``), from the option schema."""
+    return {p: o["name"] for o in option_schema() for p in o["paths"]}
+
+
 def method_key(point: dict, path_of_paper: str | Path = PAPER_FILE) -> str:
     """seabo's name for what a run point ran, as the paper file's method keys name it: the
     learner on the true rewards (``iql``), on a labeller's (``iql-seabo``, ``iql-otr``, with the
@@ -146,7 +153,7 @@ def method_key(point: dict, path_of_paper: str | Path = PAPER_FILE) -> str:
         return algo
     labeller = point.get("labeller") or "seabo"
     key = f"{algo}-{labeller}"
-    named = {p: o["name"] for o in option_schema() for p in o["paths"]}  # path -> the option setting it
+    named = _option_of_path()
     for path, suffix in tables(path_of_paper).get("variants", {}).items():
         if path.split(".")[0] == labeller and (settings.get(path) or flags.get(named.get(path, path))):
             key += suffix

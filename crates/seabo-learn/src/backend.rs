@@ -53,6 +53,13 @@ impl GradientBackend {
             GradientBackend::Cuda => missing("cuda", "cuda"),
         }
     }
+
+    /// The error of a burn backend in a build without burn, where a learner's gradients
+    /// reach one (its device was refused when the learner was made, so this is its message).
+    #[cfg(not(feature = "burn-reference"))]
+    pub(crate) fn unavailable(self) -> LearnError {
+        self.device().expect_err("only the fused backend needs no burn")
+    }
 }
 
 /// The error of a backend whose cargo feature this build lacks (the Python package's command

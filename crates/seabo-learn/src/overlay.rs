@@ -94,7 +94,12 @@ fn leak(s: String) -> &'static str {
 /// The options `seabo annotate` and `seabo info` take: the labeller, each labeller's own,
 /// and the key's observation leaves (every option whose paths are a labeller's).
 pub fn labelling_options() -> impl Iterator<Item = &'static OptionSpec> {
-    options().iter().filter(|o| o.paths.iter().all(|p| is_labelling_path(p)))
+    options().iter().filter(|o| is_labelling(o))
+}
+
+/// Whether every path `o` sets is a labeller's.
+fn is_labelling(o: &OptionSpec) -> bool {
+    o.paths.iter().all(|p| is_labelling_path(p))
 }
 
 /// Whether `path` is the labeller's name or a field of a labeller's table.
@@ -119,10 +124,10 @@ pub fn owners(o: &OptionSpec) -> Vec<&'static str> {
     if head != "{algo}" {
         return Vec::new();
     }
-    let doc = document(&TrainConfig::default(), &SeaboConfig::default(), &KeyLeaves::default());
+    let doc = default_document();
     let having: Vec<&'static str> = crate::Algo::NAMES
         .into_iter()
-        .filter(|a| o.paths.iter().any(|p| lookup(&doc, &p.replace("{algo}", a)).is_some()))
+        .filter(|a| o.paths.iter().any(|p| lookup(doc, &p.replace("{algo}", a)).is_some()))
         .collect();
     if having.len() == crate::Algo::NAMES.len() {
         Vec::new()
@@ -170,6 +175,12 @@ pub fn option(name: &str) -> Option<&'static OptionSpec> {
 
 /// The config path of the chosen labeller's name.
 const LABELLER_PATH: &str = "labeller";
+
+/// [`document`] of every default, built once (the help texts and owners read it).
+fn default_document() -> &'static Map<String, Value> {
+    static DOC: std::sync::OnceLock<Map<String, Value>> = std::sync::OnceLock::new();
+    DOC.get_or_init(|| document(&TrainConfig::default(), &SeaboConfig::default(), &KeyLeaves::default()))
+}
 
 /// The configuration document: the train config's fields plus `seabo` (with `key_leaves`),
 /// `labeller` (`seabo`) and every other labeller's table at its defaults.
@@ -349,7 +360,7 @@ pub fn merge(train: &TrainConfig, seabo: &SeaboConfig, settings: &[Setting], sea
 pub fn merge_labelling(seabo: &SeaboConfig, settings: &[Setting]) -> Result<(RunLabeller, KeyLeaves)> {
     for s in settings {
         let labelling = match option(&s.key) {
-            Some(o) => o.paths.iter().all(|p| is_labelling_path(p)),
+            Some(o) => is_labelling(o),
             None => is_labelling_path(&s.key) && s.key.contains('.'),
         };
         if !labelling {
@@ -408,8 +419,8 @@ pub fn default_text(o: &OptionSpec) -> String {
     };
     // The default under each algorithm whose table has the option's paths.
     let mut per_algo: Vec<(&str, String)> = Vec::new();
+    let mut doc = default_document().clone();
     for algo in crate::config::Algo::NAMES {
-        let mut doc = document(&TrainConfig::default(), &SeaboConfig::default(), &KeyLeaves::default());
         doc.insert("algo".into(), Value::String(algo.into()));
         let paths = paths_of(o, &doc, false);
         let Some(v) = paths.first().and_then(|p| lookup(&doc, p)) else { continue };

@@ -38,7 +38,8 @@ pub fn run(a: &Args) -> Result<()> {
     let env = env_spec_of(&a.dataset, &a.d4rl)?;
     let (labeller, key_leaves) = a.labelling.labelling(&env.map(|e| e.seabo).unwrap_or_default())?;
     let cols = key_leaves.resolve(&ds.observation_space)?;
-    let mut out = dataset_json(&ds);
+    let returns: Vec<f64> = ds.episodes.iter().map(|e| e.ret()).collect();
+    let mut out = dataset_json(&ds, &returns);
     out["key_observation_leaves"] = json!(cols.leaves);
     let spec = a.expert.spec()?;
     if a.plot.is_some() && spec.is_none() {
@@ -48,13 +49,14 @@ pub fn run(a: &Args) -> Result<()> {
         let source = LabelSource::Loaded(&ds);
         let prepared = PreparedLabelling::prepare(source, &spec, &labeller, &key_leaves, &d4rl, &progress)?;
         let rewards = prepared.label_all(&ds.episodes, &progress)?;
-        out["seabo_rewards"] = agreement_json(&ds, &prepared, &labeller, &rewards);
+        let labelled: Vec<f64> = rewards.iter().map(|r| r.iter().sum()).collect();
+        let agreement = agreement_json(&ds, &prepared, &labeller, &rewards, &returns, &labelled);
         if let Some(png) = &a.plot {
-            let returns: Vec<f64> = ds.episodes.iter().map(|e| e.ret()).collect();
-            let labelled: Vec<f64> = rewards.iter().map(|r| r.iter().sum()).collect();
-            crate::plot::returns_scatter(png, &ds.id, &returns, &labelled, spearman(&labelled, &returns))?;
+            let rho = num(&agreement, "spearman_per_episode");
+            crate::plot::returns_scatter(png, &ds.id, &returns, &labelled, rho)?;
             out["plot"] = json!(png);
         }
+        out["seabo_rewards"] = agreement;
     }
     if a.output.json {
         println!("{}", serde_json::to_string(&out)?);
@@ -65,9 +67,9 @@ pub fn run(a: &Args) -> Result<()> {
     Ok(())
 }
 
-/// What the dataset holds: its spaces, episodes, lengths, returns and provenance.
-fn dataset_json(ds: &seabo_data::Dataset) -> Value {
-    let returns: Vec<f64> = ds.episodes.iter().map(|e| e.ret()).collect();
+/// What the dataset holds: its spaces, episodes, lengths, returns (`returns`, one per episode)
+/// and provenance.
+fn dataset_json(ds: &seabo_data::Dataset, returns: &[f64]) -> Value {
     let lengths: Vec<f64> = ds.episodes.iter().map(|e| e.steps() as f64).collect();
     let terminated = ds.episodes.iter().filter(|e| e.terminations.last().copied().unwrap_or(false)).count();
     let truncated = ds.episodes.iter().filter(|e| e.truncations.last().copied().unwrap_or(false)).count();
@@ -87,7 +89,7 @@ fn dataset_json(ds: &seabo_data::Dataset) -> Value {
         "observation_space": ds.observation_space.structure(),
         "action_space": {"shape": ds.action_space.shape, "dtype": ds.action_space.dtype.name()},
         "episode_length": stats_json(&Stats::of(&lengths)),
-        "episode_return": stats_json(&Stats::of(&returns)),
+        "episode_return": stats_json(&Stats::of(returns)),
         "best_episode": best,
         "episodes_terminated": terminated,
         "episodes_truncated": truncated,
@@ -99,25 +101,26 @@ fn dataset_json(ds: &seabo_data::Dataset) -> Value {
     })
 }
 
-/// How the labeller's `rewards` (one list per episode) agree with the dataset's own.
+/// How the labeller's `rewards` (one list per episode, summing to `labelled`) agree with the
+/// dataset's own (episode `returns`).
 fn agreement_json(
     ds: &seabo_data::Dataset,
     prepared: &PreparedLabelling,
     labeller: &LabellerSpec,
     rewards: &[Vec<f64>],
+    returns: &[f64],
+    labelled: &[f64],
 ) -> Value {
-    let returns: Vec<f64> = ds.episodes.iter().map(|e| e.ret()).collect();
     let flat: Vec<f64> = rewards.iter().flatten().copied().collect();
     let true_flat: Vec<f64> = ds.episodes.iter().flat_map(|e| e.rewards.iter().copied()).collect();
-    let labelled: Vec<f64> = rewards.iter().map(|r| r.iter().sum()).collect();
     json!({
         "expert": prepared.expert(),
         "labeller": labeller.name(),
         "config": match labeller { LabellerSpec::Kernel(LabellerConfig::Seabo(c)) => json!(c), other => json!(other) },
         "reward": stats_json(&Stats::of(&flat)),
-        "episode_return": stats_json(&Stats::of(&labelled)),
+        "episode_return": stats_json(&Stats::of(labelled)),
         "pearson_per_step": pearson(&flat, &true_flat),
-        "spearman_per_episode": spearman(&labelled, &returns),
+        "spearman_per_episode": spearman(labelled, returns),
     })
 }
 

@@ -257,7 +257,7 @@ fn critic_gradients<T: Td3Style>(learner: &mut T, h: &Hyper, batch: &Batch, t: u
             Ok(stats)
         }
         #[cfg(not(feature = "burn-reference"))]
-        other => Err(other.device().expect_err("only the fused backend has no burn")),
+        other => Err(other.unavailable()),
     })
 }
 
@@ -272,7 +272,7 @@ fn actor_gradients<T: Td3Style>(learner: &mut T, h: &Hyper, batch: &Batch) -> Re
             Ok(stats)
         }
         #[cfg(not(feature = "burn-reference"))]
-        other => Err(other.device().expect_err("only the fused backend has no burn")),
+        other => Err(other.unavailable()),
     })
 }
 

@@ -64,7 +64,7 @@ impl BcAgent {
         match self.cfg.backend {
             GradientBackend::Fused => Ok(actor_gradients(actor, None, batch, &mut self.ws)[0]),
             #[cfg(not(feature = "burn-reference"))]
-            other => Err(other.device().expect_err("only the fused backend has no burn")),
+            other => Err(other.unavailable()),
             #[cfg(feature = "burn-reference")]
             _ => {
                 let (g, s) = burn_actor_gradients(&self.device, actor, None, batch)?;

@@ -193,20 +193,9 @@ impl IqlAgent {
     fn input(&self, rows: usize, obs: &[f32], actions: Option<&[f32]>, copies: usize, with_action: usize) -> Tensor<3> {
         // `copies` slices of `[obs, action]` rows; the first `with_action` carry the action,
         // the others zeros in its place.
-        let (o, a) = (self.core.obs_dim, self.core.action_dim);
-        let w = o + a;
-        let mut x = vec![0f32; copies * rows * w];
-        for k in 0..copies {
-            for r in 0..rows {
-                let dst = &mut x[(k * rows + r) * w..(k * rows + r + 1) * w];
-                dst[..o].copy_from_slice(&obs[r * o..(r + 1) * o]);
-                if k < with_action {
-                    if let Some(act) = actions {
-                        dst[o..].copy_from_slice(&act[r * a..(r + 1) * a]);
-                    }
-                }
-            }
-        }
+        let x: Vec<f32> =
+            (0..copies).flat_map(|k| self.host_input(rows, obs, actions.filter(|_| k < with_action))).collect();
+        let w = self.core.obs_dim + self.core.action_dim;
         Tensor::from_data(TensorData::new(x, [copies, rows, w]), &self.device)
     }
 
@@ -256,7 +245,7 @@ impl IqlAgent {
                 self.burn_gradients(batch, dropout.as_ref())
             }
             #[cfg(not(feature = "burn-reference"))]
-            other => Err(other.device().expect_err("only the fused backend has no burn")),
+            other => Err(other.unavailable()),
         }
     }
 
@@ -420,7 +409,7 @@ impl IqlAgent {
     }
 
     /// `rows` rows of the stack's input width: the observations, then the actions (zeros
-    /// without them), as [`IqlAgent::input`] lays out one slice.
+    /// without them); one slice of [`IqlAgent::input`].
     fn host_input(&self, rows: usize, obs: &[f32], actions: Option<&[f32]>) -> Vec<f32> {
         let (o, a) = (self.core.obs_dim, self.core.action_dim);
         let mut x = vec![0f32; rows * (o + a)];
@@ -439,10 +428,8 @@ impl IqlAgent {
         let obs = self.normalize(observations);
         let act: Vec<f32> = actions.iter().map(|&x| x as f32).collect();
         let (with, without) = (self.host_input(n, &obs, Some(&act)), self.host_input(n, &obs, None));
-        let first = |out: Vec<f32>| -> Vec<f32> {
-            let c = out.len() / n.max(1);
-            out.chunks(c.max(1)).map(|row| row[0]).collect()
-        };
+        let width = self.shapes[4][2]; // the output layer's, padded to the actor's
+        let first = |out: Vec<f32>| -> Vec<f32> { out.chunks(width).map(|row| row[0]).collect() };
         let (q1, q2) = (first(self.host_mlp(Q1, &with, n)), first(self.host_mlp(Q2, &with, n)));
         let v = first(self.host_mlp(VALUE, &without, n));
         Ok((v.iter().map(|&x| x as f64).collect(), q1.iter().zip(&q2).map(|(a, b)| a.min(*b) as f64).collect()))
@@ -647,16 +634,11 @@ mod tests {
                 for rows in [1usize, 7, 10, 100, 256, 1000] {
                     let mut rng = ChaCha8Rng::seed_from_u64(rows as u64 + 17 * round);
                     let obs: Vec<f64> = (0..rows * 5).map(|_| rng.random_range(-2.0..2.0)).collect();
-                    let x: Vec<f32> = {
-                        let n = ag.normalize(&obs);
-                        n.chunks(5).flat_map(|r| r.iter().copied().chain([0.0, 0.0])).collect()
-                    };
                     let host = ag.act(&obs).unwrap();
                     let t = mlp(&ag.slice_tensors(ACTOR, 1), ag.input(rows, &ag.normalize(&obs), None, 1, 0));
                     let burn = t.reshape([rows, 2]).tanh().into_data().try_to_vec::<f32>().unwrap();
                     let burn: Vec<f64> = burn.into_iter().map(|v| v as f64).collect();
                     assert_eq!(host, burn, "{actor:?}, {rows} rows, round {round}");
-                    assert_eq!(x.len(), rows * 7);
                     let acts: Vec<f64> = (0..rows * 2).map(|_| rng.random_range(-1.0..1.0)).collect();
                     let a32: Vec<f32> = acts.iter().map(|&v| v as f32).collect();
                     let stacked = ag.input(rows, &ag.normalize(&obs), Some(&a32), 3, 2);
