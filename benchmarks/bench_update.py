@@ -3,11 +3,12 @@
 seabo-learn (Rust; its fused backend and its burn-autodiff backend) next to a PyTorch
 implementation of the same update, same number of threads, in one run.
 
-    CARGO_TARGET_DIR=... python benchmarks/bench_update.py [--learner iql|td3bc|rebrac] [--threads 2]
+    CARGO_TARGET_DIR=... python benchmarks/bench_update.py [--learner iql|td3bc|rebrac|cql] [--threads 2]
         [--baseline EXE]
 
 The PyTorch peers: `iql_torch.py` (IQL written as CORL's `iql.py` is), `td3bc_torch.py` (the
-TD3+BC authors' update) and `rebrac_torch.py` (CORL's ReBRAC update in PyTorch). For TD3+BC and
+TD3+BC authors' update), `rebrac_torch.py` (CORL's ReBRAC update in PyTorch) and `cql_torch.py`
+(CORL's CQL update, transcribed: 3 hidden layers of 256, 10 sampled actions). For TD3+BC and
 ReBRAC every timed block has an even number of steps, so half of them also update the actor and
 the targets (policy delay 2). Builds the Rust side with
 `cargo build --release -p seabo-learn --example bench_update`.
@@ -22,9 +23,9 @@ import sys
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-TITLES = {"iql": "IQL", "td3bc": "TD3+BC", "rebrac": "ReBRAC"}
+TITLES = {"iql": "IQL", "td3bc": "TD3+BC", "rebrac": "ReBRAC", "cql": "CQL"}
 # Each learner's default minibatch (ReBRAC's authors train on 1024).
-BATCH = {"iql": 256, "td3bc": 256, "rebrac": 1024}
+BATCH = {"iql": 256, "td3bc": 256, "rebrac": 1024, "cql": 256}
 
 
 def build():
@@ -62,6 +63,10 @@ def torch_agent(learner):
         from rebrac_torch import TorchReBRAC
 
         return TorchReBRAC(11, 3)
+    if learner == "cql":
+        from cql_torch import TorchCQL
+
+        return TorchCQL(11, 3)
     from iql_torch import TorchIQL
 
     return TorchIQL(11, 3)
