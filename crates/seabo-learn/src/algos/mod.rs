@@ -10,6 +10,7 @@
 pub mod actor_critic;
 pub mod bc;
 pub(crate) mod checks;
+pub mod cql;
 pub mod iql;
 pub mod rebrac;
 pub mod td3bc;
@@ -71,6 +72,7 @@ registry! {
     td3bc: td3bc::Td3BcConfig,
     bc: bc::BcConfig,
     rebrac: rebrac::RebracConfig,
+    cql: cql::CqlConfig,
 }
 
 struct TablesVisitor;

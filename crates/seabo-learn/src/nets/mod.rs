@@ -1,6 +1,7 @@
 //! Building blocks shared by every learner, below them all (they import no learner): host
 //! matrices and MLP passes ([`host`], and the fused bias-ReLU passes of `passes`), one MLP
-//! with its PyTorch-layout export (`mlp`), a network kind's export, import and acting
+//! with its PyTorch-layout export (`mlp`), the deeper ReLU MLP of ReBRAC and CQL with optional
+//! LayerNorm (`deep_mlp`), a network kind's export, import and acting
 //! (`network`), Adam and Polyak (`adam`), the target policy
 //! smoothing noise (`noise`), the deterministic `tanh` actor's gradient (`actor`), burn helpers
 //! (`burn`), and the checks and normalisation of a learner's inputs (`input`).
@@ -9,6 +10,7 @@ pub(crate) mod actor;
 pub(crate) mod adam;
 #[cfg(feature = "burn-reference")]
 pub(crate) mod burn;
+pub(crate) mod deep_mlp;
 pub mod host;
 pub(crate) mod input;
 pub(crate) mod mlp;

@@ -22,7 +22,7 @@
 use rand_chacha::ChaCha8Rng;
 
 use super::config::RebracConfig;
-use super::deep_mlp::DeepMlp;
+use crate::nets::deep_mlp::DeepMlp;
 use super::fused;
 #[cfg(feature = "burn-reference")]
 use super::reference;

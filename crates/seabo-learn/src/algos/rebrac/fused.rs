@@ -17,7 +17,7 @@
 use rayon::prelude::*;
 
 use super::config::RebracConfig;
-use super::deep_mlp::{backward, forward, Acts, DeepMlp, Scratch};
+use crate::nets::deep_mlp::{backward, forward, Acts, DeepMlp, Scratch};
 use crate::algos::actor_critic::{side_by_side_critics, twin_td_errors, ACTOR, Q1, Q2};
 use crate::nets::host::{flush_subnormals, Batch, Mat};
 use crate::nets::network::Network;

@@ -4,7 +4,6 @@
 
 pub mod agent;
 pub mod config;
-mod deep_mlp;
 pub(crate) mod fused;
 #[cfg(feature = "burn-reference")]
 pub mod reference;

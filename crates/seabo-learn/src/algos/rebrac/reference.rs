@@ -1,47 +1,14 @@
 //! ReBRAC's gradients by burn's autodiff: the reference the fused gradients are checked
 //! against, and the `burn`, `wgpu` and `cuda` backends.
 
-use burn::tensor::activation::relu;
-use burn::tensor::{Device, Gradients, Tensor, TensorData};
+use burn::tensor::{Device, Tensor};
 
 use super::config::RebracConfig;
-use super::deep_mlp::{DeepMlp, LN_EPS};
+use crate::nets::deep_mlp::DeepMlp;
 use crate::algos::actor_critic::{ACTOR, Q1, Q2};
 use crate::error::Result;
-use crate::nets::burn::{grads_into, matrix, to_host};
+use crate::nets::burn::{deep_apply, deep_gradients, deep_tensors, matrix, to_host};
 use crate::nets::host::Batch;
-use crate::nets::network::Network;
-
-/// A network's tensors on `dev`, in the order of [`DeepMlp::t`], each 2-d (`[1, n]` for
-/// vectors).
-fn tensors(m: &DeepMlp, dev: &Device) -> Vec<Tensor<2>> {
-    m.t.iter().zip(m.shapes()).map(|(v, shape)| Tensor::from_data(TensorData::new(v.clone(), shape), dev)).collect()
-}
-
-/// The network of [`tensors`] `p` (shaped as `like`) on `x`.
-fn apply(like: &DeepMlp, p: &[Tensor<2>], x: Tensor<2>) -> Tensor<2> {
-    let per = if like.layernorm { 4 } else { 2 };
-    let mut h = x;
-    for l in 0..like.depth {
-        let t = &p[l * per..];
-        h = relu(h.matmul(t[0].clone()) + t[1].clone());
-        if like.layernorm {
-            let mean = h.clone().mean_dim(1);
-            let c = h - mean;
-            let var = (c.clone() * c.clone()).mean_dim(1);
-            h = c / var.add_scalar(LN_EPS).sqrt() * t[2].clone() + t[3].clone();
-        }
-    }
-    let t = &p[like.depth * per..];
-    h.matmul(t[0].clone()) + t[1].clone()
-}
-
-/// The gradients of `tracked` (made from `like`) out of `grads`.
-fn gradients(tracked: &[Tensor<2>], grads: &mut Gradients, like: &DeepMlp) -> Result<DeepMlp> {
-    let mut g = like.zeros_like();
-    grads_into(tracked, grads, &mut g.t)?;
-    Ok(g)
-}
 
 /// Ensemble critic loss `Σ_k mean (q_k - y)²` (TD3+BC's twin-critic loss).
 pub use crate::algos::actor_critic::twin_critic_loss as critic_loss;
@@ -62,27 +29,27 @@ pub(crate) fn critic_gradients(
     let actions = matrix(&batch.actions, b, a, dev);
     let col = |v: &[f32]| matrix(v, b, 1, dev);
     // The target, without autodiff.
-    let next_pi = apply(&targets[ACTOR], &tensors(&targets[ACTOR], dev), s2.clone()).tanh();
+    let next_pi = deep_apply(&targets[ACTOR], &deep_tensors(&targets[ACTOR], dev), s2.clone()).tanh();
     let next_a = (next_pi + matrix(noise, b, a, dev)).clamp(-1.0, 1.0);
     let e = next_a.clone() - matrix(&batch.next_actions, b, a, dev);
     let penalty = (e.clone() * e).sum_dim(1);
     let xn = Tensor::cat(vec![s2, next_a], 1);
-    let tq1 = apply(&targets[Q1], &tensors(&targets[Q1], dev), xn.clone());
-    let tq2 = apply(&targets[Q2], &tensors(&targets[Q2], dev), xn);
+    let tq1 = deep_apply(&targets[Q1], &deep_tensors(&targets[Q1], dev), xn.clone());
+    let tq2 = deep_apply(&targets[Q2], &deep_tensors(&targets[Q2], dev), xn);
     let next_q = tq1.min_pair(tq2) - penalty.mul_scalar(cfg.critic_bc_coef);
     let y = col(&batch.rewards) + col(&batch.not_done) * next_q.mul_scalar(cfg.discount);
 
     let x = Tensor::cat(vec![s, actions], 1);
-    let track = |m: &DeepMlp| tensors(m, dev).into_iter().map(|p| p.autodiff().require_grad()).collect::<Vec<_>>();
+    let track = |m: &DeepMlp| deep_tensors(m, dev).into_iter().map(|p| p.autodiff().require_grad()).collect::<Vec<_>>();
     let (p1, p2) = (track(&nets[Q1]), track(&nets[Q2]));
-    let q1 = apply(&nets[Q1], &p1, x.clone());
-    let q2 = apply(&nets[Q2], &p2, x);
+    let q1 = deep_apply(&nets[Q1], &p1, x.clone());
+    let q2 = deep_apply(&nets[Q2], &p2, x);
     let q_min = q1.clone().detach().inner().min_pair(q2.clone().detach().inner()).mean();
     let loss = critic_loss(q1, q2, y);
     let stats = to_host(Tensor::cat(vec![loss.clone().detach().inner(), q_min], 0))?;
     let mut grads = loss.backward();
-    let g1 = gradients(&p1, &mut grads, &nets[Q1])?;
-    let g2 = gradients(&p2, &mut grads, &nets[Q2])?;
+    let g1 = deep_gradients(&p1, &mut grads, &nets[Q1])?;
+    let g2 = deep_gradients(&p2, &mut grads, &nets[Q2])?;
     Ok(([g1, g2], [stats[0] as f64, stats[1] as f64]))
 }
 
@@ -111,14 +78,14 @@ pub(crate) fn actor_gradients(
     let (b, o, a) = (batch.size, actor.input, actor.output);
     let s = matrix(&batch.observations, b, o, dev);
     let actions = matrix(&batch.actions, b, a, dev);
-    let tracked: Vec<_> = tensors(actor, dev).into_iter().map(|p| p.autodiff().require_grad()).collect();
-    let pi = apply(actor, &tracked, s.clone()).tanh();
+    let tracked: Vec<_> = deep_tensors(actor, dev).into_iter().map(|p| p.autodiff().require_grad()).collect();
+    let pi = deep_apply(actor, &tracked, s.clone()).tanh();
     let x = Tensor::cat(vec![s.autodiff(), pi.clone()], 1);
-    let q1 = apply(&nets[Q1], &tensors(&nets[Q1], dev), x.clone());
-    let q2 = apply(&nets[Q2], &tensors(&nets[Q2], dev), x);
+    let q1 = deep_apply(&nets[Q1], &deep_tensors(&nets[Q1], dev), x.clone());
+    let q2 = deep_apply(&nets[Q2], &deep_tensors(&nets[Q2], dev), x);
     let [loss, penalty, lambda] = actor_loss(q1.min_pair(q2), pi, actions, cfg.actor_bc_coef, cfg.normalize_q);
     let stats = to_host(Tensor::cat(vec![loss.clone().detach().inner(), penalty, lambda], 0))?;
     let mut grads = loss.backward();
-    let g = gradients(&tracked, &mut grads, actor)?;
+    let g = deep_gradients(&tracked, &mut grads, actor)?;
     Ok((g, std::array::from_fn(|i| stats[i] as f64)))
 }

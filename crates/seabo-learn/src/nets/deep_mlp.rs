@@ -1,7 +1,8 @@
-//! ReBRAC's networks: ReLU MLPs of `depth` hidden layers, each optionally followed by
-//! LayerNorm (flax's `nn.LayerNorm`: over the features, ε = 1e-6, a learned scale and shift),
-//! with CORL's initialisation, their PyTorch-layout export, and their host passes (each matmul
-//! one `gemm` call; the bias and ReLU in one pass, the LayerNorm in one more).
+//! The deeper networks of ReBRAC and CQL: ReLU MLPs of `depth` hidden layers, each optionally
+//! followed by LayerNorm (flax's `nn.LayerNorm`: over the features, ε = 1e-6, a learned scale
+//! and shift), with ReBRAC's initialisation (CQL sets its own), their PyTorch-layout export,
+//! and their host passes (each matmul one `gemm` call; the bias and ReLU in one pass, the
+//! LayerNorm in one more).
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -90,7 +91,8 @@ impl DeepMlp {
         l * self.per_layer()
     }
 
-    fn fan_in(&self, l: usize) -> usize {
+    /// Layer `l`'s input width.
+    pub fn fan_in(&self, l: usize) -> usize {
         if l == 0 {
             self.input
         } else {
@@ -98,7 +100,8 @@ impl DeepMlp {
         }
     }
 
-    fn fan_out(&self, l: usize) -> usize {
+    /// Layer `l`'s output width.
+    pub fn fan_out(&self, l: usize) -> usize {
         if l == self.depth {
             self.output
         } else {
