@@ -145,5 +145,5 @@ fn defaults_draws_and_acting() {
     let mut f = Acts::default();
     forward(&agent.state.trained.actor.net, Mat::row_major(&x, 2, 5), &mut f);
     assert_eq!(acts, vec![f.out[0].tanh() as f64, f.out[1].tanh() as f64, f.out[4].tanh() as f64, f.out[5].tanh() as f64]);
-    assert!(CqlAgent::new(CqlConfig { temperature: 0.0, ..c }, 5, 2, 3).unwrap_err().to_string().contains("temperature"));
+    assert!(CqlConfig { temperature: 0.0, ..c }.validate().unwrap_err().to_string().contains("temperature"));
 }
