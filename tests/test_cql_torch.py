@@ -1,12 +1,16 @@
 """benchmarks/cql_torch.py, the PyTorch transcription of CORL's CQL update: its given draws are
 the numbers torch would draw, its samples are CORL's tanh-Gaussian ones, each optimiser steps
 along the gradient of the loss it reports at the start-of-step parameters, the targets follow
-`target_update_period`."""
+`target_update_period`; and seabo-learn's CQL update (the `cql_update` example of seabo-learn)
+equals it, statistics and every tensor, over two updates of small networks."""
 
 import copy
 import importlib.util
+import json
 import math
+import os
 import pathlib
+import subprocess
 
 import numpy as np
 import pytest
@@ -203,3 +207,85 @@ def test_targets_follow_the_update_period():
             assert not np.array_equal(second[online], first[online]), online
             want = (1 - tau) * first[name] + tau * second[online]
             np.testing.assert_allclose(second[name], want, rtol=1e-12, atol=1e-15, err_msg=name)
+
+
+@pytest.fixture(scope="session")
+def cql_update():
+    """seabo-learn's `cql_update` example (built if missing): one update of a JSON document."""
+    exe = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target")) / "release" / "examples" / "cql_update"
+    if not exe.exists():
+        cmd = ["cargo", "build", "--release", "-q", "-p", "seabo-learn", "--example", "cql_update"]
+        subprocess.run(cmd, cwd=ROOT, check=True)
+    return exe
+
+
+def rust_update(exe, cfg, o, a, step, state, batch, draws):
+    """The example's stats and state after one update of `state` (`step` updates done)."""
+    doc = {"config": cfg, "obs_dim": o, "action_dim": a, "step": step, "state": state}
+    doc["batch"] = {k: np.asarray(v).reshape(-1).tolist() for k, v in batch.items()}
+    doc["draws"] = {k: np.asarray(v).tolist() for k, v in draws.items()}
+    out = subprocess.run([str(exe)], input=json.dumps(doc), capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, f"cql_update failed: {out.stderr}"
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def assert_matches(rust, stats, state, label):
+    """Every statistic and tensor of `rust` within 1e-5 of torch's (relative above 1), and each
+    tensor within 2e-4 of its largest magnitude (the Adam moments of small gradients are small)."""
+    for k in STATS:
+        assert k in rust["stats"], f"{label}: no {k} among {sorted(rust['stats'])}"
+        assert abs(rust["stats"][k] - stats[k]) <= 1e-5 * max(1.0, abs(stats[k])), f"{label} {k}"
+    got = {e["name"]: e for e in rust["state"]}
+    want = {e["name"]: e for e in state}
+    assert sorted(got) == sorted(want), f"{label}: tensor names differ"
+    for k, w in want.items():
+        assert got[k]["shape"] == w["shape"], f"{label} {k}: shape {got[k]['shape']}, torch {w['shape']}"
+        g, w = np.asarray(got[k]["values"]), np.asarray(w["values"])
+        err = np.abs(g - w) / np.maximum(1.0, np.abs(w))
+        i = err.argmax()
+        assert err[i] <= 1e-5, f"{label} {k}: {err[i]:.2e} at {i} ({g[i]} vs {w[i]})"
+        assert np.abs(g - w).max() <= 2e-4 * np.abs(w).max(), f"{label} {k}: off by more than 2e-4 of its scale"
+
+
+RUST_CASES = {
+    "small": ({}, 7),
+    "deep-lagrange": ({"actor_layers": 3, "critic_layers": 3, "lagrange": True, "target_action_gap": 0.5}, 33),
+    "lagrange-no-importance": ({"lagrange": True, "importance_sample": False, "temperature": 0.7}, 7),
+    "max-backup": ({"critic_layers": 3, "max_target_backup": True, "target_update_period": 2}, 33),
+    "backup-entropy": ({"backup_entropy": True, "auto_entropy": False, "alpha_multiplier": 0.3, "discount": 0.9}, 7),
+    # clip_diff_min: the first update's mean penalty difference (critic 1's, unclipped), so that it
+    # clips some rows and not others
+    "clip": ({"actor_layers": 3, "clip_diff_max": 50.0, "target_entropy": -1.5, "reward_scale": 1.0}, 33),
+}
+
+
+def mean_penalty_difference(cfg, o, a, state, batch, draws):
+    """cql_qf1_diff of one torch update of `state`, float32-rounded."""
+    agent = TorchCQL(o, a, dtype=torch.float64, **cfg)
+    agent.load_named_state(state)
+    return float(f32(agent.update(*tensors(batch, torch.float64), draws=draws)["cql_qf1_diff"]))
+
+
+@pytest.mark.parametrize("case", sorted(RUST_CASES))
+def test_seabo_cql_update_equals_torch(cql_update, case):
+    """Two updates from random parameters (Adam's steps 1 and 2, the Polyak step or not), seabo-learn
+    against the float64 transcription: every statistic and every tensor within 1e-5."""
+    extra, b = RUST_CASES[case]
+    o, a = 5, 2
+    cfg = {**SMALL, **extra, "batch_size": b}
+    rng = np.random.default_rng(sorted(RUST_CASES).index(case))
+    agent = TorchCQL(o, a, dtype=torch.float64, **cfg)
+    state = random_state(agent, rng) + [e for e in agent.named_state() if e["name"].startswith("adam_")]
+    mtb = cfg.get("max_target_backup", False)
+    updates = [(random_batch(rng, o, a, b), random_draws(rng, b, a, cfg["n_actions"], mtb)) for _ in range(2)]
+    if case == "clip":
+        cfg["clip_diff_min"] = mean_penalty_difference(cfg, o, a, state, *updates[0])
+        agent = TorchCQL(o, a, dtype=torch.float64, **cfg)
+        agent.load_named_state(state)
+    for step, (batch, draws) in enumerate(updates):
+        stats = agent.update(*tensors(batch, torch.float64), draws=draws)
+        if case == "clip" and step == 0:
+            assert stats["cql_qf1_diff"] > cfg["clip_diff_min"] + 1e-6, "the clip bites on some rows, not all"
+        rust = rust_update(cql_update, cfg, o, a, step, state, batch, draws)
+        state = agent.named_state()
+        assert_matches(rust, stats, state, f"{case} update {step + 1}")
