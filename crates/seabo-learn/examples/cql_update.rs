@@ -10,9 +10,9 @@
 
 use std::io::Read;
 
-use serde_json::{json, Value};
 use seabo_learn::algos::cql::{CqlAgent, CqlConfig, Draws};
 use seabo_learn::{Batch, Learner, NamedArray};
+use serde_json::{json, Value};
 
 fn floats(v: &Value, key: &str) -> Vec<f32> {
     let list = v[key].as_array().unwrap_or_else(|| panic!("`{key}` must be a list of numbers"));
@@ -35,7 +35,12 @@ fn main() {
         .iter()
         .map(|t| NamedArray {
             name: t["name"].as_str().expect("a tensor's name").to_string(),
-            shape: t["shape"].as_array().expect("a tensor's shape").iter().map(|d| d.as_u64().unwrap() as usize).collect(),
+            shape: t["shape"]
+                .as_array()
+                .expect("a tensor's shape")
+                .iter()
+                .map(|d| d.as_u64().unwrap() as usize)
+                .collect(),
             values: floats(t, "values"),
         })
         .collect();

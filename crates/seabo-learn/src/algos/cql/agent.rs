@@ -155,7 +155,8 @@ impl Draws {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xc91_d4a5_0000_0005);
         rng.set_stream(step);
         let n = cfg.n_actions;
-        let mut normals = |len: usize| -> Vec<f32> { standard_normals(&mut rng, len).into_iter().map(|z| z as f32).collect() };
+        let mut normals =
+            |len: usize| -> Vec<f32> { standard_normals(&mut rng, len).into_iter().map(|z| z as f32).collect() };
         let pi = normals(b * a);
         let next = normals(b * a * if cfg.max_target_backup { n } else { 1 });
         let current = normals(b * n * a);
@@ -207,7 +208,8 @@ impl CqlAgent {
     /// seed of the original before [`Learner::import`].
     pub fn new(cfg: CqlConfig, obs_dim: usize, action_dim: usize, seed: u64) -> Result<Self> {
         cfg.validate()?;
-        let (core, device, mut rng) = LearnerCore::start(obs_dim, action_dim, cfg.backend, seed ^ 0xc91_0000_0000_0004)?;
+        let (core, device, mut rng) =
+            LearnerCore::start(obs_dim, action_dim, cfg.backend, seed ^ 0xc91_0000_0000_0004)?;
         let (h, o, a) = (cfg.hidden_size, obs_dim, action_dim);
         let net = super::init::actor(&mut rng, [o, h, 2 * a, cfg.actor_layers]);
         let actor = Actor { net, scalars: vec![cfg.log_std_multiplier as f32, cfg.log_std_offset as f32] };
@@ -278,7 +280,15 @@ impl State {
             }
         }
         let polyak = (t % c.target_update_period == 0).then_some(Polyak::After);
-        let actor = AdamJob { p: &mut p.actor, g: &g.actor, m: &mut m.actor, v: &mut v.actor, target: None, lr: c.actor_lr, step: t };
+        let actor = AdamJob {
+            p: &mut p.actor,
+            g: &g.actor,
+            m: &mut m.actor,
+            v: &mut v.actor,
+            target: None,
+            lr: c.actor_lr,
+            step: t,
+        };
         let mut jobs = vec![TensorJob::from(actor)];
         let ([p1, p2], [m1, m2], [v1, v2]) = (&mut p.critics, &mut m.critics, &mut v.critics);
         let ([g1, g2], [t1, t2]) = (&g.critics, &mut self.targets);

@@ -23,7 +23,7 @@ use crate::nets::host::ObsNorm;
 /// the dataset's own rewards (`normalize_reward`; the learner's `reward_scale` and
 /// `reward_bias` follow it).
 pub const ENTRY: LearnerEntry =
-    LearnerEntry::new("cql", "CQL", "conservative Q-learning on SAC, Kumar et al. 2020 (CORL's settings)")
+    LearnerEntry::new("cql", "CQL", "conservative Q-learning on SAC, Kumar et al. 2020, with CORL's settings")
         .scaling(RewardScaling::Locomotion)
         .options(&[
             OptionSpec::value(

@@ -36,8 +36,10 @@ fn sample(out: Tensor<2>, m: Tensor<2>, c: Tensor<2>, eps: Tensor<2>, k: usize) 
     let std = log_std.clone().exp();
     let x = mean.clone() + std.clone() * eps;
     let d = x.clone() - mean;
-    let normal = (d.clone() * d).neg() / (std.clone() * std).mul_scalar(2.0) - log_std - 0.5 * std::f32::consts::TAU.ln();
-    let log_det = (x.clone().neg().add_scalar(std::f32::consts::LN_2) - softplus(x.clone().mul_scalar(-2.0), 1.0)).mul_scalar(2.0);
+    let normal =
+        (d.clone() * d).neg() / (std.clone() * std).mul_scalar(2.0) - log_std - 0.5 * std::f32::consts::TAU.ln();
+    let log_det = (x.clone().neg().add_scalar(std::f32::consts::LN_2) - softplus(x.clone().mul_scalar(-2.0), 1.0))
+        .mul_scalar(2.0);
     (x.tanh(), (normal - log_det).sum_dim(1))
 }
 
@@ -150,7 +152,10 @@ pub(crate) fn gradients(
         let diff = diff.mean();
         let e = q_data.clone() - y.clone().autodiff();
         let mse = (e.clone() * e).mean();
-        let values = to_host(Tensor::cat(vec![mse.clone().detach().inner(), diff.clone().detach().inner(), q_data.detach().inner().mean()], 0))?;
+        let values = to_host(Tensor::cat(
+            vec![mse.clone().detach().inner(), diff.clone().detach().inner(), q_data.detach().inner().mean()],
+            0,
+        ))?;
         stats[k] = [values[0] as f64, values[1] as f64, values[2] as f64];
         let critic_loss = mse + diff.mul_scalar(weight);
         loss = Some(match loss {

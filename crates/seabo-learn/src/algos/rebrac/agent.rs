@@ -22,7 +22,6 @@
 use rand_chacha::ChaCha8Rng;
 
 use super::config::RebracConfig;
-use crate::nets::deep_mlp::DeepMlp;
 use super::fused;
 #[cfg(feature = "burn-reference")]
 use super::reference;
@@ -30,6 +29,7 @@ use crate::algos::actor_critic::{ActorCritic, ActorSchedule, Hyper, Td3Style};
 use crate::error::{LearnError, Result};
 use crate::learner::LearnerCore;
 use crate::nets::adam::{AdamRule, Polyak};
+use crate::nets::deep_mlp::DeepMlp;
 use crate::nets::host::Batch;
 
 /// ReBRAC learner state: the shared actor-critic state (actor, two critics, their targets,

@@ -17,8 +17,8 @@
 use rayon::prelude::*;
 
 use super::config::RebracConfig;
-use crate::nets::deep_mlp::{backward, forward, Acts, DeepMlp, Scratch};
 use crate::algos::actor_critic::{side_by_side_critics, twin_td_errors, ACTOR, Q1, Q2};
+use crate::nets::deep_mlp::{backward, forward, Acts, DeepMlp, Scratch};
 use crate::nets::host::{flush_subnormals, Batch, Mat};
 use crate::nets::network::Network;
 use crate::nets::passes::{add_into_tensors, side_by_side};

@@ -4,10 +4,10 @@
 use burn::tensor::{Device, Tensor};
 
 use super::config::RebracConfig;
-use crate::nets::deep_mlp::DeepMlp;
 use crate::algos::actor_critic::{ACTOR, Q1, Q2};
 use crate::error::Result;
 use crate::nets::burn::{deep_apply, deep_gradients, deep_tensors, matrix, to_host};
+use crate::nets::deep_mlp::DeepMlp;
 use crate::nets::host::Batch;
 
 /// Ensemble critic loss `Σ_k mean (q_k - y)²` (TD3+BC's twin-critic loss).

@@ -134,7 +134,11 @@ fn defaults_draws_and_acting() {
     let d = Draws::sample(&CqlConfig { max_target_backup: true, ..c.clone() }, 1, 7, 4, 3);
     assert_eq!([d.pi.len(), d.next.len(), d.random.len(), d.current.len()], [12, 120, 120, 120]);
     assert!(d.random.iter().all(|x| (-1.0..1.0).contains(x)));
-    assert_ne!(d, Draws::sample(&CqlConfig { max_target_backup: true, ..c.clone() }, 1, 8, 4, 3), "each step draws anew");
+    assert_ne!(
+        d,
+        Draws::sample(&CqlConfig { max_target_backup: true, ..c.clone() }, 1, 8, 4, 3),
+        "each step draws anew"
+    );
     let e = d.check(&c, 4, 3).unwrap_err().to_string();
     assert!(e.contains("next") && e.contains("12"), "{e}");
 
@@ -144,6 +148,29 @@ fn defaults_draws_and_acting() {
     let x: Vec<f32> = obs.iter().map(|&v| v as f32).collect();
     let mut f = Acts::default();
     forward(&agent.state.trained.actor.net, Mat::row_major(&x, 2, 5), &mut f);
-    assert_eq!(acts, vec![f.out[0].tanh() as f64, f.out[1].tanh() as f64, f.out[4].tanh() as f64, f.out[5].tanh() as f64]);
+    assert_eq!(
+        acts,
+        vec![f.out[0].tanh() as f64, f.out[1].tanh() as f64, f.out[4].tanh() as f64, f.out[5].tanh() as f64]
+    );
     assert!(CqlConfig { temperature: 0.0, ..c }.validate().unwrap_err().to_string().contains("temperature"));
+}
+
+/// The AntMaze and Adroit presets set CORL's CQL values; true rewards get the locomotion
+/// scaling by default and none on AntMaze, where the learner's own scale and bias apply.
+#[test]
+fn the_presets_set_corls_values() {
+    use crate::config::{Algo, TrainConfig};
+    use crate::dataset::RewardScaling;
+    use crate::presets::apply;
+    let c = apply("antmaze", &TrainConfig::default()).unwrap();
+    let q = &c.cql;
+    assert!(q.lagrange && q.max_target_backup && !q.normalize_states);
+    assert_eq!((q.cql_alpha, q.target_action_gap, q.clip_diff_min, q.critic_layers), (5.0, 0.8, Some(-200.0), 5));
+    assert_eq!((q.actor_lr, q.reward_scale, q.reward_bias), (1e-4, 10.0, -5.0));
+    assert_eq!(TrainConfig { algo: Algo::Cql, ..c }.reward_scaling(None), RewardScaling::None);
+    let a = apply("adroit", &TrainConfig::default()).unwrap().cql.clone();
+    assert_eq!((a.cql_alpha, a.actor_lr, a.reward_scale, a.reward_bias), (1.0, 1e-4, 1.0, 0.0));
+    let default = TrainConfig { algo: Algo::Cql, ..TrainConfig::default() };
+    assert_eq!(default.reward_scaling(None), RewardScaling::Locomotion);
+    assert_eq!(default.reward_scaling(Some("seabo")), RewardScaling::None);
 }
