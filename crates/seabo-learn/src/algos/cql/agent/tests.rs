@@ -174,3 +174,10 @@ fn the_presets_set_corls_values() {
     assert_eq!(default.reward_scaling(None), RewardScaling::Locomotion);
     assert_eq!(default.reward_scaling(Some("seabo")), RewardScaling::None);
 }
+
+/// The Kitchen preset leaves CQL's rewards as they are, as CORL without `normalize_reward`.
+#[test]
+fn the_kitchen_preset_leaves_cqls_rewards() {
+    let c = crate::presets::apply("kitchen", &crate::config::TrainConfig::default()).unwrap();
+    assert_eq!((c.cql.reward_scale, c.cql.reward_bias, c.cql.cql_alpha), (1.0, 0.0, 10.0));
+}
