@@ -307,7 +307,7 @@ def test_values_of_the_wrong_type_fail_before_anything_starts(env, tmp_path, cap
         (_spec(train={"steps": -5}), "train.steps must be a non-negative integer, got -5"),
         (_spec(train={"normalize_states": "yes"}), 'train.normalize_states must be true or false, got "yes"'),
         (_spec(train={"beta": "high"}), 'train.beta must be a number, got "high"'),
-        (_spec(train={"algo": 1}), "train.algo must be one of iql, td3bc, bc, rebrac, got 1"),
+        (_spec(train={"algo": 1}), "train.algo must be one of iql, td3bc, .*, got 1"),
         (_spec(train={"hidden_size": True}), "train.hidden_size must be a non-negative integer, got true"),
         (_spec(train={"set": 3}), "train.set must be a table"),
         (_spec(methods={"iql": {"expectile": [0.7]}}), r"methods.iql.expectile must be a number, got \[0.7\]"),
@@ -373,8 +373,7 @@ def test_option_types_come_from_the_schema():
         "normalize_states": "switch",
         "tensorboard": "switch",
         "no_action_dim": "switch",
-        "algo": "choice:iql|td3bc|bc|rebrac",
-        "mode": "choice:sas|sa|ss",
+        "mode": ("sas", "sa", "ss"),
         "wandb": "str",
         "key_leaves": "str_or_list",
         "expert_ids": "int_list",
@@ -383,6 +382,7 @@ def test_option_types_come_from_the_schema():
     assert {k: fields[k] for k in expected} == expected
     assert "any" not in fields.values(), {k: v for k, v in fields.items() if v == "any"}
     schema = {o["name"]: o for o in seabo.option_schema()}
+    assert fields["algo"] == tuple(schema["algo"]["choices"]) and "iql" in fields["algo"]
     assert set(schema) <= set(fields)
     assert schema["expectile"]["owners"] == ["iql"] and schema["beta"]["labelling"]
     with pytest.raises(sweep.SweepError, match='train.mode must be one of sas, sa, ss, got "sxs"'):

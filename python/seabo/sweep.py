@@ -135,6 +135,8 @@ _SCHEMA_TYPES = {
     "switch": "switch",
     "negated_switch": "switch",
 }
+#: A field's value type: a key of ``_TYPES``, or a choice's words.
+Kind = str | tuple[str, ...]
 #: The value types of the fields, as the errors name them.
 _TYPES = {
     "switch": "true or false",
@@ -155,12 +157,12 @@ class SweepError(ValueError):
 
 # --- what `seabo train` accepts --------------------------------------------------------------------
 
-_FIELDS_CACHE: dict[str, str] | None = None
+_FIELDS_CACHE: dict[str, Kind] | None = None
 
 
-def train_fields() -> dict[str, str]:
+def train_fields() -> dict[str, Kind]:
     """Every ``seabo.train`` keyword a sweep may set, mapped to the type of its value (a key of
-    ``_TYPES``: ``"switch"``, ``"int"``, ``"float"``, ``"str"``, ..., or ``"choice:a|b"``).
+    ``_TYPES``: ``"switch"``, ``"int"``, ``"float"``, ``"str"``, ...; or a choice's words, a tuple).
     Read from the Rust option schema (``seabo.option_schema()``), plus ``seabo.train``'s own
     keywords."""
     global _FIELDS_CACHE
@@ -168,10 +170,7 @@ def train_fields() -> dict[str, str]:
         return _FIELDS_CACHE
     from seabo.training import option_schema
 
-    fields = {
-        o["name"]: "choice:" + "|".join(o["choices"]) if o["choices"] else _SCHEMA_TYPES[o["type"]]
-        for o in option_schema()
-    }
+    fields = {o["name"]: tuple(o["choices"]) if o["choices"] else _SCHEMA_TYPES[o["type"]] for o in option_schema()}
     fields.update({k: v for k, v in _PY_KEYWORDS.items() if k not in fields})
     _FIELDS_CACHE = fields
     return fields
@@ -185,12 +184,12 @@ def _show(value: Any) -> str:
         return repr(value)
 
 
-def _type_ok(kind: str, value: Any) -> bool:
+def _type_ok(kind: Kind, value: Any) -> bool:
     def count(v):
         return isinstance(v, int) and not isinstance(v, bool) and v >= 0
 
-    if kind.startswith("choice:"):
-        return isinstance(value, str) and value in kind.removeprefix("choice:").split("|")
+    if isinstance(kind, tuple):
+        return isinstance(value, str) and value in kind
 
     if kind == "switch":
         return isinstance(value, bool)
@@ -209,15 +208,14 @@ def _type_ok(kind: str, value: Any) -> bool:
     return not isinstance(value, dict)
 
 
-def _check_type(name: str, value: Any, kind: str) -> None:
+def _check_type(name: str, value: Any, kind: Kind) -> None:
     """``SweepError`` unless ``value`` is of ``kind``: ``NAME must be TYPE, got VALUE``."""
     if not _type_ok(kind, value):
-        words = kind.removeprefix("choice:").split("|")
-        what = f"one of {', '.join(words)}" if kind.startswith("choice:") else _TYPES[kind]
+        what = f"one of {', '.join(kind)}" if isinstance(kind, tuple) else _TYPES[kind]
         raise SweepError(f"{name} must be {what}, got {_show(value)}")
 
 
-def _check_fields(where: str, flags: dict, fields: dict[str, str], path: str = "", values: bool = True) -> None:
+def _check_fields(where: str, flags: dict, fields: dict[str, Kind], path: str = "", values: bool = True) -> None:
     """Checks the ``seabo train`` fields ``flags`` of the table ``where`` (its name in errors
     about the fields: ``[train]``) and, with ``values``, their values' types (``path``, e.g.
     ``methods.iql``, names the table in those errors)."""
@@ -281,7 +279,7 @@ def load_spec(spec: str | os.PathLike | dict) -> tuple[dict, Path | None]:
         raise SweepError(f"{path}: not valid TOML: {e}") from None
 
 
-def _check_top(spec: dict, fields: dict[str, str]) -> dict:
+def _check_top(spec: dict, fields: dict[str, Kind]) -> dict:
     """Checks the file's own fields and its ``[train]`` table; returns ``[train]``."""
     unknown = set(spec) - TOP_KEYS
     if unknown:
@@ -315,7 +313,7 @@ def _seeds(spec: dict) -> list[int]:
     return seeds
 
 
-def _methods(spec: dict, fields: dict[str, str]) -> dict:
+def _methods(spec: dict, fields: dict[str, Kind]) -> dict:
     """The ``[methods.NAME]`` tables, each checked."""
     methods = spec.get("methods")
     if not methods or not isinstance(methods, dict):
@@ -333,7 +331,7 @@ def _methods(spec: dict, fields: dict[str, str]) -> dict:
     return methods
 
 
-def _grid_axes(spec: dict, fields: dict[str, str]) -> list[dict]:
+def _grid_axes(spec: dict, fields: dict[str, Kind]) -> list[dict]:
     """Every combination of the ``[grid]`` values (``[{}]`` without a grid)."""
     grid = spec.get("grid", {})
     if not isinstance(grid, dict):
@@ -350,7 +348,7 @@ def _grid_axes(spec: dict, fields: dict[str, str]) -> list[dict]:
     return axes
 
 
-def _dataset_methods(i: int, d: dict, methods: dict, fields: dict[str, str]) -> dict[str, dict]:
+def _dataset_methods(i: int, d: dict, methods: dict, fields: dict[str, Kind]) -> dict[str, dict]:
     """A dataset table's ``methods = { NAME = { field = value } }``: fields for one method on
     that dataset only (the paper's per-dataset settings), each checked."""
     where = f"datasets[{i}] ({d['id']})"
@@ -366,7 +364,7 @@ def _dataset_methods(i: int, d: dict, methods: dict, fields: dict[str, str]) -> 
     return over
 
 
-def _one_dataset(i: int, d: Any, methods: dict, fields: dict[str, str], check: bool) -> dict:
+def _one_dataset(i: int, d: Any, methods: dict, fields: dict[str, Kind], check: bool) -> dict:
     """Dataset entry ``i`` (an id or a table), checked: ``{"id", "label", "expert", "flags",
     "methods"}``."""
     d = {"id": d} if isinstance(d, str) else d
@@ -391,7 +389,7 @@ def _one_dataset(i: int, d: Any, methods: dict, fields: dict[str, str], check: b
     }
 
 
-def _datasets(spec: dict, methods: dict, fields: dict[str, str], check: bool) -> list[dict]:
+def _datasets(spec: dict, methods: dict, fields: dict[str, Kind], check: bool) -> list[dict]:
     """The file's datasets, checked (and, with ``check``, resolved), each with its run label
     (``hopper-medium-v0`` for ``mujoco/hopper/medium-v0`` where those are distinct)."""
     raw = spec.get("datasets")

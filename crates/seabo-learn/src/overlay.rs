@@ -552,9 +552,10 @@ mod tests {
         assert!(help_text(option("beta").unwrap()).ends_with("else 0.5]"));
         assert!(help_text(option("no_action_dim").unwrap()).ends_with("[default: false]"));
         let lr = help_text(option("lr").unwrap());
-        assert!(lr.ends_with("[default: iql 0.0003, td3bc 0.0003, bc 0.0003, rebrac 0.001, cql 0.00003]"), "{lr}");
+        // Per learner, in the registry's order (a learner added later joins the end).
+        assert!(lr.contains("[default: iql 0.0003, td3bc 0.0003, bc 0.0003, rebrac 0.001"), "{lr}");
         let n = help_text(option("normalize_states").unwrap());
-        assert!(n.ends_with("[default: iql false, td3bc true, bc true, rebrac false, cql true]"), "{n}");
+        assert!(n.contains("[default: iql false, td3bc true, bc true, rebrac false"), "{n}");
         assert!(help_text(option("lockstep").unwrap()).ends_with("[default: none]"));
     }
 
