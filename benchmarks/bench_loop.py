@@ -3,16 +3,19 @@
 (`bench_update`, the learner alone on batches it holds) for each learner, in one run, with the
 ratio, and PyTorch's update where bench_update.py has a peer.
 
-    MINARI_DATASETS_PATH=../shared/minari python benchmarks/bench_loop.py [--learners iql,td3bc,bc,rebrac]
+    MINARI_DATASETS_PATH=../shared/minari python benchmarks/bench_loop.py [--learners iql,td3bc,bc,rebrac,cql]
         [--reps 3] [--threads 2] [--scale 1.0] [--no-torch] [--seabo EXE] [--update-exe EXE]
 
 `seabo train` runs on the shared Hopper data (`seabo-bench/hopper/medium-v0` with SEABO rewards
 from `seabo-bench/hopper/expert-v0`), evaluation off (`--no-eval`), one checkpoint at the end.
 Its rate is the difference of two runs, `(long - short) / (t_long - t_short)` in wall-clock time
 of the whole command, so loading, relabelling, start-up and the final checkpoint cancel out:
-what is left is every step of the loop (sampling, the update, logging, the progress bar). Each
-repetition times the update, the short and the long run back to back; the best repetition of each
-is reported, with the load average around the run. Builds `seabo` and the `bench_update` example
+what is left is every step of the loop (sampling, the update, logging, the progress bar). Beside
+it, the update alone twice: on 16 batches held in cache, and on batches drawn from a dataset of
+medium-v0's size (the loop's sampling without the rest of the loop), which separates the cost of
+sampling from a dataset that does not fit in cache from the loop's own. Each repetition times
+the updates, the short and the long run back to back; the best repetition of each is reported,
+with the load average around the run. Builds `seabo` and the `bench_update` example
 of this checkout with cargo (`--seabo` and `--update-exe` time other executables instead, e.g.
 ones built from an earlier commit).
 """
@@ -28,12 +31,16 @@ import time
 
 from bench_update import BATCH, ROOT, TITLES, build, rust, torch_rate
 
-LEARNERS = ["iql", "td3bc", "bc", "rebrac"]
+LEARNERS = ["iql", "td3bc", "bc", "rebrac", "cql"]
 TITLES = {**TITLES, "bc": "BC"}
 BATCH = {**BATCH, "bc": 256}
 # (short, long) run lengths: about 3 s and 25-35 s of steps on 2 Zen 1 cores.
-STEPS = {"iql": (500, 3500), "td3bc": (500, 3500), "bc": (1000, 9000), "rebrac": (100, 800)}
+STEPS = {"iql": (500, 3500), "td3bc": (500, 3500), "bc": (1000, 9000), "rebrac": (100, 800), "cql": (20, 140)}
+# Timed steps of the update alone (a few seconds' worth).
+UPDATE_STEPS = {"rebrac": 60, "cql": 40}
 DATASET, EXPERT = "seabo-bench/hopper/medium-v0", "seabo-bench/hopper/expert-v0"
+# Transitions of DATASET (`seabo info`).
+DATASET_ROWS = 200_066
 
 
 def build_seabo():
@@ -66,18 +73,20 @@ def loop_rate(seabo, learner, threads, scale, tmp):
 
 
 def measure(a, seabo, exe):
-    """{learner: (best update steps/s, best loop steps/s, best in-process steps/s, every loop figure)}."""
-    found = {k: ([], [], []) for k in a.learners}
+    """{learner: (best update steps/s, best update-on-sampled-batches steps/s, best loop steps/s,
+    best in-process steps/s, every loop figure)}."""
+    found = {k: ([], [], [], []) for k in a.learners}
     with tempfile.TemporaryDirectory(prefix="bench-loop-") as tmp:
         for _ in range(a.reps):
             for k in a.learners:
-                update, loop, reported = found[k]
-                steps = 300 if k != "rebrac" else 60
+                update, sampled, loop, reported = found[k]
+                steps = UPDATE_STEPS.get(k, 300)
                 update.append(rust(exe, k, steps, a.threads, BATCH[k], 1, "fused")[0])
+                sampled.append(rust(exe, k, steps, a.threads, BATCH[k], 1, "fused", rows=DATASET_ROWS)[0])
                 lr, rep = loop_rate(seabo, k, a.threads, a.scale, tmp)
                 loop.append(lr)
                 reported.append(rep)
-    return {k: (max(u), max(lo), max(r), lo) for k, (u, lo, r) in found.items()}
+    return {k: (max(u), max(s), max(lo), max(r), lo) for k, (u, s, lo, r) in found.items()}
 
 
 def cpu_model():
@@ -92,7 +101,7 @@ def cpu_model():
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--learners", default=",".join(LEARNERS), help="comma list of iql, td3bc, bc, rebrac")
+    ap.add_argument("--learners", default=",".join(LEARNERS), help="comma list of " + ", ".join(LEARNERS))
     ap.add_argument("--reps", type=int, default=3, help="repetitions; the best of each figure is reported")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--scale", type=float, default=1.0, help="multiply the run lengths (500 and 3500 steps for IQL)")
@@ -113,21 +122,25 @@ def main():
     seabo = a.seabo or build_seabo()
     load0 = os.getloadavg()[0]
     rows = measure(a, seabo, exe)
-    torch = {} if a.no_torch else {k: torch_rate(k, 300, a.threads, BATCH[k], 3)[0] for k in a.learners if k != "bc"}
+    torch = {}
+    if not a.no_torch:
+        torch = {k: torch_rate(k, UPDATE_STEPS.get(k, 300), a.threads, BATCH[k], 3)[0] for k in a.learners if k != "bc"}
     load1 = os.getloadavg()[0]
     print(
         f"Training loop against the update, Hopper medium + SEABO, {a.threads} thread(s), best of {a.reps};"
         f" {cpu_model()}; 1-min load average {load0:.2f} at the start, {load1:.2f} at the end"
     )
-    cols = ["learner", "update (steps/s)", "`seabo train` (steps/s)", "loop / update", "in-process"]
+    cols = ["learner", "update (steps/s)", "update, sampled", "`seabo train` (steps/s)", "loop / update"]
+    cols += ["loop / sampled", "in-process"]
     cols += ["every loop run", "PyTorch", "loop / PyTorch"]
     print("| " + " | ".join(cols) + " |")
     print("|---" * len(cols) + "|")
-    for k, (u, lo, rep, every) in rows.items():
+    for k, (u, sa, lo, rep, every) in rows.items():
         t = torch.get(k)
         peer = f"{t:.1f} | {lo / t:.2f}x" if t else "- | -"
         runs = ", ".join(f"{x:.1f}" for x in every)
-        print(f"| {TITLES[k]} | {u:.1f} | {lo:.1f} | {lo / u:.3f} | {rep:.1f} | {runs} | {peer} |")
+        ratios = f"{lo / u:.3f} | {lo / sa:.3f}"
+        print(f"| {TITLES[k]} | {u:.1f} | {sa:.1f} | {lo:.1f} | {ratios} | {rep:.1f} | {runs} | {peer} |")
 
 
 if __name__ == "__main__":

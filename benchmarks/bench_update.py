@@ -37,12 +37,15 @@ def build():
     return target / "release" / "examples" / "bench_update"
 
 
-def rust(exe, learner, steps, threads, batch, reps, backend):
+def rust(exe, learner, steps, threads, batch, reps, backend, rows=0):
+    """The best steps/s of `reps` runs of the bench_update example, and its name; with `rows`,
+    each batch drawn from a dataset of that many rows (as `seabo train` samples), else the update
+    alone on 16 batches held in cache."""
     env = dict(os.environ, RAYON_NUM_THREADS=str(threads))
     best = None
     for _ in range(reps):
         out = subprocess.run(
-            [str(exe), learner, str(steps), str(batch), backend, "deterministic"],
+            [str(exe), learner, str(steps), str(batch), backend, "deterministic", str(rows)],
             env=env,
             check=True,
             capture_output=True,

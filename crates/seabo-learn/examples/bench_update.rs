@@ -1,9 +1,11 @@
 //! Times gradient steps of one learner at Hopper shapes (obs 11, action 3); prints one JSON
 //! line. `cargo run --release -p seabo-learn --example bench_update -- [learner] [steps]
-//! [batch] [backend] [actor]` (`learner`: iql, td3bc, bc or rebrac; `batch`: the learner's
-//! default when left out; `backend`: fused or burn; `actor`, for IQL: deterministic or
-//! gaussian). For TD3+BC and ReBRAC give an even number of steps: half of them update the actor
-//! too (policy delay 2). Threads: `RAYON_NUM_THREADS`.
+//! [batch] [backend] [actor] [rows]` (`learner`: a registered learner's name; `batch`: the
+//! learner's default when left out; `backend`: fused or burn; `actor`, for IQL: deterministic or
+//! gaussian; `rows`: draw every batch from a dataset of this many random rows, as `seabo train`
+//! samples its minibatches, instead of cycling through 16 batches held in cache). For TD3+BC and
+//! ReBRAC give an even number of steps: half of them update the actor too (policy delay 2).
+//! Threads: `RAYON_NUM_THREADS`.
 
 use std::time::Instant;
 
@@ -38,28 +40,35 @@ fn main() {
     let (o, a) = (11, 3);
     let mut agent = new_learner(&cfg, o, a).unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-    let mut batches = Vec::new();
-    for _ in 0..16 {
-        let mut g = |n: usize, lo: f32, hi: f32| -> Vec<f32> { (0..n).map(|_| rng.random_range(lo..hi)).collect() };
-        batches.push(Batch {
-            size: batch_size,
-            observations: g(batch_size * o, -1.0, 1.0),
-            actions: g(batch_size * a, -1.0, 1.0),
-            rewards: g(batch_size, 0.0, 1.0),
-            next_observations: g(batch_size * o, -1.0, 1.0),
-            not_done: vec![1.0; batch_size],
-            next_actions: g(batch_size * a, -1.0, 1.0),
-        });
-    }
-    // Each update on one of rayon's threads, as `seabo train` runs it.
-    let mut update = |b: &Batch| rayon::scope(|_| agent.update(b).unwrap());
-    let warm = 30;
-    for i in 0..warm {
-        update(&batches[i % 16]);
+    let rows: usize = arg(6).map(|s| s.parse().expect("rows")).unwrap_or(0);
+    let data = random_rows(&mut rng, if rows > 0 { rows } else { 16 * batch_size }, o, a);
+    let fixed: Vec<Batch> = (0..16)
+        .map(|k| {
+            let mut b = Batch::default();
+            data.gather(k * batch_size..(k + 1) * batch_size, &mut b);
+            b
+        })
+        .collect();
+    // Each update on one of rayon's threads, as `seabo train` runs it; with `rows`, its batch
+    // sampled there first, as `seabo train` samples it.
+    let mut sampled = Batch::default();
+    let mut update = |i: usize| {
+        rayon::scope(|_| {
+            let batch = if rows > 0 {
+                data.sample(&mut rng, batch_size, &mut sampled);
+                &sampled
+            } else {
+                &fixed[i % 16]
+            };
+            agent.update(batch).unwrap()
+        })
+    };
+    for i in 0..30 {
+        update(i);
     }
     let t = Instant::now();
     for i in 0..steps {
-        update(&batches[i % 16]);
+        update(i);
     }
     let s = t.elapsed().as_secs_f64();
     println!(
@@ -68,6 +77,57 @@ fn main() {
         steps as f64 / s,
         1000.0 * s / steps as f64
     );
+}
+
+/// A dataset of random rows: observations and next observations in [-1, 1], actions and next
+/// actions in [-1, 1], rewards in [0, 1], no terminals.
+struct Rows {
+    n: usize,
+    o: usize,
+    a: usize,
+    obs: Vec<f32>,
+    next_obs: Vec<f32>,
+    actions: Vec<f32>,
+    next_actions: Vec<f32>,
+    rewards: Vec<f32>,
+}
+
+fn random_rows(rng: &mut rand_chacha::ChaCha8Rng, n: usize, o: usize, a: usize) -> Rows {
+    let mut g = |len: usize, lo: f32, hi: f32| -> Vec<f32> { (0..len).map(|_| rng.random_range(lo..hi)).collect() };
+    Rows {
+        n,
+        o,
+        a,
+        obs: g(n * o, -1.0, 1.0),
+        actions: g(n * a, -1.0, 1.0),
+        rewards: g(n, 0.0, 1.0),
+        next_obs: g(n * o, -1.0, 1.0),
+        next_actions: g(n * a, -1.0, 1.0),
+    }
+}
+
+impl Rows {
+    /// The rows `rows` (indices) into `out`, its buffers reused.
+    fn gather(&self, rows: impl Iterator<Item = usize> + Clone, out: &mut Batch) {
+        let pick = |dst: &mut Vec<f32>, src: &[f32], w: usize| {
+            dst.clear();
+            dst.extend(rows.clone().flat_map(|i| src[i * w..(i + 1) * w].iter().copied()));
+        };
+        pick(&mut out.observations, &self.obs, self.o);
+        pick(&mut out.next_observations, &self.next_obs, self.o);
+        pick(&mut out.actions, &self.actions, self.a);
+        pick(&mut out.next_actions, &self.next_actions, self.a);
+        pick(&mut out.rewards, &self.rewards, 1);
+        out.size = out.rewards.len();
+        out.not_done.clear();
+        out.not_done.resize(out.size, 1.0);
+    }
+
+    /// `size` rows drawn uniformly with replacement.
+    fn sample(&self, rng: &mut rand_chacha::ChaCha8Rng, size: usize, out: &mut Batch) {
+        let idx: Vec<usize> = (0..size).map(|_| rng.random_range(0..self.n)).collect();
+        self.gather(idx.into_iter(), out);
+    }
 }
 
 fn rayon_threads() -> usize {
