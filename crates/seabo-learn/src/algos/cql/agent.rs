@@ -132,6 +132,27 @@ impl Trained {
 /// Names of the critics in exported tensors.
 const CRITICS: [&str; 2] = ["q1", "q2"];
 
+/// An update's statistics, CORL's `log_dict` values, in the order [`named_stats`] takes them.
+pub(crate) const STATS: [&str; 12] = [
+    "policy_loss",
+    "log_pi",
+    "alpha",
+    "alpha_loss",
+    "qf1_loss",
+    "qf2_loss",
+    "cql_qf1_diff",
+    "cql_qf2_diff",
+    "alpha_prime",
+    "alpha_prime_loss",
+    "average_qf1",
+    "average_target_q",
+];
+
+/// The statistics `values`, named ([`STATS`]).
+pub(crate) fn named_stats(values: [f64; 12]) -> Stats {
+    STATS.into_iter().zip(values).collect()
+}
+
 /// The random numbers of one update, standard normals unless said (`B` rows, `N =
 /// n_actions`, `A` action values per row; sample `i` of row `r` is row `r·N + i`).
 #[derive(Clone, Debug, PartialEq)]
@@ -319,10 +340,7 @@ impl State {
 }
 
 impl Learner for CqlAgent {
-    /// One step (see the module doc), with step `t`'s own [`Draws`]. Statistics: CORL's
-    /// `log_dict` values (`policy_loss`, `log_pi`, `alpha`, `alpha_loss`, `qf1_loss`,
-    /// `qf2_loss`, `cql_qf1_diff`, `cql_qf2_diff`, `alpha_prime`, `alpha_prime_loss`,
-    /// `average_qf1`, `average_target_q`).
+    /// One step (see the module doc), with step `t`'s own [`Draws`]. Statistics: [`STATS`].
     fn update(&mut self, batch: &Batch) -> Result<Stats> {
         let draws = Draws::sample(&self.cfg, self.seed, self.core.step + 1, batch.size, self.core.action_dim);
         self.update_with(batch, &draws)

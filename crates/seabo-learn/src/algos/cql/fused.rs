@@ -14,7 +14,7 @@
 //! The math is [`super::agent`]'s losses; the tests check these gradients against burn's
 //! autodiff ([`super::reference`]).
 
-use super::agent::{Draws, State, Trained, LOG_ALPHA, LOG_ALPHA_PRIME};
+use super::agent::{named_stats, Draws, State, Trained, LOG_ALPHA, LOG_ALPHA_PRIME};
 use super::config::CqlConfig;
 use super::policy::{self, Samples};
 use crate::learner::Stats;
@@ -198,20 +198,20 @@ pub(crate) fn gradients(cfg: &CqlConfig, st: &State, batch: &Batch, d: &Draws, w
         (0.0, 0.0)
     };
     let alpha_loss = if cfg.auto_entropy { -(log_alpha as f64) * (log_pi + entropy_target) as f64 } else { 0.0 };
-    vec![
-        ("policy_loss", alpha as f64 * log_pi as f64 - policy_q),
-        ("log_pi", log_pi as f64),
-        ("alpha", alpha as f64),
-        ("alpha_loss", alpha_loss),
-        ("qf1_loss", qf1),
-        ("qf2_loss", qf2),
-        ("cql_qf1_diff", diff1),
-        ("cql_qf2_diff", diff2),
-        ("alpha_prime", alpha_prime),
-        ("alpha_prime_loss", alpha_prime_loss),
-        ("average_qf1", q1_mean),
-        ("average_target_q", target_q),
-    ]
+    named_stats([
+        alpha as f64 * log_pi as f64 - policy_q,
+        log_pi as f64,
+        alpha as f64,
+        alpha_loss,
+        qf1,
+        qf2,
+        diff1,
+        diff2,
+        alpha_prime,
+        alpha_prime_loss,
+        q1_mean,
+        target_q,
+    ])
 }
 
 /// The TD targets into `y`: per row `r·scale + bias + γ (1 - d) q'`, `q'` the minimum of the

@@ -5,7 +5,7 @@
 use burn::tensor::activation::softplus;
 use burn::tensor::{Device, Tensor};
 
-use super::agent::{Draws, State, Trained, LOG_ALPHA, LOG_ALPHA_PRIME};
+use super::agent::{named_stats, Draws, State, Trained, LOG_ALPHA, LOG_ALPHA_PRIME};
 use super::config::CqlConfig;
 use super::fused::ALPHA_PRIME_MAX;
 use super::policy::{LOG_STD_MAX, LOG_STD_MIN};
@@ -186,19 +186,19 @@ pub(crate) fn gradients(
     } else {
         (0.0, 0.0)
     };
-    let stats = vec![
-        ("policy_loss", policy_stat),
-        ("log_pi", log_pi as f64),
-        ("alpha", alpha_value as f64),
-        ("alpha_loss", alpha_loss),
-        ("qf1_loss", qf1),
-        ("qf2_loss", qf2),
-        ("cql_qf1_diff", diff1),
-        ("cql_qf2_diff", diff2),
-        ("alpha_prime", alpha_prime_stat),
-        ("alpha_prime_loss", alpha_prime_loss),
-        ("average_qf1", q1_mean),
-        ("average_target_q", average_target_q),
-    ];
+    let stats = named_stats([
+        policy_stat,
+        log_pi as f64,
+        alpha_value as f64,
+        alpha_loss,
+        qf1,
+        qf2,
+        diff1,
+        diff2,
+        alpha_prime_stat,
+        alpha_prime_loss,
+        q1_mean,
+        average_target_q,
+    ]);
     Ok((g, stats))
 }
