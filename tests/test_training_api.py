@@ -303,3 +303,41 @@ def test_wandb_offline_run_logs_the_evaluations_under_a_stable_id(root, tmp_path
         assert [s for s, _ in evals] == [s for s, _ in logged] == [20, 40]
         assert all(abs(x - y) < 1e-6 for (_, x), (_, y) in zip(evals, logged))
     assert ids["a"] != ids["b"] and all(len(i) == 16 for i in ids.values()), ids
+
+
+def _learners():
+    import seabo
+
+    return next(o["choices"] for o in seabo.option_schema() if o["name"] == "algo")
+
+
+@pytest.mark.parametrize("algo", _learners())
+def test_every_learners_policy_loads_as_numpy(root, tmp_path, algo):
+    """`load_policy` reads every registered learner's actor (ReBRAC's LayerNorm actor and CQL's
+    Gaussian head included) and plays the episode that the Rust learner plays."""
+    import gymnasium as gym
+    import seabo
+
+    os.environ["MINARI_DATASETS_PATH"] = str(root)
+    extra = {"set": {"rebrac.actor_layernorm": True}} if algo == "rebrac" else {}
+    r = seabo.train(
+        MEDIUM,
+        algo=algo,
+        out=tmp_path / algo,
+        quiet=True,
+        steps=4,
+        hidden_size=16,
+        batch_size=16,
+        no_eval=True,
+        **extra,
+    )
+    policy = seabo.load_policy(r.run_dir)
+    assert (policy.obs_dim, policy.action_dim) == (11, 3)
+    env = gym.make("Hopper-v5")
+    obs, _ = env.reset(seed=5)
+    ret, done = 0.0, False
+    while not done:
+        obs, rew, term, trunc, _ = env.step(policy(obs))
+        ret += rew
+        done = term or trunc
+    assert seabo.evaluate(r.run_dir, episodes=1, seed=5)["returns"][0] == pytest.approx(ret, rel=1e-3, abs=1e-3)

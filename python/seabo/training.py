@@ -162,23 +162,31 @@ def finetune(
     return json.loads(_core._finetune(os.fspath(run_dir), env, out, resume, no_eval, quiet, config))
 
 
+#: The epsilon of the LayerNorm after a hidden layer (flax's, as ReBRAC's networks use it).
+LAYER_NORM_EPS = 1e-6
+
+
 class Policy:
     """A trained policy as numpy code: ``policy(obs)`` for one observation (1-D) or a batch
     (2-D) gives actions in the environment's action bounds, computed from the weights of the
-    run's ``checkpoint.safetensors`` (normalised observations, two ReLU layers, ``tanh``, then
-    scaled from ``[-1, 1]`` to ``[low, high]`` when the bounds are known)."""
+    run's ``checkpoint.safetensors``: normalised observations, the actor's ReLU layers (each
+    followed by its LayerNorm where it has one), ``tanh`` of the first ``action_dim`` outputs (a
+    Gaussian policy's mean), then scaled from ``[-1, 1]`` to ``[low, high]`` when the bounds are
+    known."""
 
     def __init__(
         self,
-        layers: list[tuple[np.ndarray, np.ndarray]],
+        layers: list[tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray] | None]],
         obs_mean: np.ndarray | None,
         obs_std: np.ndarray | None,
         low: np.ndarray | None = None,
         high: np.ndarray | None = None,
+        action_dim: int | None = None,
     ):
         self.layers = layers
         self.obs_mean, self.obs_std = obs_mean, obs_std
         self.low, self.high = low, high
+        self._action_dim = action_dim or layers[-1][0].shape[0]
 
     @property
     def obs_dim(self) -> int:
@@ -186,7 +194,7 @@ class Policy:
 
     @property
     def action_dim(self) -> int:
-        return self.layers[-1][0].shape[0]
+        return self._action_dim
 
     def __call__(self, obs) -> np.ndarray:
         if isinstance(obs, dict):
@@ -209,11 +217,14 @@ class Policy:
         if self.obs_mean is not None:
             x = (x - self.obs_mean) / self.obs_std
         h = x.astype(np.float32)
-        for i, (w, b) in enumerate(self.layers):
+        for i, (w, b, norm) in enumerate(self.layers):
             h = h @ w.T + b
             if i + 1 < len(self.layers):
                 h = np.maximum(h, 0.0)
-        a = np.tanh(h).astype(np.float64)
+            if norm is not None:
+                c = h - h.mean(axis=1, keepdims=True)
+                h = c / np.sqrt((c * c).mean(axis=1, keepdims=True) + LAYER_NORM_EPS) * norm[0] + norm[1]
+        a = np.tanh(h[:, : self.action_dim]).astype(np.float64)
         if self.low is not None and self.high is not None:
             a = np.clip(self.low + (np.clip(a, -1, 1) + 1.0) * 0.5 * (self.high - self.low), self.low, self.high)
         return a[0] if single else a
@@ -231,7 +242,8 @@ def load_policy(run_dir: str | os.PathLike, *, action_space=None) -> Policy:
     layers = []
     i = 0
     while f"actor.{i}.weight" in tensors:
-        layers.append((tensors[f"actor.{i}.weight"], tensors[f"actor.{i}.bias"]))
+        norm = tuple(tensors.get(f"actor.{i}.norm.{k}") for k in ("weight", "bias"))
+        layers.append((tensors[f"actor.{i}.weight"], tensors[f"actor.{i}.bias"], None if norm[0] is None else norm))
         i += 1
     if not layers:
         raise ValueError(f"{run_dir}: the checkpoint holds no actor.N.weight tensors")
@@ -250,7 +262,7 @@ def load_policy(run_dir: str | os.PathLike, *, action_space=None) -> Policy:
             action_space = None
     if action_space is not None:
         low, high = np.asarray(action_space.low, np.float64), np.asarray(action_space.high, np.float64)
-    return Policy(layers, mean, std, low, high)
+    return Policy(layers, mean, std, low, high, header.get("action_dim"))
 
 
 def read_checkpoint(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:
