@@ -221,4 +221,7 @@ def test_documented_keyword_defaults_are_the_kernel_configs():
     assert seabo.Annotator(s, a, s2, beta=2, mode="SAS").config == {**defaults, "beta": 2.0}
     with pytest.raises(TypeError, match="unknown field `betta`"):
         seabo.Annotator(s, a, s2, betta=1.0)
+    assert seabo.Annotator(s, a, s2, beta=np.float32(2.0)).config["beta"] == 2.0, "numpy scalars are numbers"
+    with pytest.raises(ValueError, match="beta: nan is not a finite number"):
+        seabo.Annotator(s, a, s2, beta=float("nan"))
     assert seabo_config() == {k: defaults[k] for k in seabo_config()}

@@ -104,8 +104,9 @@ fn append_vector(obj: &Bound<'_, PyAny>, name: &str, out: &mut Vec<f64>) -> PyRe
     Ok(out.len() - start)
 }
 
-/// A Python scalar (bool, int, float, str, None, numpy's too) as JSON.
-fn scalar_json(v: &Bound<'_, PyAny>) -> PyResult<serde_json::Value> {
+/// A Python value as JSON: `None`, a bool, an int, a float, a str (numpy's scalars too), or a
+/// list, tuple or str-keyed dict of such values.
+pub(crate) fn py_json(v: &Bound<'_, PyAny>) -> PyResult<serde_json::Value> {
     use serde_json::Value;
     if v.is_none() {
         return Ok(Value::Null);
@@ -113,16 +114,33 @@ fn scalar_json(v: &Bound<'_, PyAny>) -> PyResult<serde_json::Value> {
     if let Ok(b) = v.cast::<pyo3::types::PyBool>() {
         return Ok(Value::Bool(b.is_true()));
     }
+    if let Ok(d) = v.cast::<PyDict>() {
+        let mut map = serde_json::Map::new();
+        for (k, item) in d.iter() {
+            map.insert(k.extract()?, py_json(&item)?);
+        }
+        return Ok(Value::Object(map));
+    }
+    if v.cast::<pyo3::types::PyList>().is_ok() || v.cast::<pyo3::types::PyTuple>().is_ok() {
+        return Ok(Value::Array(v.try_iter()?.map(|item| py_json(&item?)).collect::<PyResult<_>>()?));
+    }
     if let Ok(i) = v.extract::<i64>() {
         return Ok(Value::from(i));
     }
     if let Ok(x) = v.extract::<f64>() {
-        return Ok(Value::from(x));
+        // JSON has no NaN or infinity (serde_json would make them null, i.e. "not given").
+        return match serde_json::Number::from_f64(x) {
+            Some(n) => Ok(Value::Number(n)),
+            None => Err(PyValueError::new_err(format!("{} is not a finite number", v.repr()?))),
+        };
     }
     if let Ok(s) = v.extract::<String>() {
         return Ok(Value::String(s));
     }
-    Err(PyTypeError::new_err(format!("expected a number, a string or a bool, got {}", v.repr()?)))
+    Err(PyTypeError::new_err(format!(
+        "expected a number, a string, a bool, or a list or dict of them, got {}",
+        v.repr()?
+    )))
 }
 
 /// The SEABO config of keyword arguments: [`SeaboConfig::default`] with the fields given (a
@@ -131,7 +149,14 @@ fn make_config(config: Option<&Bound<'_, PyDict>>) -> PyResult<SeaboConfig> {
     let mut fields = serde_json::Map::new();
     for (k, v) in config.into_iter().flat_map(|d| d.iter()) {
         let key: String = k.extract()?;
-        let value = scalar_json(&v).map_err(|e| PyTypeError::new_err(format!("{key}: {e}")))?;
+        let value = py_json(&v).map_err(|e| {
+            let msg = format!("{key}: {}", e.value(v.py()));
+            if e.is_instance_of::<PyValueError>(v.py()) {
+                PyValueError::new_err(msg)
+            } else {
+                PyTypeError::new_err(msg)
+            }
+        })?;
         if !value.is_null() {
             fields.insert(key, value);
         }

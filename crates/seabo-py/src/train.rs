@@ -13,6 +13,8 @@ use seabo_learn::overlay::{self, Setting};
 use seabo_learn::run::{DatasetRef, RunHooks, RunSpec};
 use seabo_learn::LearnError;
 
+use crate::py_json;
+
 fn learn_error(e: LearnError) -> PyErr {
     let msg = seabo_data::error::chain(&e);
     match e {
@@ -22,11 +24,6 @@ fn learn_error(e: LearnError) -> PyErr {
         LearnError::RunExists(_) => PyFileExistsError::new_err(msg),
         _ => PyRuntimeError::new_err(msg),
     }
-}
-
-fn to_json(v: &Bound<'_, PyAny>) -> PyResult<serde_json::Value> {
-    let json = v.py().import("json")?.call_method1("dumps", (v,))?;
-    serde_json::from_str(&json.extract::<String>()?).map_err(|e| PyValueError::new_err(e.to_string()))
 }
 
 /// The run spec of `seabo.train`'s keywords: the spec's own fields by name, every other
@@ -66,7 +63,7 @@ fn spec_of(
                 let d =
                     v.cast::<PyDict>().map_err(|_| PyValueError::new_err("set= takes a dict {config path: value}"))?;
                 for (p, pv) in d.iter() {
-                    spec.settings.push(Setting { key: p.extract()?, value: to_json(&pv)? });
+                    spec.settings.push(Setting { key: p.extract()?, value: py_json(&pv)? });
                 }
             }
             name => {
@@ -77,7 +74,7 @@ fn spec_of(
                         overlay::options().iter().map(|o| o.name).collect::<Vec<_>>().join(", ")
                     )));
                 }
-                spec.settings.push(Setting { key: name.to_string(), value: to_json(&v)? });
+                spec.settings.push(Setting { key: name.to_string(), value: py_json(&v)? });
             }
         }
     }
@@ -165,7 +162,7 @@ fn _finetune(
     config: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<String> {
     let config: FinetuneConfig = match config {
-        Some(c) => serde_json::from_value(to_json(c.as_any())?)
+        Some(c) => serde_json::from_value(py_json(c.as_any())?)
             .map_err(|e| PyValueError::new_err(format!("finetune options: {e}")))?,
         None => FinetuneConfig::default(),
     };
