@@ -14,15 +14,12 @@
 //! The math is [`super::agent`]'s losses; the tests check these gradients against burn's
 //! autodiff ([`super::reference`]).
 
-use super::agent::{named_stats, Draws, State, Trained, LOG_ALPHA, LOG_ALPHA_PRIME};
 use super::config::CqlConfig;
 use super::policy::{self, Samples};
+use super::state::{named_stats, Draws, State, Trained, ALPHA_PRIME_MAX, LOG_ALPHA, LOG_ALPHA_PRIME};
 use crate::learner::Stats;
 use crate::nets::deep_mlp::{backward, forward, Acts, DeepMlp, Scratch};
 use crate::nets::host::{flush_subnormals, Batch, Mat};
-
-/// CORL's bound of the Lagrange multiplier `α'`.
-pub(crate) const ALPHA_PRIME_MAX: f32 = 1e6;
 
 /// Buffers of one update.
 pub(crate) struct Workspace {

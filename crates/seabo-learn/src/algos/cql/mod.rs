@@ -8,9 +8,11 @@ mod init;
 pub(crate) mod policy;
 #[cfg(feature = "burn-reference")]
 pub mod reference;
+pub(crate) mod state;
 
-pub use agent::{CqlAgent, Draws};
+pub use agent::CqlAgent;
 pub use config::CqlConfig;
+pub use state::Draws;
 
 use seabo_core::{OptionSpec, ValueType};
 

@@ -5,10 +5,9 @@
 use burn::tensor::activation::softplus;
 use burn::tensor::{Device, Tensor};
 
-use super::agent::{named_stats, Draws, State, Trained, LOG_ALPHA, LOG_ALPHA_PRIME};
 use super::config::CqlConfig;
-use super::fused::ALPHA_PRIME_MAX;
 use super::policy::{LOG_STD_MAX, LOG_STD_MIN};
+use super::state::{named_stats, Draws, State, Trained, ALPHA_PRIME_MAX, LOG_ALPHA, LOG_ALPHA_PRIME};
 use crate::error::Result;
 use crate::learner::Stats;
 use crate::nets::burn::{deep_apply, deep_gradients, deep_tensors, grads_into, matrix, to_host};

@@ -1,4 +1,5 @@
 use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 use super::*;
 use crate::nets::testing::{assert_close, burn_backends, random_batch};
