@@ -1,14 +1,17 @@
 #!/usr/bin/env python3
-"""Gradient steps per second of one learner at Hopper shapes (obs 11, action 3, the learner's batch: 256, ReBRAC 1024):
+"""Gradient steps per second of one learner at Hopper shapes (obs 11, action 3, the learner's batch: 256, ReBRAC 1024,
+DemoDICE 512):
 seabo-learn (Rust; its fused backend and its burn-autodiff backend) next to a PyTorch
 implementation of the same update, same number of threads, in one run.
 
-    CARGO_TARGET_DIR=... python benchmarks/bench_update.py [--learner iql|td3bc|rebrac|cql] [--threads 2]
+    CARGO_TARGET_DIR=... python benchmarks/bench_update.py [--learner iql|td3bc|rebrac|cql|demodice] [--threads 2]
         [--baseline EXE]
 
 The PyTorch peers: `iql_torch.py` (IQL written as CORL's `iql.py` is), `td3bc_torch.py` (the
-TD3+BC authors' update), `rebrac_torch.py` (CORL's ReBRAC update in PyTorch) and `cql_torch.py`
-(CORL's CQL update, transcribed: 3 hidden layers of 256, 10 sampled actions). For TD3+BC and
+TD3+BC authors' update), `rebrac_torch.py` (CORL's ReBRAC update in PyTorch), `cql_torch.py`
+(CORL's CQL update, transcribed: 3 hidden layers of 256, 10 sampled actions) and `demodice_torch.py`
+(the DemoDICE authors' update, transcribed: a cost, nu and the actor of 2 hidden layers of 256, with
+union, expert and initial-state rows of the batch size each). For TD3+BC and
 ReBRAC every timed block has an even number of steps, so half of them also update the actor and
 the targets (policy delay 2). Builds the Rust side with
 `cargo build --release -p seabo-learn --example bench_update`.
@@ -23,9 +26,9 @@ import sys
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-TITLES = {"iql": "IQL", "td3bc": "TD3+BC", "rebrac": "ReBRAC", "cql": "CQL"}
-# Each learner's default minibatch (ReBRAC's authors train on 1024).
-BATCH = {"iql": 256, "td3bc": 256, "rebrac": 1024, "cql": 256}
+TITLES = {"iql": "IQL", "td3bc": "TD3+BC", "rebrac": "ReBRAC", "cql": "CQL", "demodice": "DemoDICE"}
+# Each learner's default minibatch (ReBRAC's authors train on 1024, DemoDICE's on 512).
+BATCH = {"iql": 256, "td3bc": 256, "rebrac": 1024, "cql": 256, "demodice": 512}
 
 
 def build():
@@ -70,9 +73,22 @@ def torch_agent(learner):
         from cql_torch import TorchCQL
 
         return TorchCQL(11, 3)
+    if learner == "demodice":
+        from demodice_torch import TorchDemoDICE
+
+        return TorchDemoDICE(11, 3)
     from iql_torch import TorchIQL
 
     return TorchIQL(11, 3)
+
+
+def demodice_batch(batch, g):
+    """A DemoDICE batch: union, expert and initial-state rows, as `TorchDemoDICE.update` reads."""
+    import torch
+
+    from demodice_torch import BATCH_KEYS
+
+    return {k: torch.rand(batch, 3 if k.endswith("actions") else 11, generator=g) * 2 - 1 for k in BATCH_KEYS}
 
 
 def torch_rate(learner, steps, threads, batch, reps):
@@ -83,7 +99,9 @@ def torch_rate(learner, steps, threads, batch, reps):
     agent = torch_agent(learner)
     g = torch.Generator().manual_seed(1)
     batches = [
-        (
+        (demodice_batch(batch, g),)
+        if learner == "demodice"
+        else (
             torch.rand(batch, 11, generator=g) * 2 - 1,
             torch.rand(batch, 3, generator=g) * 2 - 1,
             torch.rand(batch, 1, generator=g),
