@@ -323,14 +323,25 @@ def demodice_update():
     return exe
 
 
+# seabo's cost and value keep an output bias held at 0 where the authors' layers have none.
+HELD_BIASES = [f"{p}{net}.2.bias" for p in ("", "adam_m.", "adam_v.") for net in ("cost", "nu")]
+
+
 def rust_update(exe, cfg, o, a, step, state, batch, draws):
-    """The example's stats and state after one update of `state` (`step` updates done)."""
-    doc = {"config": cfg, "obs_dim": o, "action_dim": a, "step": step, "state": state}
+    """The example's stats and state after one update of `state` (`step` updates done), less
+    the output biases it holds at 0 (checked to be 0)."""
+    zeros = [{"name": k, "shape": [1], "values": [0.0]} for k in HELD_BIASES]
+    doc = {"config": cfg, "obs_dim": o, "action_dim": a, "step": step, "state": state + zeros}
     doc["batch"] = {k: np.asarray(v).reshape(-1).tolist() for k, v in batch.items()}
     doc["draws"] = {k: np.asarray(v).tolist() for k, v in draws.items()}
     out = subprocess.run([str(exe)], input=json.dumps(doc), capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, f"demodice_update failed: {out.stderr}"
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    rust = json.loads(out.stdout.strip().splitlines()[-1])
+    held = [e for e in rust["state"] if e["name"] in HELD_BIASES]
+    assert sorted(e["name"] for e in held) == sorted(HELD_BIASES)
+    assert all(e["values"] == [0.0] for e in held), held
+    rust["state"] = [e for e in rust["state"] if e["name"] not in HELD_BIASES]
+    return rust
 
 
 def assert_matches(rust, stats, state, label):

@@ -45,7 +45,9 @@ pub use load::{load, load_source, write_dataset};
 pub use model::{transitions_of, Dataset, Episode, ForeignInfo, Format, InfoData, InfoNode};
 pub use progress::Progress;
 pub use registry::storage;
-pub use relabel::{DatasetLabels, ExpertInfo, LabelSource, LabellerSpec, LabellerTrainer, PreparedLabelling};
+pub use relabel::{
+    choose_demonstrations, DatasetLabels, ExpertInfo, LabelSource, LabellerSpec, LabellerTrainer, PreparedLabelling,
+};
 pub use space::{BoxSpace, DType, KeyColumns, KeyLeaves, Leaf, Space, SpaceNode};
 pub use storage::Storage;
 pub use store::{datasets_root, resolve, Source};

@@ -363,6 +363,20 @@ impl PreparedLabelling {
     }
 }
 
+/// The expert of `spec` (another dataset, or `source`'s own episodes), chosen as a labelling
+/// chooses it and checked against `source`'s spaces, with no labeller: the demonstrations of a
+/// learner that imitates them (DemoDICE).
+pub fn choose_demonstrations(
+    source: &Dataset,
+    spec: &ExpertSpec,
+    d4rl: &D4rlOptions,
+    progress: &Progress,
+) -> Result<(Vec<Episode>, ExpertInfo)> {
+    let (expert, info) = choose_expert(&mut LabelSource::Loaded(source), spec, d4rl, progress)?;
+    check_expert(source, &expert, KeyMode::Sas)?;
+    Ok((expert.episodes, info))
+}
+
 /// Chooses the expert of `spec`: its episodes, read whole (an expert is small: one or a few
 /// episodes), in a dataset with the id and spaces they come from, and what the metadata
 /// records of them. The expert dataset (another one, opened here, or `source` itself for

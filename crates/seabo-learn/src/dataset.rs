@@ -37,6 +37,9 @@ pub struct OfflineDataset {
     /// records them: the learners see actions mapped from them onto `[-1, 1]`, the range the
     /// evaluation maps back from. `None` (D4RL files, arrays) takes actions as in `[-1, 1]`.
     pub action_bounds: Option<(Vec<f64>, Vec<f64>)>,
+    /// The rows of an expert's demonstrations (whole episodes), for a learner that imitates
+    /// them ([`crate::LearnerData::Demonstrations`]); empty otherwise.
+    pub demonstrations: Vec<std::ops::Range<usize>>,
 }
 
 /// How rewards are rescaled before training.
@@ -103,6 +106,9 @@ impl OfflineDataset {
                     self.action_dim
                 ));
             }
+        }
+        if let Some(r) = self.demonstrations.iter().find(|r| r.is_empty() || r.end > n) {
+            return bad(format!("demonstration rows {r:?} are not a range of rows of the {n} transitions"));
         }
         for (name, v) in [
             ("observations", &self.observations),
@@ -227,6 +233,7 @@ pub(crate) mod tests {
             ref_min_score: Some(0.0),
             ref_max_score: Some(20.0),
             action_bounds: None,
+            demonstrations: Vec::new(),
         }
     }
 

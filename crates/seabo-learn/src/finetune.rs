@@ -155,7 +155,7 @@ impl<'a> Online<'a> {
         );
         let learner = online_learner(start, &phase)?;
         let train_cfg = start.header.config.clone();
-        let mut buffer = TrainData::new(offline.data, offline.rewards, learner.obs_norm(), false);
+        let mut buffer = TrainData::new(offline.data, offline.rewards, learner.obs_norm(), false, false);
         if buffer.fingerprint != offline.checkpoint.header.data_fingerprint {
             return Err(LearnError::Checkpoint {
                 path: ckpt_path,

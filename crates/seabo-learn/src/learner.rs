@@ -27,6 +27,21 @@ pub struct LearnerEntry {
     /// whose rewards are on that scale ([`seabo_core::LabellerKind::LIKE_DATASET_REWARDS`]);
     /// other labellers' rewards are not scaled.
     pub dataset_scaling: RewardScaling,
+    /// What it trains on besides the data's transitions.
+    pub data: LearnerData,
+}
+
+/// What a learner trains on besides the data's transitions ([`LearnerEntry::data`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LearnerData {
+    /// Rewards: the dataset's own, or a labeller's from an expert.
+    Rewards,
+    /// Nothing more (BC): a run takes no expert.
+    Transitions,
+    /// An expert's demonstrations beside the data, and no rewards (DemoDICE): a run needs an
+    /// expert and labels nothing; the batches hold [`crate::Batch::expert_observations`] and
+    /// its kin.
+    Demonstrations,
 }
 
 /// The learning algorithm: one registered learner ([`crate::algos::LEARNERS`]; each learner's
@@ -62,9 +77,21 @@ impl Algo {
 
 impl LearnerEntry {
     /// The entry of the learner called `name` (`display_name` in titles; `summary` in help
-    /// texts) that scales no rewards and has no named options of its own.
+    /// texts) that trains on rewards, scales none and has no named options of its own.
     pub const fn new(name: &'static str, display_name: &'static str, summary: &'static str) -> Self {
-        Self { name, display_name, summary, options: &[], dataset_scaling: RewardScaling::None }
+        Self {
+            name,
+            display_name,
+            summary,
+            options: &[],
+            dataset_scaling: RewardScaling::None,
+            data: LearnerData::Rewards,
+        }
+    }
+
+    /// This entry with what it trains on ([`LearnerEntry::data`]; rewards unless said).
+    pub const fn data(self, data: LearnerData) -> Self {
+        Self { data, ..self }
     }
 
     /// This entry with the scaling of the dataset's rewards ([`LearnerEntry::dataset_scaling`]).

@@ -40,7 +40,7 @@ pub mod train;
 
 pub use config::new_learner;
 pub use eval::{Evaluator, Policy};
-pub use learner::{Learner, LearnerConfig, Stats};
+pub use learner::{Learner, LearnerConfig, LearnerData, Stats};
 pub use run::{run, Rewards, RunHooks, RunRecord, RunReport, RunRequest, RunSpec};
 pub use train::{evaluate_run, train, EvalRecord, TrainOptions, TrainSummary};
 #[cfg(feature = "python")]

@@ -22,6 +22,7 @@ use crate::error::{io_err, LearnError, Result};
 use crate::eval::Evaluator;
 pub use crate::eval::{EnvRecipe, LEARNING_CURVE_FILE};
 use crate::labellers::RunLabeller;
+use crate::learner::LearnerData;
 use crate::overlay::{merge, Merged, Setting};
 use crate::train::{EvalRecord, TrainOptions};
 
@@ -94,6 +95,12 @@ pub enum Rewards {
     },
     /// No rewards (behaviour cloning).
     None,
+    /// No rewards, and an expert's demonstrations beside the data (DemoDICE): the expert's
+    /// episodes are added to the data (unless they come from it) and marked.
+    Demonstrations {
+        /// The expert.
+        expert: ExpertRef,
+    },
 }
 
 /// [`KeyLeaves`] in `run.json`: as its text (`auto`, `all`, `observation,achieved_goal`).
@@ -139,6 +146,7 @@ impl RunRequest {
                 format!("{}%-{algo}", (1e4 * self.config.bc.top_fraction).round() / 100.0)
             }
             Rewards::None => algo.to_string(),
+            Rewards::Demonstrations { expert } => format!("{algo} ({})", expert.describe()),
         }
     }
 }
@@ -209,24 +217,34 @@ impl RunSpec {
                 labeller.name()
             )));
         }
-        let rewards = match (&self.expert, config.algo) {
-            (Some(_), Algo::Bc) => {
-                return Err(LearnError::Config("algo bc trains on no rewards: leave out the expert".into()))
+        let expert = self.expert.as_ref().map(|e| ExpertRef {
+            dataset: (e != "self").then(|| e.clone()),
+            episodes: ExpertSelect::from_flags(
+                self.expert_ids.clone(),
+                self.expert_episodes,
+                self.expert_rule.unwrap_or(env_rule),
+            ),
+        });
+        let algo = config.algo.name();
+        let rewards = match (expert, config.algo.entry().data) {
+            (Some(_), LearnerData::Transitions) => {
+                return Err(LearnError::Config(format!("algo {algo} trains on no rewards: leave out the expert")))
             }
-            (None, Algo::Bc) => Rewards::None,
-            (None, _) => Rewards::Dataset,
-            (Some(e), _) => Rewards::Expert {
-                expert: ExpertRef {
-                    dataset: (e != "self").then(|| e.clone()),
-                    episodes: ExpertSelect::from_flags(
-                        self.expert_ids.clone(),
-                        self.expert_episodes,
-                        self.expert_rule.unwrap_or(env_rule),
-                    ),
-                },
-                labeller,
-                key_leaves,
-            },
+            (None, LearnerData::Transitions) => Rewards::None,
+            (None, LearnerData::Demonstrations) => {
+                return Err(LearnError::Config(format!(
+                "algo {algo} imitates an expert's demonstrations: give an expert (a dataset id, a path, or \"self\")"
+            )))
+            }
+            (Some(_), LearnerData::Demonstrations) if labeller.name() != "seabo" => {
+                return Err(LearnError::Config(format!(
+                    "algo {algo} learns from the expert's demonstrations, not from rewards: leave out the labeller {}",
+                    labeller.name()
+                )))
+            }
+            (Some(expert), LearnerData::Demonstrations) => Rewards::Demonstrations { expert },
+            (None, LearnerData::Rewards) => Rewards::Dataset,
+            (Some(expert), LearnerData::Rewards) => Rewards::Expert { expert, labeller, key_leaves },
         };
         Ok(RunRequest {
             dataset: self.dataset.clone(),
@@ -281,7 +299,7 @@ pub struct RunRecord {
     /// table (<source>)"` (the env spec's `[reference]`), or none: the scores are raw returns.
     #[serde(default)]
     pub score_reference: Option<String>,
-    /// The SEABO expert's episodes, when the rewards are SEABO's.
+    /// The expert's episodes, when the run has one (a labeller's, or demonstrations).
     pub expert: Option<seabo_data::ExpertInfo>,
     /// The observation leaves SEABO's key used (in flatten order), when the rewards are
     /// SEABO's and the observations a Dict or Tuple.
@@ -360,6 +378,7 @@ pub fn to_offline(ds: &Dataset, env_id: &str) -> OfflineDataset {
         ref_min_score: reference.as_ref().map(|r| r.min),
         ref_max_score: reference.as_ref().map(|r| r.max),
         action_bounds: ds.action_space.bounds(),
+        demonstrations: Vec::new(),
     }
 }
 
@@ -448,7 +467,7 @@ pub struct RunData {
     pub rewards: Vec<f64>,
     /// The scaling that made them, fixed by this data (fine-tuning scales new rewards so).
     pub reward_map: RewardMap,
-    /// The SEABO expert, for SEABO rewards.
+    /// The expert, when the run has one (a labeller's, or demonstrations).
     pub expert: Option<seabo_data::ExpertInfo>,
     /// The expert's transitions `(s, a, s')` (flattened observations), for expert rewards.
     pub expert_transitions: Option<(Vec<f64>, Vec<f64>, Vec<f64>)>,
@@ -487,6 +506,11 @@ pub fn load_data(req: &RunRequest, progress: &Progress) -> Result<RunData> {
             let expert = Some((labels.expert, labels.expert_transitions));
             (data, labels.rewards, req.config.reward_scaling(Some(labeller.name())), expert, leaves)
         }
+        Rewards::Demonstrations { expert } => {
+            let (data, info, transitions) = with_demonstrations(&mut ds, expert, &d4rl, &env_id, progress)?;
+            let raw = vec![0.0; data.len()];
+            (data, raw, RewardScaling::None, Some((info, transitions)), None)
+        }
     };
     let reward_map = RewardMap::of(&raw, &data, scaling)?;
     let rewards = raw.iter().map(|&r| reward_map.apply(r)).collect();
@@ -511,6 +535,44 @@ fn labelled_rewards(
     let source = LabelSource::Loaded(&*ds);
     let prepared = PreparedLabelling::prepare(source, &expert.spec(), &spec, key_leaves, d4rl, progress)?;
     Ok(prepared.label_dataset(ds, progress)?)
+}
+
+/// The training data of `ds` with the demonstrations of `expert` marked
+/// ([`OfflineDataset::demonstrations`]): the expert's episodes, added after `ds`'s unless they
+/// are `ds`'s own; and what the run records of the expert, and its transitions.
+fn with_demonstrations(
+    ds: &mut Dataset,
+    expert: &ExpertRef,
+    d4rl: &D4rlOptions,
+    env_id: &str,
+    progress: &Progress,
+) -> Result<(OfflineDataset, seabo_data::ExpertInfo, (Vec<f64>, Vec<f64>, Vec<f64>))> {
+    let (episodes, info) = seabo_data::choose_demonstrations(ds, &expert.spec(), d4rl, progress)?;
+    let transitions = seabo_data::transitions_of(episodes.iter(), ds.obs_dim());
+    if !info.from_self {
+        let first_id = ds.episodes.len();
+        ds.episodes.extend(episodes.into_iter().enumerate().map(|(k, mut e)| {
+            e.id = first_id + k;
+            e
+        }));
+    }
+    let mut start = 0;
+    let mut demonstrations = Vec::new();
+    for (k, e) in ds.episodes.iter().enumerate() {
+        let chosen = if info.from_self {
+            info.episode_ids.contains(&e.id)
+        } else {
+            k >= ds.episodes.len() - info.episode_ids.len()
+        };
+        if chosen && e.steps() > 0 {
+            demonstrations.push(start..start + e.steps());
+        }
+        start += e.steps();
+    }
+    let mut data = to_offline(ds, env_id);
+    data.demonstrations = demonstrations;
+    data.validate()?;
+    Ok((data, info, transitions))
 }
 
 /// `ds` with only its `ceil(fraction * episodes)` highest-return episodes (ties: lower id
@@ -540,7 +602,7 @@ pub fn run(req: &RunRequest, resume: bool, hooks: &RunHooks) -> Result<RunReport
     if hooks.progress {
         if let Some(info) = &loaded.expert {
             eprintln!(
-                "SEABO expert: episode(s) {:?} of {} ({} transitions)",
+                "expert: episode(s) {:?} of {} ({} transitions)",
                 info.episode_ids, info.dataset_id, info.transitions
             );
         }

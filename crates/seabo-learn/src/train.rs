@@ -17,7 +17,7 @@ use crate::config::TrainConfig;
 use crate::dataset::{normalized_score, OfflineDataset};
 use crate::error::{io_err, LearnError, Result};
 use crate::eval::{mean_std, Evaluator};
-use crate::learner::Learner;
+use crate::learner::{Learner, LearnerData};
 use crate::nets::host::{Batch, NamedArray, ObsNorm};
 
 pub use crate::config::new_learner;
@@ -135,6 +135,10 @@ pub(crate) struct TrainData {
     not_done: Vec<f32>,
     /// Each transition's next action (empty unless the learner needs them).
     next_actions: Vec<f32>,
+    /// The rows of the expert's demonstrations and the first rows of the episodes (both empty
+    /// unless the learner imitates demonstrations).
+    expert_rows: Vec<usize>,
+    starts: Vec<usize>,
     /// Of the data it was built from (appended transitions leave it as it was).
     pub(crate) fingerprint: String,
     /// The row indices of the minibatch being sampled (reused).
@@ -156,7 +160,16 @@ fn next_actions(d: &OfflineDataset, actions: &[f32]) -> Vec<f32> {
 }
 
 impl TrainData {
-    pub(crate) fn new(d: &OfflineDataset, rewards: &[f64], norm: &ObsNorm, with_next_actions: bool) -> Self {
+    /// The training arrays of `d` with `rewards`, observations normalised by `norm`; with
+    /// `with_next_actions` each row's next action, with `with_demonstrations` the rows of `d`'s
+    /// demonstrations and of its episodes' first states.
+    pub(crate) fn new(
+        d: &OfflineDataset,
+        rewards: &[f64],
+        norm: &ObsNorm,
+        with_next_actions: bool,
+        with_demonstrations: bool,
+    ) -> Self {
         let observations = norm.apply(&d.observations, d.obs_dim);
         let next_observations = norm.apply(&d.next_observations, d.obs_dim);
         let actions = unit_actions(d);
@@ -170,11 +183,23 @@ impl TrainData {
                 h = (h ^ v.to_bits() as u64).wrapping_mul(0x0100_0000_01b3);
             }
         }
+        let (expert_rows, starts) = if with_demonstrations {
+            let starts = d.episode_ranges().into_iter().map(|(start, _)| start).collect();
+            (d.demonstrations.iter().flat_map(|r| r.clone()).collect(), starts)
+        } else {
+            (Vec::new(), Vec::new())
+        };
+        let mut fingerprint = format!("n={} obs={} act={} fnv={h:016x}", d.len(), d.obs_dim, d.action_dim);
+        if with_demonstrations {
+            fingerprint += &format!(" demonstrations={:?}", d.demonstrations);
+        }
         TrainData {
             n: d.len(),
             obs_dim: d.obs_dim,
             action_dim: d.action_dim,
-            fingerprint: format!("n={} obs={} act={} fnv={h:016x}", d.len(), d.obs_dim, d.action_dim),
+            fingerprint,
+            expert_rows,
+            starts,
             observations,
             next_observations,
             actions,
@@ -264,6 +289,20 @@ impl TrainData {
         // empty unless the learner needs them
         let next_width = if self.next_actions.is_empty() { 0 } else { a };
         gather(&self.next_actions, next_width, rows, &mut out.next_actions);
+        // then, for a learner that imitates demonstrations, as many of theirs and first states
+        let (o, a) = if self.expert_rows.is_empty() { (0, 0) } else { (o, a) };
+        let mut draw = |from: &[usize], rows: &mut Vec<usize>| {
+            rows.clear();
+            if !from.is_empty() {
+                rows.extend((0..size).map(|_| from[rng.random_range(0..from.len())]));
+            }
+        };
+        draw(&self.expert_rows, &mut self.rows);
+        gather(&self.observations, o, &self.rows, &mut out.expert_observations);
+        gather(&self.actions, a, &self.rows, &mut out.expert_actions);
+        gather(&self.next_observations, o, &self.rows, &mut out.expert_next_observations);
+        draw(&self.starts, &mut self.rows);
+        gather(&self.observations, o, &self.rows, &mut out.initial_observations);
     }
 }
 
@@ -413,7 +452,16 @@ impl<'a> Session<'a> {
         };
         cfg.validate()?;
         let learner = make_learner(resumed.as_ref(), &cfg, dataset)?;
-        let data = TrainData::new(dataset, rewards, learner.obs_norm(), cfg.learner().needs_next_actions());
+        let with_demonstrations = cfg.algo.entry().data == LearnerData::Demonstrations;
+        if with_demonstrations && dataset.demonstrations.is_empty() {
+            return Err(LearnError::Config(format!(
+                "{} imitates an expert's demonstrations and the data marks none: give an expert \
+                 (`--expert DATASET`, or `--expert self`)",
+                cfg.algo.name()
+            )));
+        }
+        let next_actions = cfg.learner().needs_next_actions();
+        let data = TrainData::new(dataset, rewards, learner.obs_norm(), next_actions, with_demonstrations);
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         let mut window: LogWindow = (BTreeMap::new(), 0);
         let metrics = match &resumed {

@@ -230,3 +230,60 @@ fn every_learner_resumes_bit_identically_from_its_checkpoint() {
         assert!(ckpt("straight") == ckpt("killed"), "{algo}: and ends with the same parameters");
     }
 }
+
+/// DemoDICE's run: it needs an expert and no labeller, adds the expert's episode to the data
+/// (or finds it there with `self`), marks its rows, trains on them and resumes to the same end.
+#[test]
+fn demonstrations_are_marked_in_the_data_and_train_demodice() {
+    let (Some(medium), Some(expert)) = (shared("seabo-bench/hopper/medium-v0"), shared("seabo-bench/hopper/expert-v0"))
+    else {
+        return;
+    };
+    let tmp = tempdir("demodice");
+    let spec = |dir: &str, expert: Option<&str>| RunSpec {
+        dataset: DatasetRef { source: medium.clone(), ..DatasetRef::default() },
+        run_dir: tmp.join(dir),
+        expert: expert.map(str::to_string),
+        settings: settings(&[
+            ("algo", "demodice"),
+            ("steps", "20"),
+            ("hidden_size", "16"),
+            ("batch_size", "32"),
+            ("log_every", "10"),
+            ("checkpoint_every", "10"),
+        ]),
+        no_eval: true,
+        ..RunSpec::default()
+    };
+    let e = spec("x", None).resolve().unwrap_err().to_string();
+    assert!(e.contains("algo demodice imitates an expert's demonstrations: give an expert"), "{e}");
+    let mut with_labeller = spec("x", Some(&expert));
+    with_labeller.settings.extend(settings(&[("labeller", "otr")]));
+    let e = with_labeller.resolve().unwrap_err().to_string();
+    assert!(e.contains("leave out the labeller otr"), "{e}");
+
+    let req = spec("a", Some(&expert)).resolve().unwrap();
+    assert!(matches!(req.rewards, Rewards::Demonstrations { .. }), "{:?}", req.rewards);
+    assert!(req.label().starts_with("DemoDICE (best episode of"), "{}", req.label());
+    let progress = seabo_data::Progress::hidden();
+    let loaded = run::load_data(&req, &progress).unwrap();
+    let n = loaded.data.len();
+    assert_eq!(loaded.data.demonstrations, vec![n - 1000..n], "the expert's episode, added last");
+    assert!(loaded.rewards.iter().all(|&r| r == 0.0), "no rewards");
+    let (s, _, _) = loaded.expert_transitions.as_ref().unwrap();
+    assert_eq!(&loaded.data.observations[(n - 1000) * 11..], &s[..], "its transitions");
+    let from_self = run::load_data(&spec("s", Some("self")).resolve().unwrap(), &progress).unwrap();
+    let info = from_self.expert.as_ref().unwrap();
+    assert_eq!(from_self.data.len(), n - 1000, "nothing added");
+    let [rows] = &from_self.data.demonstrations[..] else { panic!("{:?}", from_self.data.demonstrations) };
+    assert_eq!(rows.len(), info.transitions);
+
+    let a = run::run(&req, false, &quiet()).unwrap();
+    assert_eq!(a.steps, 20);
+    let req_b = spec("b", Some(&expert)).resolve().unwrap();
+    run::run(&req_b, false, &RunHooks { stop_after: Some(13), ..quiet() }).unwrap();
+    run::resume(&tmp.join("b"), &quiet()).unwrap();
+    let read = |d: &str| std::fs::read_to_string(tmp.join(d).join("metrics.jsonl")).unwrap();
+    assert_eq!(read("a"), read("b"), "a resumed run logs what an uninterrupted one does");
+    assert!(read("a").contains("\"nu_grad_penalty\""), "{}", read("a"));
+}

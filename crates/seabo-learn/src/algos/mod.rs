@@ -11,6 +11,7 @@ pub mod actor_critic;
 pub mod bc;
 pub(crate) mod checks;
 pub mod cql;
+pub mod demodice;
 pub mod iql;
 pub mod rebrac;
 pub mod td3bc;
@@ -73,6 +74,7 @@ registry! {
     bc: bc::BcConfig,
     rebrac: rebrac::RebracConfig,
     cql: cql::CqlConfig,
+    demodice: demodice::DemodiceConfig,
 }
 
 struct TablesVisitor;

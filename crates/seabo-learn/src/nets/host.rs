@@ -24,6 +24,17 @@ pub struct Batch {
     /// episode's next step; an episode's last step repeats its own). Filled only for a learner
     /// that asks ([`crate::learner::LearnerConfig::needs_next_actions`], ReBRAC), else empty.
     pub next_actions: Vec<f32>,
+    /// The expert's demonstrations, for a learner that imitates them
+    /// ([`crate::learner::BatchParts::demonstrations`], DemoDICE), else empty: `size` expert
+    /// transitions (`size x obs_dim`, `size x action_dim`, `size x obs_dim`), drawn uniformly.
+    pub expert_observations: Vec<f32>,
+    /// See [`Batch::expert_observations`].
+    pub expert_actions: Vec<f32>,
+    /// See [`Batch::expert_observations`].
+    pub expert_next_observations: Vec<f32>,
+    /// With the demonstrations: `size x obs_dim` first states of episodes of the data (the
+    /// expert's included), drawn uniformly; else empty.
+    pub initial_observations: Vec<f32>,
 }
 
 /// A named host copy of one tensor, for checkpoints.

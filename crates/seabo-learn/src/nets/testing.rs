@@ -16,7 +16,7 @@ pub(crate) fn random_batch(rng: &mut ChaCha8Rng, size: usize, o: usize, a: usize
         rewards: g(size, -1.0, 3.0),
         next_observations: g(size * o, -2.0, 2.0),
         not_done: (0..size).map(|i| if i % 5 == 0 { 0.0 } else { 1.0 }).collect(),
-        next_actions: Vec::new(),
+        ..Batch::default()
     }
 }
 

@@ -10,19 +10,19 @@ use seabo_core::{OptionSpec, ValueType};
 
 use crate::dataset::OfflineDataset;
 use crate::error::Result;
-use crate::learner::{Algo, Learner, LearnerConfig, LearnerEntry};
+use crate::learner::{Algo, Learner, LearnerConfig, LearnerData, LearnerEntry};
 use crate::nets::host::ObsNorm;
 
 /// BC in the registry ([`crate::algos::LEARNERS`]).
 pub const ENTRY: LearnerEntry =
-    LearnerEntry::new("bc", "BC", "TD3+BC's actor on the squared error to the dataset's actions; no rewards").options(
-        &[OptionSpec::value(
+    LearnerEntry::new("bc", "BC", "TD3+BC's actor on the squared error to the dataset's actions; no rewards")
+        .options(&[OptionSpec::value(
             "top_fraction",
             &["bc.top_fraction"],
             ValueType::Number,
             "train on this fraction of the episodes, those of highest return (0.1: the paper's 10%-BC)",
-        )],
-    );
+        )])
+        .data(LearnerData::Transitions);
 
 impl Algo {
     /// BC.
