@@ -10,7 +10,7 @@
 use std::time::Instant;
 
 use rand::{Rng, SeedableRng};
-use seabo_learn::{new_learner, Algo, Batch, TrainConfig};
+use seabo_learn::{new_learner, Algo, Batch, LearnerData, TrainConfig};
 
 /// The allocator the `seabo` binary and the Python extension use.
 #[global_allocator]
@@ -41,7 +41,8 @@ fn main() {
     let mut agent = new_learner(&cfg, o, a).unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let rows: usize = arg(6).map(|s| s.parse().expect("rows")).unwrap_or(0);
-    let data = random_rows(&mut rng, if rows > 0 { rows } else { 16 * batch_size }, o, a);
+    let mut data = random_rows(&mut rng, if rows > 0 { rows } else { 16 * batch_size }, o, a);
+    data.demonstrations = algo.entry().data == LearnerData::Demonstrations;
     let fixed: Vec<Batch> = (0..16)
         .map(|k| {
             let mut b = Batch::default();
@@ -80,8 +81,10 @@ fn main() {
 }
 
 /// A dataset of random rows: observations and next observations in [-1, 1], actions and next
-/// actions in [-1, 1], rewards in [0, 1], no terminals.
+/// actions in [-1, 1], rewards in [0, 1], no terminals; for a learner of demonstrations, rows
+/// half the dataset away stand for the expert's and for the initial states.
 struct Rows {
+    demonstrations: bool,
     n: usize,
     o: usize,
     a: usize,
@@ -95,6 +98,7 @@ struct Rows {
 fn random_rows(rng: &mut rand_chacha::ChaCha8Rng, n: usize, o: usize, a: usize) -> Rows {
     let mut g = |len: usize, lo: f32, hi: f32| -> Vec<f32> { (0..len).map(|_| rng.random_range(lo..hi)).collect() };
     Rows {
+        demonstrations: false,
         n,
         o,
         a,
@@ -119,6 +123,17 @@ impl Rows {
         pick(&mut out.next_actions, &self.next_actions, self.a);
         pick(&mut out.rewards, &self.rewards, 1);
         out.size = out.rewards.len();
+        if self.demonstrations {
+            let far = rows.clone().map(|i| (i + self.n / 2) % self.n);
+            let pick = |dst: &mut Vec<f32>, src: &[f32], w: usize| {
+                dst.clear();
+                dst.extend(far.clone().flat_map(|i| src[i * w..(i + 1) * w].iter().copied()));
+            };
+            pick(&mut out.expert_observations, &self.obs, self.o);
+            pick(&mut out.expert_actions, &self.actions, self.a);
+            pick(&mut out.expert_next_observations, &self.next_obs, self.o);
+            pick(&mut out.initial_observations, &self.next_obs, self.o);
+        }
         out.not_done.clear();
         out.not_done.resize(out.size, 1.0);
     }

@@ -10,9 +10,10 @@
 //! to the network's output as well.
 //!
 //! Each network runs once on one matrix of every row its losses need: the cost on the expert's
-//! `(s, a)`, the data's and the `2B` mixed inputs; the value on the initial states, the
-//! expert's states, the data's `s'` and `s` and the mixed states. The cost and the value run
-//! side by side; the value's backward and the actor's then do too.
+//! `(s, a)`, the data's and the `2B` mixed inputs; the value on the initial states, the data's
+//! `s'` and `s`, the mixed states and the expert's states (its backward on the rows with an
+//! output gradient alone). The cost's passes run on one thread, the value's and the actor's on
+//! the other, about as much work.
 //!
 //! The math is [`super::agent`]'s losses; the tests check these gradients against burn's
 //! autodiff ([`super::reference`]).
@@ -155,24 +156,9 @@ fn push_mixed(dst: &mut Vec<f32>, x: &[f32], y: &[f32], mix: &[f32], width: usiz
     }
 }
 
-/// What the cost's pass gives the rest of the update: the data's transformed costs `g(c(s, a))`
-/// and the cost's loss and penalty.
-struct CostPass {
-    union_cost: Vec<f64>,
-    loss: f64,
-    penalty: f64,
-}
-
-/// The cost's loss `mean softplus(-c(expert)) + mean softplus(c(data)) + λ P` and its
-/// gradients into `g`, with `P = mean (‖∇ g(c(x̃)) + ε‖ - 1)²` over the mixed inputs.
-fn cost_pass(
-    cfg: &DemodiceConfig,
-    net: &DeepMlp,
-    batch: &Batch,
-    d: &Draws,
-    buf: &mut NetBuffers,
-    g: &mut DeepMlp,
-) -> CostPass {
+/// The cost's rows: the expert's `(s, a)`, the data's, then the `2B` mixed inputs; its
+/// forward on them. Returns the data's transformed costs `g(c(s, a))`.
+fn cost_forward(net: &DeepMlp, batch: &Batch, d: &Draws, buf: &mut NetBuffers) -> Vec<f64> {
     let (b, o) = (batch.size, batch.observations.len() / batch.size);
     let w = net.input;
     buf.x.clear();
@@ -183,10 +169,16 @@ fn cost_pass(
     push_mixed(&mut buf.x, &expert_rows, &union_rows, &d.mix, w);
     let shuffled: Vec<f32> = d.shuffle.iter().flat_map(|&i| row(&union_rows, w, i).iter().copied()).collect();
     push_mixed(&mut buf.x, &shuffled, &union_rows, &d.mix, w);
-    let x = Mat::row_major(&buf.x, 4 * b, w);
-    forward(net, x, &mut buf.acts);
-    let logits = &buf.acts.out;
+    forward(net, Mat::row_major(&buf.x, 4 * b, w), &mut buf.acts);
+    (0..b).map(|i| cost_transform(buf.acts.out[b + i] as f64).0).collect()
+}
 
+/// After [`cost_forward`]: the cost's loss `mean softplus(-c(expert)) + mean softplus(c(data))
+/// + λ P` and its gradients into `g`, with `P = mean (‖∇ g(c(x̃)) + ε‖ - 1)²` over the mixed
+/// inputs; returns the loss and `P`.
+fn cost_backward(cfg: &DemodiceConfig, net: &DeepMlp, b: usize, buf: &mut NetBuffers, g: &mut DeepMlp) -> (f64, f64) {
+    let w = net.input;
+    let logits = &buf.acts.out;
     let (bf, lambda) = (b as f64, cfg.cost_grad_penalty);
     buf.dout.resize(4 * b, 0.0);
     let mut loss = 0.0;
@@ -196,8 +188,6 @@ fn cost_pass(
         buf.dout[i] = (-1.0 / (1.0 + e.exp()) / bf) as f32;
         buf.dout[b + i] = (1.0 / (1.0 + (-u).exp()) / bf) as f32;
     }
-    let union_cost = (0..b).map(|i| cost_transform(logits[b + i] as f64).0).collect();
-
     // The penalty on the 2B mixed rows.
     let mixed = 2 * b..4 * b;
     let rows = mixed.len() as f64;
@@ -217,39 +207,41 @@ fn cost_pass(
             *dst = (lambda * g1 * scale * q) as f32;
         }
     }
+    let x = Mat::row_major(&buf.x, 4 * b, w);
     backward(net, x, &buf.acts, &buf.dout, Some(g), None, &mut buf.scratch);
     buf.grad.backward(net, &buf.acts, mixed, &dv, g);
     g.layer_mut(2).b.fill(0.0);
-    CostPass { union_cost, loss: loss + lambda * penalty, penalty }
+    (loss + lambda * penalty, penalty)
 }
 
-/// The value's rows: the initial states, the expert's states, the data's `s'` and `s`, then
-/// the mixed states and next states (the penalty's rows are the last `3B`).
+/// The value's rows: the initial states, the data's `s'` and `s`, the states and next states
+/// mixed between the expert's and the data's, then the expert's states (for a statistic): the
+/// losses' rows are the first `3B`, the penalty's the `3B` from the data's `s` on.
 fn nu_forward(net: &DeepMlp, batch: &Batch, d: &Draws, buf: &mut NetBuffers) {
     let (b, o) = (batch.size, net.input);
     buf.x.clear();
-    for part in [&batch.initial_observations, &batch.expert_observations, &batch.next_observations, &batch.observations]
-    {
+    for part in [&batch.initial_observations, &batch.next_observations, &batch.observations] {
         buf.x.extend_from_slice(part);
     }
     push_mixed(&mut buf.x, &batch.expert_observations, &batch.observations, &d.nu_mix, o);
     push_mixed(&mut buf.x, &batch.expert_next_observations, &batch.next_observations, &d.nu_mix, o);
+    buf.x.extend_from_slice(&batch.expert_observations);
     forward(net, Mat::row_major(&buf.x, 6 * b, o), &mut buf.acts);
 }
 
-/// Row ranges of the value's forward ([`nu_forward`]) for a batch of `b` rows.
+/// Row ranges of the value's forward ([`nu_forward`]) for a batch of `b` rows: the initial
+/// states, the data's `s'`, its `s`, the penalty's rows and the expert's states.
 fn nu_rows(b: usize) -> [std::ops::Range<usize>; 5] {
-    [0..b, b..2 * b, 2 * b..3 * b, 3 * b..4 * b, 3 * b..6 * b]
+    [0..b, b..2 * b, 2 * b..3 * b, 2 * b..5 * b, 5 * b..6 * b]
 }
 
 /// The value's loss `(1 + α) logsumexp(A / (1 + α)) + (1 - γ) mean ν(s₀) + λ mean ‖∇ν + ε‖²`
 /// and its gradients into `g`, given the advantages' softmax `p`; returns the penalty.
 fn nu_backward(cfg: &DemodiceConfig, net: &DeepMlp, b: usize, p: &[f64], buf: &mut NetBuffers, g: &mut DeepMlp) -> f64 {
     let o = net.input;
-    let [init, _, next, now, penalised] = nu_rows(b);
+    let [init, next, now, penalised, _] = nu_rows(b);
     let (gamma, lambda) = (cfg.discount, cfg.nu_grad_penalty);
-    buf.dout.clear();
-    buf.dout.resize(6 * b, 0.0);
+    buf.dout.resize(3 * b, 0.0);
     buf.dout[init].fill(((1.0 - gamma) / b as f64) as f32);
     for i in 0..b {
         buf.dout[next.start + i] = (gamma * p[i]) as f32;
@@ -268,19 +260,23 @@ fn nu_backward(cfg: &DemodiceConfig, net: &DeepMlp, b: usize, p: &[f64], buf: &m
             (lambda * 2.0 * q / rows) as f32
         })
         .collect();
-    let x = Mat::row_major(&buf.x, 6 * b, o);
+    // the losses' rows only: the others' output gradients are 0
+    let x = Mat::row_major(&buf.x, 3 * b, o);
     backward(net, x, &buf.acts, &buf.dout, Some(g), None, &mut buf.scratch);
     buf.grad.backward(net, &buf.acts, penalised, &dv, g);
     g.layer_mut(2).b.fill(0.0);
     penalty
 }
 
-/// The actor's weighted log-likelihood loss `-mean(w log π(a|s))` with the weights `w`, and its
-/// gradients into `g`.
-fn actor_pass(net: &DeepMlp, batch: &Batch, w: &[f64], buf: &mut NetBuffers, g: &mut DeepMlp) -> f64 {
+/// The actor's forward on the data's states.
+fn actor_forward(net: &DeepMlp, batch: &Batch, buf: &mut NetBuffers) {
+    forward(net, Mat::row_major(&batch.observations, batch.size, net.input), &mut buf.acts);
+}
+
+/// After [`actor_forward`]: the weighted log-likelihood loss `-mean(w log π(a|s))` with the
+/// weights `w`, and its gradients into `g`.
+fn actor_backward(net: &DeepMlp, batch: &Batch, w: &[f64], buf: &mut NetBuffers, g: &mut DeepMlp) -> f64 {
     let (b, o, a) = (batch.size, net.input, net.output / 2);
-    let x = Mat::row_major(&batch.observations, b, o);
-    forward(net, x, &mut buf.acts);
     buf.dout.resize(b * 2 * a, 0.0);
     let half_log_tau = 0.5 * std::f64::consts::TAU.ln();
     let mut loss = 0.0;
@@ -292,11 +288,11 @@ fn actor_pass(net: &DeepMlp, batch: &Batch, w: &[f64], buf: &mut NetBuffers, g: 
             let (mu_raw, ls_raw) = (out[j], out[a + j]);
             let mu = mu_raw.clamp(MEAN_RANGE.0, MEAN_RANGE.1) as f64;
             let ls = ls_raw.clamp(LOG_STD_RANGE.0, LOG_STD_RANGE.1) as f64;
-            let act = batch.actions[i * a + j].clamp(-1.0 + EPS, 1.0 - EPS) as f64;
-            let (u, raw) = (act.atanh(), batch.actions[i * a + j] as f64);
+            let raw = batch.actions[i * a + j];
+            let u = (raw.clamp(-1.0 + EPS, 1.0 - EPS) as f64).atanh();
             let var = (2.0 * ls).exp();
             let z2 = (u - mu) * (u - mu) / var;
-            log_p += -0.5 * z2 - ls - half_log_tau - (1.0 - raw * raw + EPS as f64).ln();
+            log_p += -0.5 * z2 - ls - half_log_tau - (1.0 - (raw * raw) as f64 + EPS as f64).ln();
             let k = -w[i] / b as f64;
             let inside = |x: f32, (lo, hi): (f32, f32)| lo <= x && x <= hi;
             d[j] = if inside(mu_raw, MEAN_RANGE) { (k * (u - mu) / var) as f32 } else { 0.0 };
@@ -304,6 +300,7 @@ fn actor_pass(net: &DeepMlp, batch: &Batch, w: &[f64], buf: &mut NetBuffers, g: 
         }
         loss -= w[i] * log_p / b as f64;
     }
+    let x = Mat::row_major(&batch.observations, b, o);
     backward(net, x, &buf.acts, &buf.dout, Some(g), None, &mut buf.scratch);
     loss
 }
@@ -314,28 +311,39 @@ pub(crate) fn gradients(cfg: &DemodiceConfig, st: &State, batch: &Batch, d: &Dra
     let p = &st.trained;
     let b = batch.size;
     let Workspace { cost, nu, actor, grads } = ws;
-    let (c, ()) = rayon::join(
-        || flush_subnormals(|| cost_pass(cfg, &p.cost, batch, d, cost, &mut grads.cost)),
-        || flush_subnormals(|| nu_forward(&p.nu, batch, d, nu)),
+    // The forward passes, the cost's on one thread, the value's and the actor's on the other.
+    let (union_cost, ()) = rayon::join(
+        || flush_subnormals(|| cost_forward(&p.cost, batch, d, cost)),
+        || {
+            flush_subnormals(|| {
+                nu_forward(&p.nu, batch, d, nu);
+                actor_forward(&p.actor, batch, actor);
+            })
+        },
     );
     let values = &nu.acts.out;
-    let [init, expert, next, now, _] = nu_rows(b);
+    let [init, next, now, _, expert] = nu_rows(b);
     let mean = |r: std::ops::Range<usize>| values[r].iter().map(|&v| v as f64).sum::<f64>() / b as f64;
     let adv: Vec<f64> = (0..b)
-        .map(|i| -c.union_cost[i] + cfg.discount * values[next.start + i] as f64 - values[now.start + i] as f64)
+        .map(|i| -union_cost[i] + cfg.discount * values[next.start + i] as f64 - values[now.start + i] as f64)
         .collect();
     let k = 1.0 + cfg.alpha;
     let top = adv.iter().fold(f64::NEG_INFINITY, |m, &x| m.max(x / k));
-    let sum: f64 = adv.iter().map(|&x| (x / k - top).exp()).sum();
-    let lse = top + sum.ln();
+    let lse = top + adv.iter().map(|&x| (x / k - top).exp()).sum::<f64>().ln();
     let softmax: Vec<f64> = adv.iter().map(|&x| (x / k - lse).exp()).collect();
     let weights: Vec<f64> = softmax.iter().map(|s| s * b as f64).collect();
     let (init_nu, expert_nu, union_nu) = (mean(init), mean(expert), mean(now));
     let union_adv = adv.iter().sum::<f64>() / b as f64;
-    let (nu_penalty, actor_loss) = rayon::join(
-        || flush_subnormals(|| nu_backward(cfg, &p.nu, b, &softmax, nu, &mut grads.nu)),
-        || flush_subnormals(|| actor_pass(&p.actor, batch, &weights, actor, &mut grads.actor)),
+    // The backward passes, the cost's on one thread, the value's and the actor's on the other.
+    let ((cost_loss, cost_penalty), (nu_penalty, actor_loss)) = rayon::join(
+        || flush_subnormals(|| cost_backward(cfg, &p.cost, b, cost, &mut grads.cost)),
+        || {
+            flush_subnormals(|| {
+                let nu_penalty = nu_backward(cfg, &p.nu, b, &softmax, nu, &mut grads.nu);
+                (nu_penalty, actor_backward(&p.actor, batch, &weights, actor, &mut grads.actor))
+            })
+        },
     );
     let nu_loss = k * lse + (1.0 - cfg.discount) * init_nu + cfg.nu_grad_penalty * nu_penalty;
-    named_stats([c.loss, nu_loss, actor_loss, c.penalty, nu_penalty, expert_nu, union_nu, init_nu, union_adv])
+    named_stats([cost_loss, nu_loss, actor_loss, cost_penalty, nu_penalty, expert_nu, union_nu, init_nu, union_adv])
 }
