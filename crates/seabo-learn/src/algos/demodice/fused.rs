@@ -12,8 +12,8 @@
 //! Each network runs once on one matrix of every row its losses need: the cost on the expert's
 //! `(s, a)`, the data's and the `2B` mixed inputs; the value on the initial states, the data's
 //! `s'` and `s`, the mixed states and the expert's states (its backward on the rows with an
-//! output gradient alone). The cost's passes run on one thread, the value's and the actor's on
-//! the other, about as much work.
+//! output gradient alone). The cost's and the actor's passes run on one thread, the value's on
+//! the other: about as much work each.
 //!
 //! The math is [`super::agent`]'s losses; the tests check these gradients against burn's
 //! autodiff ([`super::reference`]).
@@ -311,15 +311,15 @@ pub(crate) fn gradients(cfg: &DemodiceConfig, st: &State, batch: &Batch, d: &Dra
     let p = &st.trained;
     let b = batch.size;
     let Workspace { cost, nu, actor, grads } = ws;
-    // The forward passes, the cost's on one thread, the value's and the actor's on the other.
+    // The forward passes, the cost's and the actor's on one thread, the value's on the other.
     let (union_cost, ()) = rayon::join(
-        || flush_subnormals(|| cost_forward(&p.cost, batch, d, cost)),
         || {
             flush_subnormals(|| {
-                nu_forward(&p.nu, batch, d, nu);
                 actor_forward(&p.actor, batch, actor);
+                cost_forward(&p.cost, batch, d, cost)
             })
         },
+        || flush_subnormals(|| nu_forward(&p.nu, batch, d, nu)),
     );
     let values = &nu.acts.out;
     let [init, next, now, _, expert] = nu_rows(b);
@@ -334,15 +334,15 @@ pub(crate) fn gradients(cfg: &DemodiceConfig, st: &State, batch: &Batch, d: &Dra
     let weights: Vec<f64> = softmax.iter().map(|s| s * b as f64).collect();
     let (init_nu, expert_nu, union_nu) = (mean(init), mean(expert), mean(now));
     let union_adv = adv.iter().sum::<f64>() / b as f64;
-    // The backward passes, the cost's on one thread, the value's and the actor's on the other.
-    let ((cost_loss, cost_penalty), (nu_penalty, actor_loss)) = rayon::join(
-        || flush_subnormals(|| cost_backward(cfg, &p.cost, b, cost, &mut grads.cost)),
+    // The backward passes, the cost's and the actor's on one thread, the value's on the other.
+    let (((cost_loss, cost_penalty), actor_loss), nu_penalty) = rayon::join(
         || {
             flush_subnormals(|| {
-                let nu_penalty = nu_backward(cfg, &p.nu, b, &softmax, nu, &mut grads.nu);
-                (nu_penalty, actor_backward(&p.actor, batch, &weights, actor, &mut grads.actor))
+                let actor_loss = actor_backward(&p.actor, batch, &weights, actor, &mut grads.actor);
+                (cost_backward(cfg, &p.cost, b, cost, &mut grads.cost), actor_loss)
             })
         },
+        || flush_subnormals(|| nu_backward(cfg, &p.nu, b, &softmax, nu, &mut grads.nu)),
     );
     let nu_loss = k * lse + (1.0 - cfg.discount) * init_nu + cfg.nu_grad_penalty * nu_penalty;
     named_stats([cost_loss, nu_loss, actor_loss, cost_penalty, nu_penalty, expert_nu, union_nu, init_nu, union_adv])
