@@ -3,7 +3,7 @@
 (`bench_update`, the learner alone on batches it holds) for each learner, in one run, with the
 ratio, and PyTorch's update where bench_update.py has a peer.
 
-    MINARI_DATASETS_PATH=../shared/minari python benchmarks/bench_loop.py [--learners iql,td3bc,bc,rebrac,cql]
+    MINARI_DATASETS_PATH=../shared/minari python benchmarks/bench_loop.py [--learners iql,td3bc,bc,rebrac,cql,demodice]
         [--reps 3] [--threads 2] [--scale 1.0] [--no-torch] [--seabo EXE] [--update-exe EXE]
 
 `seabo train` runs on the shared Hopper data (`seabo-bench/hopper/medium-v0` with SEABO rewards
@@ -31,13 +31,13 @@ import time
 
 from bench_update import BATCH, ROOT, TITLES, build, rust, torch_rate
 
-LEARNERS = ["iql", "td3bc", "bc", "rebrac", "cql"]
+LEARNERS = ["iql", "td3bc", "bc", "rebrac", "cql", "demodice"]
 TITLES = {**TITLES, "bc": "BC"}
 BATCH = {**BATCH, "bc": 256}
 # (short, long) run lengths: about 3 s and 25-35 s of steps on 2 Zen 1 cores.
-STEPS = {"iql": (500, 3500), "td3bc": (500, 3500), "bc": (1000, 9000), "rebrac": (100, 800), "cql": (20, 140)}
+STEPS = {"iql": (500, 3500), "td3bc": (500, 3500), "bc": (1000, 9000), "rebrac": (100, 800), "cql": (20, 140), "demodice": (60, 700)}
 # Timed steps of the update alone (a few seconds' worth).
-UPDATE_STEPS = {"rebrac": 60, "cql": 40}
+UPDATE_STEPS = {"rebrac": 60, "cql": 40, "demodice": 80}
 DATASET, EXPERT = "seabo-bench/hopper/medium-v0", "seabo-bench/hopper/expert-v0"
 # Transitions of DATASET (`seabo info`).
 DATASET_ROWS = 200_066

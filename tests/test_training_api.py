@@ -313,13 +313,14 @@ def _learners():
 
 @pytest.mark.parametrize("algo", _learners())
 def test_every_learners_policy_loads_as_numpy(root, tmp_path, algo):
-    """`load_policy` reads every registered learner's actor (ReBRAC's LayerNorm actor and CQL's
-    Gaussian head included) and plays the episode that the Rust learner plays."""
+    """`load_policy` reads every registered learner's actor (ReBRAC's LayerNorm actor, CQL's and
+    DemoDICE's Gaussian heads included) and plays the episode that the Rust learner plays."""
     import gymnasium as gym
     import seabo
 
     os.environ["MINARI_DATASETS_PATH"] = str(root)
-    extra = {"set": {"rebrac.actor_layernorm": True}} if algo == "rebrac" else {}
+    extras = {"rebrac": {"set": {"rebrac.actor_layernorm": True}}, "demodice": {"expert": EXPERT}}
+    extra = extras.get(algo, {})
     r = seabo.train(
         MEDIUM,
         algo=algo,

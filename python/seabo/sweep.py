@@ -27,7 +27,9 @@ A sweep file (TOML)::
 
 A method's rewards are the dataset's unless it names an ``expert`` (or says ``rewards = "seabo"``
 and its datasets name theirs); ``labeller = "otr"`` (``pwil``, ``uds``, ``oril``) labels them
-with another labeller than SEABO, and ``[grid] labeller = [...]`` makes it an axis. Every
+with another labeller than SEABO, and ``[grid] labeller = [...]`` makes it an axis. A learner
+of demonstrations (``algo = "demodice"``) says ``rewards = "demonstrations"``: it takes the
+expert as the labellers do and labels nothing. Every
 field is checked against the fields ``seabo train`` accepts and the type of value each takes
 (``train.steps must be a non-negative integer, got "many"``), and every dataset must resolve,
 before anything starts.
@@ -110,6 +112,9 @@ TOP_KEYS = {
 }
 DATASET_KEYS = {"id", "label", "expert", "methods"}
 METHOD_KEYS = {"rewards", "label"}
+#: A method's ``rewards``: the dataset's, a labeller's from an expert, or none and the expert's
+#: demonstrations beside the data (DemoDICE).
+REWARDS = ("dataset", "seabo", "demonstrations")
 #: `seabo train` flags a sweep sets itself (or that make no sense in one).
 RESERVED = {"out", "resume", "quiet", "json", "help", "version", "dataset"}
 #: Keywords of seabo.train besides its run options (``seabo.option_schema()``), and the type of
@@ -323,8 +328,9 @@ def _methods(spec: dict, fields: dict[str, Kind]) -> dict:
             raise SweepError(f"methods.{mname} must be a table ([methods.{mname}]), got {_show(m)}")
         if "label" in m:
             _check_type(f"methods.{mname}.label", m["label"], "str")
-        if m.get("rewards", "dataset") not in ("dataset", "seabo"):
-            raise SweepError(f'methods.{mname}.rewards must be "dataset" or "seabo", got {_show(m["rewards"])}')
+        if m.get("rewards", "dataset") not in REWARDS:
+            kinds = ", ".join(f'"{k}"' for k in REWARDS)
+            raise SweepError(f"methods.{mname}.rewards must be one of {kinds}, got {_show(m['rewards'])}")
         _check_fields(
             f"[methods.{mname}]", {k: v for k, v in m.items() if k not in METHOD_KEYS}, fields, f"methods.{mname}"
         )
@@ -413,12 +419,11 @@ def _method_expert(mname: str, m: dict, d: dict, check: bool) -> tuple[str, str 
     method's expert, else the dataset's."""
     rewards = m.get("rewards", "seabo" if "expert" in m else "dataset")
     expert = m.get("expert")
-    if rewards == "seabo":
+    if rewards != "dataset":
         expert = expert or d["expert"]
         if not expert:
-            raise SweepError(
-                f"[methods.{mname}] uses SEABO rewards but neither it nor dataset {d['id']!r} names an `expert`"
-            )
+            uses = "SEABO rewards" if rewards == "seabo" else "an expert's demonstrations"
+            raise SweepError(f"[methods.{mname}] uses {uses} but neither it nor dataset {d['id']!r} names an `expert`")
         if check and expert != "self":
             resolve_dataset(expert)
     elif expert:
