@@ -19,13 +19,15 @@ const RUN_DEFINING: [&str; 8] =
 #[derive(Debug, clap::Args)]
 #[command(mut_arg("expert", |a| a.help(
     "Train on SEABO rewards against this expert (a dataset id, a path, or \"self\" for the dataset's own best \
-     episodes); without it, on the dataset's rewards (BC: none)"
+     episodes); without it, on the dataset's rewards (BC: none). DemoDICE learns from this expert's \
+     demonstrations instead (required)"
 )))]
 pub struct TrainArgs {
     /// The dataset: a Minari id (under $MINARI_DATASETS_PATH), a dataset folder, or a D4RL .hdf5 file. Not needed with --resume.
     #[arg(required_unless_present = "resume", conflicts_with = "resume")]
     pub dataset: Option<String>,
-    /// The expert of SEABO rewards; without --expert, train on the dataset's rewards (BC: none).
+    /// The expert of SEABO rewards (DemoDICE: of its demonstrations); without --expert, train on
+    /// the dataset's rewards (BC: none).
     #[command(flatten)]
     pub expert: ExpertArgs,
     /// Run directory (run.json, metrics.jsonl, checkpoint.safetensors, learning_curve.png).
