@@ -8,7 +8,7 @@ use seabo_core::LabellerConfig;
 use seabo_learn::labellers::RunLabeller;
 use seabo_learn::overlay::{parse_value, Setting};
 use seabo_learn::run::{self, DatasetRef, RunHooks, RunRecord, RunSpec, RunStatus};
-use seabo_learn::{RewardScaling, Rewards};
+use seabo_learn::{LearnerData, RewardScaling, Rewards};
 
 fn shared(id: &str) -> Option<String> {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/minari").join(id);
@@ -194,9 +194,12 @@ fn every_learner_resumes_bit_identically_from_its_checkpoint() {
     let Some(medium) = shared("seabo-bench/hopper/medium-v0") else { return };
     let tmp = tempdir("every");
     for algo in seabo_learn::Algo::NAMES {
+        // a learner of demonstrations imitates the dataset's own best episode
+        let demonstrations = seabo_learn::Algo::named(algo).unwrap().entry().data == LearnerData::Demonstrations;
         let spec = |dir: &str| RunSpec {
             dataset: DatasetRef { source: medium.clone(), ..DatasetRef::default() },
             run_dir: tmp.join(algo).join(dir),
+            expert: demonstrations.then(|| "self".to_string()),
             settings: settings(&[
                 ("algo", algo),
                 ("steps", "30"),
