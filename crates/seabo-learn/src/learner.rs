@@ -152,6 +152,15 @@ impl LearnerCore {
 /// Named statistics of one update (losses, means), averaged and logged by the trainer.
 pub type Stats = Vec<(&'static str, f64)>;
 
+/// Refuses the statistics of update `t` when a loss among them (a name ending in `_loss`) is
+/// not finite: training diverged, and `hint` says what to check.
+pub(crate) fn check_losses(stats: &Stats, t: u64, hint: &str) -> Result<()> {
+    if stats.iter().any(|(k, v)| k.ends_with("_loss") && !v.is_finite()) {
+        return Err(LearnError::Dataset(format!("training diverged at step {t}: {stats:?} ({hint})")));
+    }
+    Ok(())
+}
+
 /// A learner: parameters, targets, optimiser state and step counter of one algorithm.
 ///
 /// Tensor names (in [`Learner::export`], and so in checkpoints) are `NETWORK.LAYER.KIND`,
@@ -262,4 +271,17 @@ pub trait LearnerConfig {
     }
     /// A fresh learner for a run of `total_steps` steps, initialised from `seed`.
     fn build(&self, obs_dim: usize, action_dim: usize, total_steps: u64, seed: u64) -> Result<Box<dyn Learner>>;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_loss_that_is_not_finite_stops_training_with_its_step_and_hint() {
+        check_losses(&vec![("q_loss", 1.0), ("q_mean", f64::NAN)], 3, "hint").unwrap();
+        let e = check_losses(&vec![("q_loss", 1.0), ("pi_loss", f64::INFINITY)], 3, "lower the rate").unwrap_err();
+        let e = e.to_string();
+        assert!(e.contains("diverged at step 3") && e.contains("pi_loss") && e.contains("lower the rate"), "{e}");
+    }
 }

@@ -26,8 +26,8 @@ use super::fused;
 use super::reference;
 use super::state::{Actor, Draws, State, Trained};
 use crate::backend::{Device, GradientBackend};
-use crate::error::{LearnError, Result};
-use crate::learner::{Learner, LearnerCore, Stats};
+use crate::error::Result;
+use crate::learner::{check_losses, Learner, LearnerCore, Stats};
 use crate::nets::deep_mlp::{forward, Acts};
 use crate::nets::host::{flush_subnormals, Batch, Mat, NamedArray};
 use crate::nets::input::{act_input, check_batch};
@@ -78,12 +78,7 @@ impl CqlAgent {
         let stats = flush_subnormals(|| self.gradients(batch, draws))?;
         self.state.step(&self.ws.grads, &self.cfg, t);
         self.core.step = t;
-        let loss = stats.iter().filter(|(k, _)| k.ends_with("_loss")).map(|(_, v)| v).sum::<f64>();
-        if !loss.is_finite() {
-            return Err(LearnError::Dataset(format!(
-                "training diverged at step {t}: {stats:?} (check the reward scale and learning rates)"
-            )));
-        }
+        check_losses(&stats, t, "check the reward scale and learning rates")?;
         Ok(stats)
     }
 
