@@ -35,7 +35,14 @@ LEARNERS = ["iql", "td3bc", "bc", "rebrac", "cql", "demodice"]
 TITLES = {**TITLES, "bc": "BC"}
 BATCH = {**BATCH, "bc": 256}
 # (short, long) run lengths: about 3 s and 25-35 s of steps on 2 Zen 1 cores.
-STEPS = {"iql": (500, 3500), "td3bc": (500, 3500), "bc": (1000, 9000), "rebrac": (100, 800), "cql": (20, 140), "demodice": (60, 700)}
+STEPS = {
+    "iql": (500, 3500),
+    "td3bc": (500, 3500),
+    "bc": (1000, 9000),
+    "rebrac": (100, 800),
+    "cql": (20, 140),
+    "demodice": (60, 700),
+}
 # Timed steps of the update alone (a few seconds' worth).
 UPDATE_STEPS = {"rebrac": 60, "cql": 40, "demodice": 80}
 DATASET, EXPERT = "seabo-bench/hopper/medium-v0", "seabo-bench/hopper/expert-v0"

@@ -62,6 +62,9 @@ from torch import nn
 from torch.distributions import Normal
 
 DEFAULTS = {
+    # the cost's input: "sa" (DemoDICE's (s, a)) or "ss" (LobsDICE's (s, s'), with the authors'
+    # closed-form mu, whose network then enters no loss but its own penalty: see lobsdice.py)
+    "cost_key": "sa",
     "hidden_size": 256,
     "batch_size": 512,
     "critic_lr": 3e-4,
@@ -142,7 +145,10 @@ class TorchDemoDICE:
         self.obs_dim, self.action_dim, self.dtype = obs_dim, action_dim, dtype
         self.generator = torch.Generator().manual_seed(seed)
         h = c["hidden_size"]
-        self.cost = mlp(obs_dim + action_dim, 1, h, last_bias=False).to(dtype)
+        if c["cost_key"] not in ("sa", "ss"):
+            raise ValueError(f"TorchDemoDICE: cost_key must be 'sa' or 'ss', got {c['cost_key']!r}")
+        cost_in = 2 * obs_dim if c["cost_key"] == "ss" else obs_dim + action_dim
+        self.cost = mlp(cost_in, 1, h, last_bias=False).to(dtype)
         self.nu = mlp(obs_dim, 1, h, last_bias=False).to(dtype)
         self.actor = mlp(obs_dim, 2 * action_dim, h, last_bias=True).to(dtype)
         with torch.no_grad():
@@ -229,7 +235,10 @@ class TorchDemoDICE:
         es, ea, es2 = x["expert_observations"], x["expert_actions"], x["expert_next_observations"]
 
         # the cost: a discriminator of expert rows against union rows, with its gradient penalty
-        expert_in, union_in = torch.cat([es, ea], -1), torch.cat([s, a], -1)
+        if c["cost_key"] == "ss":  # LobsDICE: the expert's state transitions
+            expert_in, union_in = torch.cat([es, es2], -1), torch.cat([s, s2], -1)
+        else:
+            expert_in, union_in = torch.cat([es, ea], -1), torch.cat([s, a], -1)
         expert_logits, union_logits = self.value(self.cost, expert_in), self.value(self.cost, union_in)
         mix = d["mix"].unsqueeze(-1)
         mixed = torch.cat(

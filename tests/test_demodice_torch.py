@@ -364,6 +364,7 @@ def assert_matches(rust, stats, state, label):
 
 RUST_CASES = {
     "defaults": ({}, 8),
+    "lobsdice": ({"cost_key": "ss"}, 8),
     "alpha0": ({"alpha": 0.0}, 8),
     "no-penalties": ({"cost_grad_penalty": 0.0, "nu_grad_penalty": 0.0, "discount": 0.9}, 8),
     "alpha0-strong-penalties": (

@@ -311,7 +311,10 @@ def test_values_of_the_wrong_type_fail_before_anything_starts(env, tmp_path, cap
         (_spec(train={"hidden_size": True}), "train.hidden_size must be a non-negative integer, got true"),
         (_spec(train={"set": 3}), "train.set must be a table"),
         (_spec(methods={"iql": {"expectile": [0.7]}}), r"methods.iql.expectile must be a number, got \[0.7\]"),
-        (_spec(methods={"iql": {"rewards": 1}}), 'methods.iql.rewards must be one of "dataset", "seabo", "demonstrations", got 1'),
+        (
+            _spec(methods={"iql": {"rewards": 1}}),
+            'methods.iql.rewards must be one of "dataset", "seabo", "demonstrations", got 1',
+        ),
         (_spec(methods={"iql": 3}), r"methods.iql must be a table \(\[methods.iql\]\), got 3"),
         (_spec(datasets=[{"id": medium, "eval_episodes": 1.5}]), r"datasets\[0\].eval_episodes must be a non-negative"),
         (_spec(datasets=[medium, {"id": medium, "label": 2}]), r"datasets\[1\].label must be a string, got 2"),

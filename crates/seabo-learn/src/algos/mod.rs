@@ -13,6 +13,7 @@ pub(crate) mod checks;
 pub mod cql;
 pub mod demodice;
 pub mod iql;
+pub mod lobsdice;
 pub mod rebrac;
 pub mod td3bc;
 
@@ -75,6 +76,7 @@ registry! {
     rebrac: rebrac::RebracConfig,
     cql: cql::CqlConfig,
     demodice: demodice::DemodiceConfig,
+    lobsdice: lobsdice::LobsdiceConfig,
 }
 
 struct TablesVisitor;

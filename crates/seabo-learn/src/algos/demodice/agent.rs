@@ -21,6 +21,8 @@
 //! so a resumed run draws what an uninterrupted one does. The gradients come from
 //! [`super::fused`] (hand-written, CPU) or [`super::reference`] (burn's autodiff).
 
+use seabo_core::KeyMode;
+
 use super::config::DemodiceConfig;
 use super::fused;
 #[cfg(feature = "burn-reference")]
@@ -51,10 +53,10 @@ impl DemodiceAgent {
     /// update's draws, so a resumed run must be built with the seed of the original before
     /// [`Learner::import`].
     pub fn new(cfg: DemodiceConfig, obs_dim: usize, action_dim: usize, seed: u64) -> Result<Self> {
-        cfg.validate()?;
+        cfg.validate_as("demodice")?;
         let (core, device, mut rng) =
             LearnerCore::start(obs_dim, action_dim, cfg.backend, seed ^ 0xd1ce_0000_0000_0001)?;
-        let trained = Trained::init(&mut rng, obs_dim, action_dim, cfg.hidden_size);
+        let trained = Trained::init(&mut rng, obs_dim, action_dim, cfg.hidden_size, cfg.cost_key);
         let ws = fused::Workspace::new(&trained);
         Ok(Self { state: State::new(trained), ws, cfg, core, seed, device })
     }
@@ -69,7 +71,7 @@ impl DemodiceAgent {
     pub fn update_with(&mut self, batch: &Batch, draws: &Draws) -> Result<Stats> {
         let (o, a) = (self.core.obs_dim, self.core.action_dim);
         check_batch(batch, o, a)?;
-        check_demonstrations(batch, o, a)?;
+        check_demonstrations(batch, o, a, self.cfg.cost_key)?;
         draws.check(batch.size)?;
         let t = self.core.step + 1;
         let stats = flush_subnormals(|| self.gradients(batch, draws))?;
@@ -95,16 +97,17 @@ impl DemodiceAgent {
     }
 }
 
-/// Refuses a batch without the expert's rows and the initial states of its size.
-fn check_demonstrations(batch: &Batch, o: usize, a: usize) -> Result<()> {
+/// Refuses a batch without the expert's rows (their actions only where the cost reads them)
+/// and the initial states of its size.
+fn check_demonstrations(batch: &Batch, o: usize, a: usize, key: KeyMode) -> Result<()> {
     let b = batch.size;
     let parts = [
         ("expert_observations", batch.expert_observations.len(), b * o),
-        ("expert_actions", batch.expert_actions.len(), b * a),
         ("expert_next_observations", batch.expert_next_observations.len(), b * o),
         ("initial_observations", batch.initial_observations.len(), b * o),
     ];
-    for (name, got, want) in parts {
+    let actions = ("expert_actions", batch.expert_actions.len(), b * a);
+    for (name, got, want) in parts.into_iter().chain((key == KeyMode::Sa).then_some(actions)) {
         if got != want {
             return Err(LearnError::Dataset(format!(
                 "DemoDICE's batch of {b} rows needs {want} values of `{name}`, got {got} (a batch of demonstrations)"

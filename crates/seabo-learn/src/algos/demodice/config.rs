@@ -2,6 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use seabo_core::KeyMode;
+
 use crate::algos::checks::{Checks, Interval};
 use crate::backend::GradientBackend;
 use crate::dataset::OfflineDataset;
@@ -26,6 +28,9 @@ use crate::nets::input::state_norm;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DemodiceConfig {
+    /// The cost's input: `sa` (DemoDICE's `(s, a)`) or `ss` (LobsDICE's `(s, s')`: the
+    /// expert's states alone, learning from observations).
+    pub cost_key: KeyMode,
     /// Width of every hidden layer of the three networks.
     pub hidden_size: usize,
     /// Minibatch size (of the data, and as many expert transitions and initial states).
@@ -60,6 +65,7 @@ pub struct DemodiceConfig {
 impl Default for DemodiceConfig {
     fn default() -> Self {
         Self {
+            cost_key: KeyMode::Sa,
             hidden_size: 256,
             batch_size: 512,
             critic_lr: 3e-4,
@@ -79,9 +85,11 @@ impl Default for DemodiceConfig {
 }
 
 impl DemodiceConfig {
-    /// Checks every field, naming the first one out of range.
-    pub fn validate(&self) -> Result<()> {
-        let c = Checks("demodice");
+    /// Checks every field, naming the first one out of range (and `table`, the config table
+    /// it was read from).
+    pub fn validate_as(&self, table: &'static str) -> Result<()> {
+        let c = Checks(table);
+        c.require(self.cost_key != KeyMode::Sas, || "cost_key must be sa or ss, got sas".into())?;
         c.at_least_one(&[("hidden_size", self.hidden_size as u64), ("batch_size", self.batch_size as u64)])?;
         c.within(Interval::UNIT_BELOW_1, &[("discount", self.discount)])?;
         c.non_negative(&[

@@ -18,6 +18,8 @@
 //! The math is [`super::agent`]'s losses; the tests check these gradients against burn's
 //! autodiff ([`super::reference`]).
 
+use seabo_core::KeyMode;
+
 use super::config::DemodiceConfig;
 use super::state::{named_stats, Draws, State, Trained, EPS, EPS2, LOG_STD_RANGE, MEAN_RANGE};
 use crate::learner::Stats;
@@ -141,7 +143,17 @@ fn row(x: &[f32], width: usize, i: usize) -> &[f32] {
     &x[i * width..(i + 1) * width]
 }
 
-/// `[s, a]` rows of states `s` and actions `a`.
+/// The cost's inputs, as pairs of arrays of rows, the expert's then the data's: `(s, a)`, or
+/// `(s, s')` with `cost_key = ss`.
+pub(crate) fn cost_inputs<'a>(cfg: &DemodiceConfig, batch: &'a Batch) -> [(&'a [f32], &'a [f32]); 2] {
+    if cfg.cost_key == KeyMode::Ss {
+        [(&batch.expert_observations, &batch.expert_next_observations), (&batch.observations, &batch.next_observations)]
+    } else {
+        [(&batch.expert_observations, &batch.expert_actions), (&batch.observations, &batch.actions)]
+    }
+}
+
+/// `[s, x]` rows of states `s` and second parts `x` (actions or next states).
 fn push_pairs(dst: &mut Vec<f32>, s: &[f32], a: &[f32], o: usize, w: usize, rows: usize) {
     for i in 0..rows {
         dst.extend_from_slice(row(s, o, i));
@@ -156,14 +168,15 @@ fn push_mixed(dst: &mut Vec<f32>, x: &[f32], y: &[f32], mix: &[f32], width: usiz
     }
 }
 
-/// The cost's rows: the expert's `(s, a)`, the data's, then the `2B` mixed inputs; its
-/// forward on them. Returns the data's transformed costs `g(c(s, a))`.
-fn cost_forward(net: &DeepMlp, batch: &Batch, d: &Draws, buf: &mut NetBuffers) -> Vec<f64> {
+/// The cost's rows: the expert's `(s, a)` (or `(s, s')`, `cost_key`), the data's, then the
+/// `2B` mixed inputs; its forward on them. Returns the data's transformed costs `g(c(·))`.
+fn cost_forward(cfg: &DemodiceConfig, net: &DeepMlp, batch: &Batch, d: &Draws, buf: &mut NetBuffers) -> Vec<f64> {
     let (b, o) = (batch.size, batch.observations.len() / batch.size);
     let w = net.input;
+    let [(expert_s, expert_second), (data_s, data_second)] = cost_inputs(cfg, batch);
     buf.x.clear();
-    push_pairs(&mut buf.x, &batch.expert_observations, &batch.expert_actions, o, w, b);
-    push_pairs(&mut buf.x, &batch.observations, &batch.actions, o, w, b);
+    push_pairs(&mut buf.x, expert_s, expert_second, o, w, b);
+    push_pairs(&mut buf.x, data_s, data_second, o, w, b);
     let (expert_rows, union_rows) = buf.x.split_at(b * w);
     let (expert_rows, union_rows) = (expert_rows.to_vec(), union_rows.to_vec());
     push_mixed(&mut buf.x, &expert_rows, &union_rows, &d.mix, w);
@@ -316,7 +329,7 @@ pub(crate) fn gradients(cfg: &DemodiceConfig, st: &State, batch: &Batch, d: &Dra
         || {
             flush_subnormals(|| {
                 actor_forward(&p.actor, batch, actor);
-                cost_forward(&p.cost, batch, d, cost)
+                cost_forward(cfg, &p.cost, batch, d, cost)
             })
         },
         || flush_subnormals(|| nu_forward(&p.nu, batch, d, nu)),

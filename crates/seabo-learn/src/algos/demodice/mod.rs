@@ -35,7 +35,7 @@ impl Algo {
 
 impl LearnerConfig for DemodiceConfig {
     fn validate(&self) -> Result<()> {
-        DemodiceConfig::validate(self)
+        self.validate_as("demodice")
     }
     fn batch_size(&self) -> usize {
         self.batch_size

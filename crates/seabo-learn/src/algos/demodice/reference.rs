@@ -8,6 +8,7 @@ use burn::tensor::activation::{sigmoid, softplus};
 use burn::tensor::{Device, Tensor};
 
 use super::config::DemodiceConfig;
+use super::fused::cost_inputs;
 use super::state::{named_stats, Draws, State, Trained, EPS, EPS2, LOG_STD_RANGE, MEAN_RANGE};
 use crate::error::Result;
 use crate::learner::Stats;
@@ -63,16 +64,16 @@ pub(crate) fn gradients(
     let mut g = p.zeros_like();
 
     // The cost: the discriminator's loss and the penalty at the mixed inputs.
-    let pairs = |s: &[f32], act: &[f32]| Tensor::cat(vec![m(s, o), m(act, a)], 1);
-    let (x_expert, x_data) =
-        (pairs(&batch.expert_observations, &batch.expert_actions), pairs(&batch.observations, &batch.actions));
-    let w = o + a;
+    let w = p.cost.input;
+    let pairs = |(s, x): (&[f32], &[f32])| Tensor::cat(vec![m(s, o), m(x, w - o)], 1);
+    let [expert_in, data_in] = cost_inputs(cfg, batch);
+    let (x_expert, x_data) = (pairs(expert_in), pairs(data_in));
     let shuffled: Vec<f32> = d
         .shuffle
         .iter()
         .flat_map(|&i| {
-            let (s, act) = (&batch.observations[i * o..(i + 1) * o], &batch.actions[i * a..(i + 1) * a]);
-            s.iter().chain(act).copied().collect::<Vec<_>>()
+            let (s, x) = (&data_in.0[i * o..(i + 1) * o], &data_in.1[i * (w - o)..(i + 1) * (w - o)]);
+            s.iter().chain(x).copied().collect::<Vec<_>>()
         })
         .collect();
     let x_mixed = Tensor::cat(

@@ -5,6 +5,7 @@
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use seabo_core::KeyMode;
 
 use super::config::DemodiceConfig;
 use crate::error::{LearnError, Result};
@@ -38,9 +39,9 @@ pub(crate) struct Trained {
 const NETS: [&str; 3] = ["cost", "nu", "actor"];
 
 impl Trained {
-    /// Fresh networks for `o`-wide states and `a`-wide actions (Keras's `he_normal` weights,
-    /// zero biases).
-    pub fn init(rng: &mut ChaCha8Rng, o: usize, a: usize, h: usize) -> Self {
+    /// Fresh networks for `o`-wide states and `a`-wide actions, the cost on `(s, a)` or on
+    /// `(s, s')` (`cost_key`) (Keras's `he_normal` weights, zero biases).
+    pub fn init(rng: &mut ChaCha8Rng, o: usize, a: usize, h: usize, cost_key: KeyMode) -> Self {
         let mut net = |input: usize, output: usize| {
             let mut m = DeepMlp::zeros(input, h, output, 2, false);
             for l in 0..=2 {
@@ -51,7 +52,8 @@ impl Trained {
             }
             m
         };
-        Self { cost: net(o + a, 1), nu: net(o, 1), actor: net(o, 2 * a) }
+        let cost_input = if cost_key == KeyMode::Ss { 2 * o } else { o + a };
+        Self { cost: net(cost_input, 1), nu: net(o, 1), actor: net(o, 2 * a) }
     }
 
     pub fn zeros_like(&self) -> Self {

@@ -50,6 +50,8 @@ fn fused_gradients_match_burn_autodiff() {
         DemodiceConfig::default(),
         DemodiceConfig { alpha: 0.0, cost_grad_penalty: 10.0, nu_grad_penalty: 1.0, ..DemodiceConfig::default() },
         DemodiceConfig { discount: 0.5, cost_grad_penalty: 0.0, nu_grad_penalty: 0.0, ..DemodiceConfig::default() },
+        // LobsDICE's cost, on (s, s')
+        DemodiceConfig { cost_key: seabo_core::KeyMode::Ss, ..DemodiceConfig::default() },
     ];
     for backend in burn_backends() {
         let dev = backend.device().unwrap();
@@ -190,7 +192,7 @@ fn defaults_initialisation_refusals_and_acting() {
     let mut agent = DemodiceAgent::new(config(GradientBackend::Fused), 4, 2, 0).unwrap();
     let e = agent.update(&random_batch(&mut rng, 8, 4, 2)).unwrap_err().to_string();
     assert!(e.contains("expert_observations"), "{e}");
-    let e = DemodiceConfig { discount: 1.0, ..d.clone() }.validate().unwrap_err().to_string();
+    let e = DemodiceConfig { discount: 1.0, ..d.clone() }.validate_as("demodice").unwrap_err().to_string();
     assert!(e.contains("demodice") && e.contains("discount"), "{e}");
 
     let actor = &mut agent.state.trained.actor;
