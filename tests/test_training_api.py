@@ -319,7 +319,9 @@ def test_every_learners_policy_loads_as_numpy(root, tmp_path, algo):
     import seabo
 
     os.environ["MINARI_DATASETS_PATH"] = str(root)
-    extras = {"rebrac": {"set": {"rebrac.actor_layernorm": True}}, "demodice": {"expert": EXPERT}}
+    demonstrations = {"expert": EXPERT}  # the learners of an expert's demonstrations
+    extras = {"rebrac": {"set": {"rebrac.actor_layernorm": True}}}
+    extras |= {"demodice": demonstrations, "lobsdice": demonstrations}
     extra = extras.get(algo, {})
     r = seabo.train(
         MEDIUM,
