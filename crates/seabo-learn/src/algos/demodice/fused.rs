@@ -10,7 +10,7 @@
 //! to the network's output as well.
 //!
 //! Each network runs once on one matrix of every row its losses need: the cost on the expert's
-//! `(s, a)`, the data's and the `2B` mixed inputs; the value on the initial states, the data's
+//! `(s, a)` (LobsDICE: `(s, s')`), the data's and the `2B` mixed inputs; the value on the initial states, the data's
 //! `s'` and `s`, the mixed states and the expert's states (its backward on the rows with an
 //! output gradient alone). The cost's and the actor's passes run on one thread, the value's on
 //! the other: about as much work each.
@@ -57,7 +57,7 @@ impl Workspace {
     }
 }
 
-/// `log(1 / (σ(c) + ε₂) - 1 + ε₂)` (`-log D / (1 - D)` for the discriminator `D = σ(c)`, kept
+/// `log(1 / (σ(c) + ε₂) - 1 + ε₂)` (`-log(D / (1 - D))` for the discriminator `D = σ(c)`, kept
 /// finite) and its first two derivatives in `c`.
 pub(crate) fn cost_transform(c: f64) -> (f64, f64, f64) {
     let s = 1.0 / (1.0 + (-c).exp());
