@@ -4,14 +4,14 @@ DemoDICE 512):
 seabo-learn (Rust; its fused backend and its burn-autodiff backend) next to a PyTorch
 implementation of the same update, same number of threads, in one run.
 
-    CARGO_TARGET_DIR=... python benchmarks/bench_update.py [--learner iql|td3bc|rebrac|cql|demodice] [--threads 2]
-        [--baseline EXE]
+    CARGO_TARGET_DIR=... python benchmarks/bench_update.py
+        [--learner iql|td3bc|rebrac|cql|demodice|lobsdice] [--threads 2] [--baseline EXE]
 
 The PyTorch peers: `iql_torch.py` (IQL written as CORL's `iql.py` is), `td3bc_torch.py` (the
 TD3+BC authors' update), `rebrac_torch.py` (CORL's ReBRAC update in PyTorch), `cql_torch.py`
 (CORL's CQL update, transcribed: 3 hidden layers of 256, 10 sampled actions) and `demodice_torch.py`
 (the DemoDICE authors' update, transcribed: a cost, nu and the actor of 2 hidden layers of 256, with
-union, expert and initial-state rows of the batch size each). For TD3+BC and
+union, expert and initial-state rows of the batch size each; LobsDICE: its cost on (s, s')). For TD3+BC and
 ReBRAC every timed block has an even number of steps, so half of them also update the actor and
 the targets (policy delay 2). Builds the Rust side with
 `cargo build --release -p seabo-learn --example bench_update`.
@@ -26,9 +26,16 @@ import sys
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-TITLES = {"iql": "IQL", "td3bc": "TD3+BC", "rebrac": "ReBRAC", "cql": "CQL", "demodice": "DemoDICE"}
-# Each learner's default minibatch (ReBRAC's authors train on 1024, DemoDICE's on 512).
-BATCH = {"iql": 256, "td3bc": 256, "rebrac": 1024, "cql": 256, "demodice": 512}
+TITLES = {
+    "iql": "IQL",
+    "td3bc": "TD3+BC",
+    "rebrac": "ReBRAC",
+    "cql": "CQL",
+    "demodice": "DemoDICE",
+    "lobsdice": "LobsDICE",
+}
+# Each learner's default minibatch (ReBRAC's authors train on 1024, DemoDICE's and LobsDICE's on 512).
+BATCH = {"iql": 256, "td3bc": 256, "rebrac": 1024, "cql": 256, "demodice": 512, "lobsdice": 512}
 
 
 def build():
@@ -73,10 +80,10 @@ def torch_agent(learner):
         from cql_torch import TorchCQL
 
         return TorchCQL(11, 3)
-    if learner == "demodice":
+    if learner in ("demodice", "lobsdice"):
         from demodice_torch import TorchDemoDICE
 
-        return TorchDemoDICE(11, 3)
+        return TorchDemoDICE(11, 3, cost_key="ss" if learner == "lobsdice" else "sa")
     from iql_torch import TorchIQL
 
     return TorchIQL(11, 3)
@@ -100,7 +107,7 @@ def torch_rate(learner, steps, threads, batch, reps):
     g = torch.Generator().manual_seed(1)
     batches = [
         (demodice_batch(batch, g),)
-        if learner == "demodice"
+        if learner in ("demodice", "lobsdice")
         else (
             torch.rand(batch, 11, generator=g) * 2 - 1,
             torch.rand(batch, 3, generator=g) * 2 - 1,
