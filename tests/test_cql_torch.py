@@ -214,7 +214,7 @@ def cql_update():
     """seabo-learn's `cql_update` example (built if missing): one update of a JSON document."""
     exe = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target")) / "release" / "examples" / "cql_update"
     if not exe.exists():
-        cmd = ["cargo", "build", "--release", "-q", "-p", "seabo-learn", "--example", "cql_update"]
+        cmd = ["cargo", "build", "--release", "-q", "--workspace", "--example", "cql_update"]
         subprocess.run(cmd, cwd=ROOT, check=True)
     return exe
 

@@ -318,7 +318,7 @@ def demodice_update():
     if not (ROOT / "crates" / "seabo-learn" / "examples" / "demodice_update.rs").exists():
         pytest.fail("no example demodice_update (crates/seabo-learn/examples/demodice_update.rs)")
     exe = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target")) / "release" / "examples" / "demodice_update"
-    cmd = ["cargo", "build", "--release", "-q", "-p", "seabo-learn", "--example", "demodice_update"]
+    cmd = ["cargo", "build", "--release", "-q", "--workspace", "--example", "demodice_update"]
     subprocess.run(cmd, cwd=ROOT, check=True)
     return exe
 
