@@ -7,7 +7,8 @@ ratio, and PyTorch's update where bench_update.py has a peer.
         [--reps 3] [--threads 2] [--scale 1.0] [--no-torch] [--seabo EXE] [--update-exe EXE]
 
 `seabo train` runs on the shared Hopper data (`seabo-bench/hopper/medium-v0` with SEABO rewards
-from `seabo-bench/hopper/expert-v0`), evaluation off (`--no-eval`), one checkpoint at the end.
+from `seabo-bench/hopper/expert-v0`; BC without them; DemoDICE on that expert's demonstrations),
+evaluation off (`--no-eval`), one checkpoint at the end.
 Its rate is the difference of two runs, `(long - short) / (t_long - t_short)` in wall-clock time
 of the whole command, so loading, relabelling, start-up and the final checkpoint cancel out:
 what is left is every step of the loop (sampling, the update, logging, the progress bar). Beside
@@ -60,7 +61,9 @@ def build_seabo():
 def train_seconds(seabo, learner, steps, threads, tmp):
     """Wall-clock seconds of one `seabo train` of `steps` steps, and the steps/s it reports."""
     out = pathlib.Path(tmp) / f"{learner}-{steps}-{time.monotonic_ns()}"
-    cmd = [str(seabo), "train", DATASET, "--expert", EXPERT, "--algo", learner, "--out", str(out)]
+    # BC trains on no rewards and takes no expert
+    expert = [] if learner == "bc" else ["--expert", EXPERT]
+    cmd = [str(seabo), "train", DATASET, *expert, "--algo", learner, "--out", str(out)]
     cmd += ["--steps", str(steps), "--checkpoint-every", "0", "--no-eval", "--json"]
     env = dict(os.environ, RAYON_NUM_THREADS=str(threads))
     t = time.perf_counter()
