@@ -201,14 +201,14 @@ def cell(scores: dict[int, float], seeds: list[int]) -> tuple[str, str]:
     return f"{statistics.fmean(v):.1f} [{min(v):.1f}, {max(v):.1f}]", per_seed
 
 
-def table(torch_scores: dict, seabo: dict, seeds: list[int]) -> str:
-    """The Markdown table of both sides, one row per method."""
+def table(torch_scores: dict, seabo: dict, seeds: list[int], methods: dict = METHODS) -> str:
+    """The Markdown table of both sides, one row per method of `methods` (name -> label)."""
     lines = [
         f"| method | seabo: mean [min, max] | seabo per seed ({', '.join(map(str, seeds))}) "
         "| PyTorch: mean [min, max] | PyTorch per seed |",
         "|---|---|---|---|---|",
     ]
-    for m, label in METHODS.items():
+    for m, label in methods.items():
         (sm, sp), (tm, tp) = cell(seabo[m], seeds), cell(torch_scores[m], seeds)
         lines.append(f"| {label} | {sm} | {sp} | {tm} | {tp} |")
     return "\n".join(lines)

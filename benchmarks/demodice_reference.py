@@ -43,7 +43,8 @@ import time
 import minari
 import numpy as np
 import torch
-from cql_reference import cell, check_hopper, evaluate, finished, references, seabo_scores
+import cql_reference
+from cql_reference import check_hopper, evaluate, finished, references, seabo_scores
 from demodice_torch import MEAN_MAX, MEAN_MIN, TorchDemoDICE
 from seabo.report import DEFAULT_SCORING, run_score
 
@@ -182,16 +183,8 @@ def train_run(job: dict) -> dict:
 
 
 def table(torch_scores: dict, seabo: dict, seeds: list[int]) -> str:
-    """The Markdown table of both sides, one row per method."""
-    lines = [
-        f"| method | seabo: mean [min, max] | seabo per seed ({', '.join(map(str, seeds))}) "
-        "| PyTorch: mean [min, max] | PyTorch per seed |",
-        "|---|---|---|---|---|",
-    ]
-    for m, label in METHODS.items():
-        (sm, sp), (tm, tp) = cell(seabo[m], seeds), cell(torch_scores[m], seeds)
-        lines.append(f"| {label} | {sm} | {sp} | {tm} | {tp} |")
-    return "\n".join(lines)
+    """The Markdown table of both sides (cql_reference's, DemoDICE's one row)."""
+    return cql_reference.table(torch_scores, seabo, seeds, METHODS)
 
 
 def parse_args() -> argparse.Namespace:
