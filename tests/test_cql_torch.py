@@ -14,6 +14,7 @@ import subprocess
 
 import numpy as np
 import pytest
+from _update_compare import assert_matches
 
 torch = pytest.importorskip("torch")
 
@@ -229,24 +230,6 @@ def rust_update(exe, cfg, o, a, step, state, batch, draws):
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def assert_matches(rust, stats, state, label):
-    """Every statistic and tensor of `rust` within 1e-5 of torch's (relative above 1), and each
-    tensor within 2e-4 of its largest magnitude (the Adam moments of small gradients are small)."""
-    for k in STATS:
-        assert k in rust["stats"], f"{label}: no {k} among {sorted(rust['stats'])}"
-        assert abs(rust["stats"][k] - stats[k]) <= 1e-5 * max(1.0, abs(stats[k])), f"{label} {k}"
-    got = {e["name"]: e for e in rust["state"]}
-    want = {e["name"]: e for e in state}
-    assert sorted(got) == sorted(want), f"{label}: tensor names differ"
-    for k, w in want.items():
-        assert got[k]["shape"] == w["shape"], f"{label} {k}: shape {got[k]['shape']}, torch {w['shape']}"
-        g, w = np.asarray(got[k]["values"]), np.asarray(w["values"])
-        err = np.abs(g - w) / np.maximum(1.0, np.abs(w))
-        i = err.argmax()
-        assert err[i] <= 1e-5, f"{label} {k}: {err[i]:.2e} at {i} ({g[i]} vs {w[i]})"
-        assert np.abs(g - w).max() <= 2e-4 * np.abs(w).max(), f"{label} {k}: off by more than 2e-4 of its scale"
-
-
 RUST_CASES = {
     "small": ({}, 7),
     "deep-lagrange": ({"actor_layers": 3, "critic_layers": 3, "lagrange": True, "target_action_gap": 0.5}, 33),
@@ -288,4 +271,4 @@ def test_seabo_cql_update_equals_torch(cql_update, case):
             assert stats["cql_qf1_diff"] > cfg["clip_diff_min"] + 1e-6, "the clip bites on some rows, not all"
         rust = rust_update(cql_update, cfg, o, a, step, state, batch, draws)
         state = agent.named_state()
-        assert_matches(rust, stats, state, f"{case} update {step + 1}")
+        assert_matches(rust, stats, state, f"{case} update {step + 1}", STATS)

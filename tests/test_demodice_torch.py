@@ -16,6 +16,7 @@ import subprocess
 
 import numpy as np
 import pytest
+from _update_compare import assert_matches
 
 torch = pytest.importorskip("torch")
 
@@ -344,24 +345,6 @@ def rust_update(exe, cfg, o, a, step, state, batch, draws):
     return rust
 
 
-def assert_matches(rust, stats, state, label):
-    """Every statistic and tensor of `rust` within 1e-5 of torch's (relative above 1), and each
-    tensor within 2e-4 of its largest magnitude (the Adam moments of small gradients are small)."""
-    for k in STATS:
-        assert k in rust["stats"], f"{label}: no {k} among {sorted(rust['stats'])}"
-        assert abs(rust["stats"][k] - stats[k]) <= 1e-5 * max(1.0, abs(stats[k])), f"{label} {k}"
-    got = {e["name"]: e for e in rust["state"]}
-    want = {e["name"]: e for e in state}
-    assert sorted(got) == sorted(want), f"{label}: tensor names differ"
-    for k, w in want.items():
-        assert got[k]["shape"] == w["shape"], f"{label} {k}: shape {got[k]['shape']}, torch {w['shape']}"
-        g, w = np.asarray(got[k]["values"]), np.asarray(w["values"])
-        err = np.abs(g - w) / np.maximum(1.0, np.abs(w))
-        i = err.argmax()
-        assert err[i] <= 1e-5, f"{label} {k}: {err[i]:.2e} at {i} ({g[i]} vs {w[i]})"
-        assert np.abs(g - w).max() <= 2e-4 * np.abs(w).max(), f"{label} {k}: off by more than 2e-4 of its scale"
-
-
 RUST_CASES = {
     "defaults": ({}, 8),
     "lobsdice": ({"cost_key": "ss"}, 8),
@@ -390,4 +373,4 @@ def test_seabo_demodice_update_equals_torch(demodice_update, case):
         stats = agent.update(tensors(batch, torch.float64), draws=draws)
         rust = rust_update(demodice_update, cfg, o, a, step, state, batch, draws)
         state = agent.named_state()
-        assert_matches(rust, stats, state, f"{case} update {step + 1}")
+        assert_matches(rust, stats, state, f"{case} update {step + 1}", STATS)
