@@ -209,6 +209,12 @@ pub trait Learner: Send {
     fn exploration(&self) -> Exploration {
         Exploration::none(self.action_dim())
     }
+    /// The new sampling priorities of the last update's batch rows, in the batch's order, for
+    /// a learner that samples by priority ([`LearnerConfig::prioritized`], TD7's LAP); the
+    /// trainer stores them for those rows. `None` (every other learner) leaves them.
+    fn priorities(&self) -> Option<&[f32]> {
+        None
+    }
 }
 
 /// [`Learner::go_online`]'s refusal by a learner without an online form.
@@ -267,6 +273,12 @@ pub trait LearnerConfig {
     fn obs_norm(&self, dataset: &OfflineDataset) -> Result<ObsNorm>;
     /// Whether the learner's batches need [`Batch::next_actions`] (ReBRAC's critic penalty).
     fn needs_next_actions(&self) -> bool {
+        false
+    }
+    /// Whether the trainer draws each batch row in proportion to a priority that the learner
+    /// reports after each update ([`Learner::priorities`]; every row starts at 1), instead of
+    /// uniformly: TD7's LAP.
+    fn prioritized(&self) -> bool {
         false
     }
     /// A fresh learner for a run of `total_steps` steps, initialised from `seed`.
