@@ -16,6 +16,7 @@ pub mod iql;
 pub mod lobsdice;
 pub mod rebrac;
 pub mod td3bc;
+pub mod td7;
 
 use serde::de::{DeserializeSeed, Error as _, MapAccess, Visitor};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
@@ -77,6 +78,7 @@ registry! {
     cql: cql::CqlConfig,
     demodice: demodice::DemodiceConfig,
     lobsdice: lobsdice::LobsdiceConfig,
+    td7: td7::Td7Config,
 }
 
 struct TablesVisitor;
