@@ -2,7 +2,9 @@
 //! learner state named by network and layer (`actor.0.weight`, `target_q1.2.bias`,
 //! `adam_m.q1.0.weight`, ...; weights in PyTorch's `nn.Linear` layout, `out x in`, `f32`), and
 //! the run header (config, step, normalisation, sampler position) as JSON under the metadata
-//! key `seabo`. numpy (`safetensors.numpy.load_file`), PyTorch and JAX read it as it is.
+//! key `seabo`. A run that samples by priority (TD7) also stores its sampler's priorities,
+//! `sampler.priorities` ([`crate::train::PRIORITIES_ARRAY`]), and a fine-tuning its online
+//! transitions, `replay.*`. numpy (`safetensors.numpy.load_file`), PyTorch and JAX read it as it is.
 //! Written to a temporary file and renamed, so a killed run never leaves a half-written one.
 
 use std::collections::{BTreeMap, HashMap};

@@ -155,7 +155,7 @@ impl<'a> Online<'a> {
         );
         let learner = online_learner(start, &phase)?;
         let train_cfg = start.header.config.clone();
-        let mut buffer = TrainData::new(offline.data, offline.rewards, learner.obs_norm(), false, false);
+        let mut buffer = TrainData::new(offline.data, offline.rewards, learner.obs_norm(), false, false, false);
         if buffer.fingerprint != offline.checkpoint.header.data_fingerprint {
             return Err(LearnError::Checkpoint {
                 path: ckpt_path,
@@ -270,7 +270,7 @@ impl Online<'_> {
         let unit: Vec<f32> = action.iter().map(|&x| x as f32).collect();
         let reward = self.offline.reward_map.apply(st.reward) as f32;
         let (now, next) = (norm.apply(&o, obs_dim), norm.apply(&st.observation, obs_dim));
-        self.buffer.push(&now, &unit, reward, &next, st.terminated);
+        self.buffer.push(&now, &unit, reward, &next, st.terminated)?;
         episode.ret += st.reward;
         episode.true_ret += st.true_reward.unwrap_or(st.reward);
         episode.len += 1;

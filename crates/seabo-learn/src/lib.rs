@@ -20,6 +20,7 @@ pub mod machine;
 pub mod nets;
 pub mod overlay;
 pub mod presets;
+mod priorities;
 pub mod run;
 
 /// The former module paths of the learners.

@@ -19,11 +19,17 @@ use crate::error::{io_err, LearnError, Result};
 use crate::eval::{mean_std, Evaluator};
 use crate::learner::{Learner, LearnerData};
 use crate::nets::host::{Batch, NamedArray, ObsNorm};
+use crate::priorities::SumTree;
 
 pub use crate::config::new_learner;
 
 /// Metrics, one JSON object per line.
 pub const METRICS_FILE: &str = "metrics.jsonl";
+
+/// The checkpoint array (shape `[n]`, one per transition) of the sampling priorities of a
+/// learner that samples by priority ([`crate::LearnerConfig::prioritized`]); learners' imports
+/// look their tensors up by name and pass over it.
+pub const PRIORITIES_ARRAY: &str = "sampler.priorities";
 
 /// Somewhere besides `metrics.jsonl` that scalars go (TensorBoard, Weights & Biases).
 pub trait ScalarLogger {
@@ -141,7 +147,11 @@ pub(crate) struct TrainData {
     starts: Vec<usize>,
     /// Of the data it was built from (appended transitions leave it as it was).
     pub(crate) fingerprint: String,
-    /// The row indices of the minibatch being sampled (reused).
+    /// Each row's sampling priority, for a learner that samples by priority (else none).
+    tree: Option<SumTree>,
+    /// The rows of the last minibatch, in its order (their priorities come back in it).
+    batch_rows: Vec<usize>,
+    /// The rows of the expert and initial-state draws being sampled (reused).
     rows: Vec<usize>,
 }
 
@@ -162,13 +172,15 @@ fn next_actions(d: &OfflineDataset, actions: &[f32]) -> Vec<f32> {
 impl TrainData {
     /// The training arrays of `d` with `rewards`, observations normalised by `norm`; with
     /// `with_next_actions` each row's next action, with `with_demonstrations` the rows of `d`'s
-    /// demonstrations and of its episodes' first states.
+    /// demonstrations and of its episodes' first states, and with `prioritized` a sampling
+    /// priority per row, each 1 (TD7's `load_D4RL`).
     pub(crate) fn new(
         d: &OfflineDataset,
         rewards: &[f64],
         norm: &ObsNorm,
         with_next_actions: bool,
         with_demonstrations: bool,
+        prioritized: bool,
     ) -> Self {
         let observations = norm.apply(&d.observations, d.obs_dim);
         let next_observations = norm.apply(&d.next_observations, d.obs_dim);
@@ -206,6 +218,8 @@ impl TrainData {
             rewards,
             not_done,
             next_actions,
+            tree: prioritized.then(|| SumTree::new(d.len(), 1.0)),
+            batch_rows: Vec::new(),
             rows: Vec::new(),
         }
     }
@@ -215,14 +229,33 @@ impl TrainData {
         self.n
     }
 
-    /// Appends one transition (observations already normalised, the action in `[-1, 1]`).
-    pub(crate) fn push(&mut self, obs: &[f32], action: &[f32], reward: f32, next_obs: &[f32], terminated: bool) {
+    /// Refuses to append to data sampled by priority: fine-tuning samples uniformly, and TD7,
+    /// the learner that samples by priority, has no online form.
+    fn appendable(&self) -> Result<()> {
+        match self.tree {
+            Some(_) => Err(LearnError::Config("data sampled by priority takes no appended transitions".into())),
+            None => Ok(()),
+        }
+    }
+
+    /// Appends one transition (observations already normalised, the action in `[-1, 1]`);
+    /// refused for data sampled by priority.
+    pub(crate) fn push(
+        &mut self,
+        obs: &[f32],
+        action: &[f32],
+        reward: f32,
+        next_obs: &[f32],
+        terminated: bool,
+    ) -> Result<()> {
+        self.appendable()?;
         self.observations.extend_from_slice(obs);
         self.actions.extend_from_slice(action);
         self.rewards.push(reward);
         self.next_observations.extend_from_slice(next_obs);
         self.not_done.push(if terminated { 0.0 } else { 1.0 });
         self.n += 1;
+        Ok(())
     }
 
     /// Transitions `range`, as named arrays (`PREFIX.observations`, ...).
@@ -242,8 +275,10 @@ impl TrainData {
         ]
     }
 
-    /// Appends the transitions [`TrainData::export_range`] wrote under `prefix`.
+    /// Appends the transitions [`TrainData::export_range`] wrote under `prefix` (refused for
+    /// data sampled by priority).
     pub(crate) fn import_appended(&mut self, arrays: &[NamedArray], prefix: &str) -> Result<()> {
+        self.appendable()?;
         let get = |name: &str, w: usize| -> Result<&[f32]> {
             let full = format!("{prefix}.{name}");
             let a = arrays.iter().find(|a| a.name == full).ok_or_else(|| LearnError::Format(format!("no `{full}`")))?;
@@ -273,13 +308,17 @@ impl TrainData {
         Ok(())
     }
 
-    /// A minibatch of `size` transitions drawn uniformly with replacement by `rng` into `out`:
-    /// the row indices first, then each array gathered in one pass over them.
+    /// A minibatch of `size` transitions drawn with replacement by `rng` into `out`, uniformly
+    /// or, for data sampled by priority, each row in proportion to its priority: the row
+    /// indices first, then each array gathered in one pass over them.
     pub(crate) fn sample(&mut self, rng: &mut ChaCha8Rng, size: usize, out: &mut Batch) {
         let n = self.n;
-        self.rows.clear();
-        self.rows.extend((0..size).map(|_| rng.random_range(0..n)));
-        let (o, a, rows) = (self.obs_dim, self.action_dim, &self.rows);
+        self.batch_rows.clear();
+        match &self.tree {
+            None => self.batch_rows.extend((0..size).map(|_| rng.random_range(0..n))),
+            Some(t) => self.batch_rows.extend((0..size).map(|_| t.find(rng.random::<f64>() * t.total()))),
+        }
+        let (o, a, rows) = (self.obs_dim, self.action_dim, &self.batch_rows);
         out.size = size;
         gather(&self.observations, o, rows, &mut out.observations);
         gather(&self.next_observations, o, rows, &mut out.next_observations);
@@ -303,6 +342,69 @@ impl TrainData {
         gather(&self.next_observations, o, &self.rows, &mut out.expert_next_observations);
         draw(&self.starts, &mut self.rows);
         gather(&self.observations, o, &self.rows, &mut out.initial_observations);
+    }
+
+    /// Sets the priorities of the last minibatch's rows to `priorities` (in the batch's order;
+    /// a row drawn twice takes its last, as torch's index assignment on the CPU), as `learner` reported
+    /// them at `step`.
+    pub(crate) fn set_priorities(&mut self, priorities: &[f32], learner: &str, step: u64) -> Result<()> {
+        let Some(tree) = &mut self.tree else {
+            return Err(LearnError::Config(format!(
+                "{learner} reported sampling priorities, and its config does not sample by priority"
+            )));
+        };
+        if priorities.len() != self.batch_rows.len() {
+            return Err(LearnError::Config(format!(
+                "{learner} reported {} priorities for a batch of {} rows (it must report one per row)",
+                priorities.len(),
+                self.batch_rows.len()
+            )));
+        }
+        if let Some(i) = priorities.iter().position(|p| !(p.is_finite() && *p >= 0.0)) {
+            return Err(LearnError::Dataset(format!(
+                "training diverged at step {step}: {learner} reported priority {} for row {i} of its batch \
+                 (priorities must be finite and non-negative)",
+                priorities[i]
+            )));
+        }
+        for (&row, &p) in self.batch_rows.iter().zip(priorities) {
+            tree.set(row, p);
+        }
+        if tree.total() == 0.0 {
+            return Err(LearnError::Dataset(format!(
+                "at step {step} every sampling priority {learner} reported is 0: nothing is left to draw"
+            )));
+        }
+        Ok(())
+    }
+
+    /// The sampling priorities as the checkpoint array [`PRIORITIES_ARRAY`] (none unless the
+    /// data is sampled by priority).
+    fn export_priorities(&self) -> Option<NamedArray> {
+        let tree = self.tree.as_ref()?;
+        Some(NamedArray { name: PRIORITIES_ARRAY.into(), shape: vec![self.n], values: tree.leaves() })
+    }
+
+    /// Replaces the sampling priorities by the checkpoint array [`PRIORITIES_ARRAY`] of
+    /// `arrays` (nothing to do unless the data is sampled by priority); what is wrong with it.
+    fn import_priorities(&mut self, arrays: &[NamedArray]) -> std::result::Result<(), String> {
+        if self.tree.is_none() {
+            return Ok(());
+        }
+        let a = arrays.iter().find(|a| a.name == PRIORITIES_ARRAY).ok_or_else(|| {
+            format!("no `{PRIORITIES_ARRAY}`: the run samples by priority and its checkpoint holds none")
+        })?;
+        if a.shape != [self.n] || a.values.len() != self.n {
+            return Err(format!("`{PRIORITIES_ARRAY}` has shape {:?}, the data {} rows", a.shape, self.n));
+        }
+        if let Some(i) = a.values.iter().position(|p| !(p.is_finite() && *p >= 0.0)) {
+            return Err(format!("`{PRIORITIES_ARRAY}` holds {} at row {i}", a.values[i]));
+        }
+        if !a.values.iter().any(|&p| p > 0.0) {
+            return Err(format!("`{PRIORITIES_ARRAY}` is all zeros"));
+        }
+        self.tree = Some(SumTree::from_leaves(&a.values));
+        Ok(())
     }
 }
 
@@ -460,13 +562,14 @@ impl<'a> Session<'a> {
                 cfg.algo.name()
             )));
         }
-        let next_actions = cfg.learner().needs_next_actions();
-        let data = TrainData::new(dataset, rewards, learner.obs_norm(), next_actions, with_demonstrations);
+        let (next_actions, prioritized) = (cfg.learner().needs_next_actions(), cfg.learner().prioritized());
+        let mut data =
+            TrainData::new(dataset, rewards, learner.obs_norm(), next_actions, with_demonstrations, prioritized);
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         let mut window: LogWindow = (BTreeMap::new(), 0);
         let metrics = match &resumed {
             Some(c) => {
-                restore(c, &ckpt_path, &metrics_path, &data, &mut rng, &mut window)?;
+                restore(c, &ckpt_path, &metrics_path, &mut data, &mut rng, &mut window)?;
                 open_metrics(&metrics_path, false)?
             }
             None => open_metrics(&metrics_path, true)?,
@@ -474,7 +577,8 @@ impl<'a> Session<'a> {
         Ok(Self { dataset, cfg, learner, data, rng, window, metrics, metrics_path, ckpt_path })
     }
 
-    /// One gradient step on a fresh minibatch, its statistics added to the log window.
+    /// One gradient step on a fresh minibatch, its statistics added to the log window and the
+    /// batch rows' new priorities, if the learner reports them, stored.
     fn update(&mut self, batch: &mut Batch) -> Result<()> {
         let (data, rng, learner, size) = (&mut self.data, &mut self.rng, &mut self.learner, self.cfg.batch_size());
         // On one of rayon's threads, so that the update's parallel passes start and end there
@@ -483,6 +587,9 @@ impl<'a> Session<'a> {
             data.sample(rng, size, batch);
             learner.update(batch)
         })?;
+        if let Some(p) = self.learner.priorities() {
+            self.data.set_priorities(p, self.cfg.algo.name(), self.learner.step())?;
+        }
         add_to_window(&mut self.window, &stats);
         Ok(())
     }
@@ -515,7 +622,8 @@ impl<'a> Session<'a> {
     /// A checkpoint of the state after step `done`.
     fn checkpoint(&self, done: u64) -> Result<()> {
         let sampler = (self.rng.get_word_pos(), self.data.fingerprint.clone(), self.window.clone());
-        save_checkpoint(&self.ckpt_path, &self.cfg, self.dataset, self.learner.as_ref(), done, sampler)
+        let (learner, priorities) = (self.learner.as_ref(), self.data.export_priorities());
+        save_checkpoint(&self.ckpt_path, &self.cfg, self.dataset, learner, done, sampler, priorities)
     }
 }
 
@@ -597,13 +705,13 @@ fn make_learner(
     Ok(learner)
 }
 
-/// Restores the sampler and the log window of checkpoint `c` (refused when it was trained on
-/// other data) and drops the metric lines written after it.
+/// Restores the sampler (its position and priorities) and the log window of checkpoint `c`
+/// (refused when it was trained on other data) and drops the metric lines written after it.
 fn restore(
     c: &checkpoint::Checkpoint,
     ckpt_path: &Path,
     metrics_path: &Path,
-    data: &TrainData,
+    data: &mut TrainData,
     rng: &mut ChaCha8Rng,
     window: &mut LogWindow,
 ) -> Result<()> {
@@ -616,6 +724,8 @@ fn restore(
             ),
         });
     }
+    data.import_priorities(&c.arrays)
+        .map_err(|reason| LearnError::Checkpoint { path: ckpt_path.to_path_buf(), reason })?;
     rng.set_word_pos(c.header.sampler_word_pos);
     *window = c.header.log_window.clone();
     truncate_metrics(metrics_path, c.header.step)
@@ -696,7 +806,7 @@ fn evaluate_step(
 }
 
 /// Saves the learner at step `done` with the sampler's state `(word position, data
-/// fingerprint, log window)`.
+/// fingerprint, log window)` and its priorities ([`PRIORITIES_ARRAY`]), if it samples by them.
 fn save_checkpoint(
     path: &Path,
     cfg: &TrainConfig,
@@ -704,6 +814,7 @@ fn save_checkpoint(
     learner: &dyn Learner,
     done: u64,
     sampler: (u128, String, LogWindow),
+    priorities: Option<NamedArray>,
 ) -> Result<()> {
     let norm = learner.obs_norm().stats.clone();
     let header = CheckpointHeader {
@@ -723,7 +834,9 @@ fn save_checkpoint(
         log_window: sampler.2,
         online: None,
     };
-    checkpoint::save(path, &header, &learner.export())
+    let mut arrays = learner.export();
+    arrays.extend(priorities);
+    checkpoint::save(path, &header, &arrays)
 }
 
 /// Drops the metric lines written after `step` (by a run killed after its last checkpoint).
@@ -790,5 +903,143 @@ mod tests {
         assert_eq!(unit_actions(&unit), want);
         let bounded = OfflineDataset { action_bounds: Some((vec![-1.0; 2], vec![1.0; 2])), ..unit };
         assert_eq!(unit_actions(&bounded), want);
+    }
+
+    /// `n` one-step transitions whose observation is the row's index.
+    fn rows_dataset(n: usize) -> OfflineDataset {
+        OfflineDataset {
+            obs_dim: 1,
+            action_dim: 1,
+            observations: (0..n).map(|i| i as f64).collect(),
+            next_observations: (0..n).map(|i| i as f64).collect(),
+            actions: vec![0.0; n],
+            rewards: vec![0.0; n],
+            terminations: vec![true; n],
+            truncations: vec![false; n],
+            ..OfflineDataset::default()
+        }
+    }
+
+    fn train_data(d: &OfflineDataset, prioritized: bool) -> TrainData {
+        TrainData::new(d, &d.rewards, &ObsNorm::default(), false, false, prioritized)
+    }
+
+    #[test]
+    fn uniform_sampling_draws_its_rows_as_before() {
+        let d = rows_dataset(37);
+        let mut data = train_data(&d, false);
+        let (mut rng, mut batch) = (ChaCha8Rng::seed_from_u64(5), Batch::default());
+        let mut again = rng.clone();
+        for _ in 0..5 {
+            data.sample(&mut rng, 16, &mut batch);
+            let want: Vec<f32> = (0..16).map(|_| again.random_range(0..37) as f32).collect();
+            assert_eq!(batch.observations, want);
+        }
+        assert_eq!(rng.get_word_pos(), again.get_word_pos());
+        let e = data.set_priorities(&[1.0; 16], "bc", 5).unwrap_err().to_string();
+        assert!(e.contains("bc reported sampling priorities"), "{e}");
+    }
+
+    #[test]
+    fn prioritized_sampling_draws_rows_by_the_priorities_the_learner_reports() {
+        let d = rows_dataset(10);
+        let mut data = train_data(&d, true);
+        let (mut rng, mut batch) = (ChaCha8Rng::seed_from_u64(6), Batch::default());
+        // a batch's priorities land on its rows, the last of a row drawn twice winning (12 draws
+        // of 10 rows: some row is drawn twice)
+        data.sample(&mut rng, 12, &mut batch);
+        let p: Vec<f32> = (0..12).map(|k| k as f32 + 0.5).collect();
+        data.set_priorities(&p, "td7", 1).unwrap();
+        let mut want = vec![1.0f32; 10];
+        for (k, &row) in data.batch_rows.iter().enumerate() {
+            want[row] = p[k];
+        }
+        assert_eq!(data.tree.as_ref().unwrap().leaves(), want);
+        // then row 3 at 9, row 5 at 0, the others at 1
+        data.tree = Some(SumTree::from_leaves(&[1.0, 1.0, 1.0, 9.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0]));
+        let mut counts = [0usize; 10];
+        for _ in 0..500 {
+            data.sample(&mut rng, 64, &mut batch);
+            assert_eq!(batch.observations, data.batch_rows.iter().map(|&r| r as f32).collect::<Vec<_>>());
+            data.batch_rows.iter().for_each(|&r| counts[r] += 1);
+        }
+        assert_eq!(counts[5], 0, "{counts:?}");
+        // row 3 takes 9/17 of the 32000 draws (about 16941), each other row 1/17 (about 1882)
+        assert!((16_000..18_000).contains(&counts[3]), "{counts:?}");
+        assert!(counts.iter().enumerate().all(|(i, &c)| i == 3 || i == 5 || (1_600..2_200).contains(&c)), "{counts:?}");
+        // the learner's mistakes
+        let err = |data: &mut TrainData, p: &[f32]| data.set_priorities(p, "td7", 9).unwrap_err().to_string();
+        let e = err(&mut data, &[1.0; 63]);
+        assert!(e.contains("td7 reported 63 priorities for a batch of 64 rows"), "{e}");
+        for bad in [f32::NAN, f32::INFINITY, -1.0] {
+            let mut p = vec![1.0; 64];
+            p[7] = bad;
+            let e = err(&mut data, &p);
+            assert!(e.contains("step 9") && e.contains(&format!("priority {bad} for row 7")), "{e}");
+        }
+        let mut one = train_data(&rows_dataset(1), true);
+        one.sample(&mut rng, 4, &mut batch);
+        let e = err(&mut one, &[0.0; 4]);
+        assert!(e.contains("every sampling priority td7 reported is 0"), "{e}");
+        // nor does it take appended transitions
+        let e = data.push(&[0.0], &[0.0], 0.0, &[0.0], false).unwrap_err().to_string();
+        assert!(e.contains("sampled by priority"), "{e}");
+    }
+
+    #[test]
+    fn sampling_priorities_round_trip_through_a_checkpoint() {
+        let dir = std::env::temp_dir().join(format!("seabo-train-priorities-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (path, metrics) = (dir.join(checkpoint::CHECKPOINT_FILE), dir.join(METRICS_FILE));
+        let d = rows_dataset(40);
+        let cfg = TrainConfig::default();
+        let learner = new_learner(&cfg, 1, 1).unwrap();
+        let mut data = train_data(&d, true);
+        let (mut rng, mut values, mut batch) =
+            (ChaCha8Rng::seed_from_u64(7), ChaCha8Rng::seed_from_u64(8), Batch::default());
+        for step in 0..30 {
+            data.sample(&mut rng, 16, &mut batch);
+            let p: Vec<f32> = (0..16).map(|_| if values.random_bool(0.2) { 0.0 } else { values.random() }).collect();
+            data.set_priorities(&p, "td7", step).unwrap();
+        }
+        let sampler = (rng.get_word_pos(), data.fingerprint.clone(), LogWindow::default());
+        save_checkpoint(&path, &cfg, &d, learner.as_ref(), 30, sampler, data.export_priorities()).unwrap();
+        let c = checkpoint::load(&path).unwrap();
+        let saved = c.arrays.iter().find(|a| a.name == PRIORITIES_ARRAY).unwrap();
+        assert_eq!((&saved.shape, &saved.values), (&vec![40], &data.tree.as_ref().unwrap().leaves()));
+        c.learner().unwrap(); // the learner's import passes over the array
+        let (mut resumed, mut rng2, mut window) =
+            (train_data(&d, true), ChaCha8Rng::seed_from_u64(7), LogWindow::default());
+        restore(&c, &path, &metrics, &mut resumed, &mut rng2, &mut window).unwrap();
+        assert!(resumed.tree == data.tree);
+        let mut batch2 = Batch::default();
+        for _ in 0..20 {
+            data.sample(&mut rng, 16, &mut batch);
+            resumed.sample(&mut rng2, 16, &mut batch2);
+            assert_eq!(resumed.batch_rows, data.batch_rows);
+        }
+        // a checkpoint without the priorities, or with another number of them, is refused
+        let mut broken = checkpoint::Checkpoint { header: c.header.clone(), arrays: c.arrays.clone() };
+        broken.arrays.retain(|a| a.name != PRIORITIES_ARRAY);
+        let e = restore(&broken, &path, &metrics, &mut train_data(&d, true), &mut rng2, &mut window).unwrap_err();
+        assert!(e.to_string().contains("no `sampler.priorities`"), "{e}");
+        broken.arrays.push(NamedArray { name: PRIORITIES_ARRAY.into(), shape: vec![39], values: vec![1.0; 39] });
+        let e = restore(&broken, &path, &metrics, &mut train_data(&d, true), &mut rng2, &mut window).unwrap_err();
+        assert!(e.to_string().contains("shape [39]"), "{e}");
+        // a uniform run's checkpoint holds none
+        assert!(train_data(&d, false).export_priorities().is_none());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn every_learners_import_passes_over_the_sampling_priorities() {
+        for &entry in crate::algos::LEARNERS {
+            let cfg = TrainConfig { algo: crate::config::Algo(entry), ..TrainConfig::default() };
+            let mut arrays = new_learner(&cfg, 3, 2).unwrap().export();
+            arrays.push(NamedArray { name: PRIORITIES_ARRAY.into(), shape: vec![5], values: vec![1.0; 5] });
+            let mut learner = new_learner(&TrainConfig { seed: 1, ..cfg }, 3, 2).unwrap();
+            learner.import(&arrays, 4).unwrap_or_else(|e| panic!("{}: {e}", entry.name));
+            assert!(learner.export() == arrays[..arrays.len() - 1], "{}", entry.name);
+        }
     }
 }
