@@ -216,7 +216,13 @@ class Policy:
             )
         if self.obs_mean is not None:
             x = (x - self.obs_mean) / self.obs_std
-        h = x.astype(np.float32)
+        a = np.tanh(self._outputs(x.astype(np.float32))[:, : self.action_dim]).astype(np.float64)
+        if self.low is not None and self.high is not None:
+            a = np.clip(self.low + (np.clip(a, -1, 1) + 1.0) * 0.5 * (self.high - self.low), self.low, self.high)
+        return a[0] if single else a
+
+    def _outputs(self, h: np.ndarray) -> np.ndarray:
+        """The actor's outputs (before ``tanh``) for normalised float32 observations."""
         for i, (w, b, norm) in enumerate(self.layers):
             h = h @ w.T + b
             if i + 1 < len(self.layers):
@@ -224,10 +230,36 @@ class Policy:
             if norm is not None:
                 c = h - h.mean(axis=1, keepdims=True)
                 h = c / np.sqrt((c * c).mean(axis=1, keepdims=True) + LAYER_NORM_EPS) * norm[0] + norm[1]
-        a = np.tanh(h[:, : self.action_dim]).astype(np.float64)
-        if self.low is not None and self.high is not None:
-            a = np.clip(self.low + (np.clip(a, -1, 1) + 1.0) * 0.5 * (self.high - self.low), self.low, self.high)
-        return a[0] if single else a
+        return h
+
+
+def _avg_l1_norm(x: np.ndarray) -> np.ndarray:
+    """TD7's ``AvgL1Norm``: each row over the mean of its absolute values (at least 1e-8)."""
+    return x / np.maximum(np.abs(x).mean(axis=1, keepdims=True), 1e-8)
+
+
+class SalePolicy(Policy):
+    """TD7's actor (SALE): its first layer's output under ``AvgL1Norm`` beside the state embedding
+    ``z_s`` of the fixed encoder (``fixed_encoder.zs.*``: two ELU layers, a linear one, ``AvgL1Norm``),
+    then two ReLU layers and the output."""
+
+    def __init__(self, layers, encoder, obs_mean, obs_std, low=None, high=None, action_dim=None):
+        super().__init__(layers, obs_mean, obs_std, low, high, action_dim)
+        self.encoder = encoder
+
+    def _outputs(self, x: np.ndarray) -> np.ndarray:
+        def elu(h):
+            return np.where(h > 0, h, np.expm1(np.minimum(h, 0.0)))
+
+        (w0, b0), (w1, b1), (w2, b2) = self.encoder
+        zs = _avg_l1_norm(elu(elu(x @ w0.T + b0) @ w1.T + b1) @ w2.T + b2)
+        (a0, c0, _), *rest = self.layers
+        h = np.concatenate([_avg_l1_norm(x @ a0.T + c0), zs], axis=1)
+        for i, (w, b, _) in enumerate(rest):
+            h = h @ w.T + b
+            if i + 1 < len(rest):
+                h = np.maximum(h, 0.0)
+        return h
 
 
 def load_policy(run_dir: str | os.PathLike, *, action_space=None) -> Policy:
@@ -262,6 +294,9 @@ def load_policy(run_dir: str | os.PathLike, *, action_space=None) -> Policy:
             action_space = None
     if action_space is not None:
         low, high = np.asarray(action_space.low, np.float64), np.asarray(action_space.high, np.float64)
+    if "fixed_encoder.zs.0.weight" in tensors:  # TD7
+        encoder = [(tensors[f"fixed_encoder.zs.{i}.weight"], tensors[f"fixed_encoder.zs.{i}.bias"]) for i in range(3)]
+        return SalePolicy(layers, encoder, mean, std, low, high, header.get("action_dim"))
     return Policy(layers, mean, std, low, high, header.get("action_dim"))
 
 

@@ -602,13 +602,13 @@ mod tests {
     fn owners_come_from_the_tables_an_option_sets() {
         let owners_of = |n: &str| owners(option(n).unwrap());
         assert_eq!(owners_of("expectile"), ["iql"]);
-        assert_eq!(owners_of("policy_noise"), ["td3bc", "rebrac"]);
+        assert_eq!(owners_of("policy_noise"), ["td3bc", "rebrac", "td7"]);
         assert_eq!(owners_of("alpha"), ["seabo"]);
         assert_eq!(owners_of("otr_use_actions"), ["otr"]);
         assert!(
             owners_of("steps").is_empty() && owners_of("batch_size").is_empty() && owners_of("key_leaves").is_empty()
         );
-        assert!(help_text(option("policy_noise").unwrap()).starts_with("TD3+BC, ReBRAC: std"));
+        assert!(help_text(option("policy_noise").unwrap()).starts_with("TD3+BC, ReBRAC, TD7: std"));
         assert!(help_text(option("beta").unwrap()).starts_with("SEABO: squashing"));
         let labelling: Vec<&str> = labelling_options().map(|o| o.name).collect();
         assert!(labelling.contains(&"labeller") && labelling.contains(&"beta") && labelling.contains(&"key_leaves"));

@@ -214,12 +214,13 @@ fn every_learner_resumes_bit_identically_from_its_checkpoint() {
         run::run(&spec("straight").resolve().unwrap(), false, &quiet()).unwrap();
         run::run(&spec("killed").resolve().unwrap(), false, &RunHooks { stop_after: Some(17), ..quiet() }).unwrap();
         assert_eq!(run::resume(&tmp.join(algo).join("killed"), &quiet()).unwrap().steps, 30, "{algo}");
-        // TD3+BC logs its latest actor statistics (they change every policy_delay steps); they
-        // are not part of its state, so the first step after a resume (11) logs zeros instead
+        // TD3+BC and TD7 log their latest actor statistics (they change every policy_delay
+        // steps); they are not part of the state, so the first step after a resume (11) logs
+        // zeros instead
         let read = |d: &str| -> Vec<serde_json::Value> {
             let text = std::fs::read_to_string(tmp.join(algo).join(d).join("metrics.jsonl")).unwrap();
             let mut rows: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
-            if algo == "td3bc" {
+            if algo == "td3bc" || algo == "td7" {
                 for key in ["actor_loss", "bc_loss", "lambda"] {
                     rows[10].as_object_mut().unwrap().remove(key);
                 }
