@@ -1,19 +1,21 @@
 #!/usr/bin/env python3
 """Gradient steps per second of one learner at Hopper shapes (obs 11, action 3, the learner's batch: 256, ReBRAC 1024,
-DemoDICE 512):
+DemoDICE 512, TD7 256):
 seabo-learn (Rust; its fused backend and its burn-autodiff backend) next to a PyTorch
 implementation of the same update, same number of threads, in one run.
 
     CARGO_TARGET_DIR=... python benchmarks/bench_update.py
-        [--learner iql|td3bc|rebrac|cql|demodice|lobsdice] [--threads 2] [--baseline EXE]
+        [--learner iql|td3bc|rebrac|cql|demodice|lobsdice|td7] [--threads 2] [--baseline EXE]
 
 The PyTorch peers: `iql_torch.py` (IQL written as CORL's `iql.py` is), `td3bc_torch.py` (the
 TD3+BC authors' update), `rebrac_torch.py` (CORL's ReBRAC update in PyTorch), `cql_torch.py`
 (CORL's CQL update, transcribed: 3 hidden layers of 256, 10 sampled actions) and `demodice_torch.py`
 (the DemoDICE authors' update, transcribed: a cost, nu and the actor of 2 hidden layers of 256, with
-union, expert and initial-state rows of the batch size each; LobsDICE: its cost on (s, s')). For TD3+BC and
-ReBRAC every timed block has an even number of steps, so half of them also update the actor and
-the targets (policy delay 2). Builds the Rust side with
+union, expert and initial-state rows of the batch size each; LobsDICE: its cost on (s, s')) and `td7_torch.py`
+(the TD7 authors' offline update, transcribed: the SALE encoder, twin critics and the actor, 256 wide, the
+LAP priorities of each batch computed and returned). For TD3+BC, ReBRAC and TD7 every timed block has an
+even number of steps, so half of them also update the actor (and, for TD3+BC and ReBRAC, the targets:
+policy delay 2; TD7's hard copies are every 250th step). Builds the Rust side with
 `cargo build --release -p seabo-learn --example bench_update`.
 """
 
@@ -33,9 +35,10 @@ TITLES = {
     "cql": "CQL",
     "demodice": "DemoDICE",
     "lobsdice": "LobsDICE",
+    "td7": "TD7",
 }
 # Each learner's default minibatch (ReBRAC's authors train on 1024, DemoDICE's and LobsDICE's on 512).
-BATCH = {"iql": 256, "td3bc": 256, "rebrac": 1024, "cql": 256, "demodice": 512, "lobsdice": 512}
+BATCH = {"iql": 256, "td3bc": 256, "rebrac": 1024, "cql": 256, "demodice": 512, "lobsdice": 512, "td7": 256}
 
 
 def build():
@@ -84,6 +87,10 @@ def torch_agent(learner):
         from demodice_torch import TorchDemoDICE
 
         return TorchDemoDICE(11, 3, cost_key="ss" if learner == "lobsdice" else "sa")
+    if learner == "td7":
+        from td7_torch import TorchTD7
+
+        return TorchTD7(11, 3)  # the authors' defaults
     from iql_torch import TorchIQL
 
     return TorchIQL(11, 3)
@@ -98,6 +105,19 @@ def demodice_batch(batch, g):
     return {k: torch.rand(batch, 3 if k.endswith("actions") else 11, generator=g) * 2 - 1 for k in BATCH_KEYS}
 
 
+def td7_batch(batch, g):
+    """A TD7 batch as `TorchTD7.update` reads it (the rows of the other learners' batches)."""
+    import torch
+
+    return {
+        "observations": torch.rand(batch, 11, generator=g) * 2 - 1,
+        "actions": torch.rand(batch, 3, generator=g) * 2 - 1,
+        "rewards": torch.rand(batch, 1, generator=g),
+        "next_observations": torch.rand(batch, 11, generator=g) * 2 - 1,
+        "not_done": torch.ones(batch, 1),
+    }
+
+
 def torch_rate(learner, steps, threads, batch, reps):
     import torch
 
@@ -108,6 +128,8 @@ def torch_rate(learner, steps, threads, batch, reps):
     batches = [
         (demodice_batch(batch, g),)
         if learner in ("demodice", "lobsdice")
+        else (td7_batch(batch, g),)
+        if learner == "td7"
         else (
             torch.rand(batch, 11, generator=g) * 2 - 1,
             torch.rand(batch, 3, generator=g) * 2 - 1,
@@ -148,7 +170,7 @@ def main():
     if a.baseline and not a.baseline.is_file():
         ap.error(f"--baseline {a.baseline}: no such file (build the example at the earlier commit and copy it)")
     a.batch = a.batch or BATCH[a.learner]
-    steps = a.steps + a.steps % 2 if a.learner in ("td3bc", "rebrac") else a.steps
+    steps = a.steps + a.steps % 2 if a.learner in ("td3bc", "rebrac", "td7") else a.steps
     load0 = os.getloadavg()[0]
     exe = build()
     rows = [rust(exe, a.learner, steps, a.threads, a.batch, a.reps, b) for b in a.backends.split(",") if b]
