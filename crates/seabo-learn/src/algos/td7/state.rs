@@ -284,8 +284,11 @@ impl State {
         let enc = |name| self.fixed_encoder.import(name, &ENCODER_LAYERS, arrays);
         let net = |like: &Layers, name| like.import(name, &LAYERS, arrays);
         let clip = find(arrays, VALUE_CLIP, &[4])?;
-        if clip.iter().any(|v| !v.is_finite()) {
-            return Err(LearnError::Format(format!("`{VALUE_CLIP}` holds a value that is not finite: {clip:?}")));
+        if clip.iter().any(|v| !v.is_finite()) || clip[3] > clip[2] {
+            return Err(LearnError::Format(format!(
+                "`{VALUE_CLIP}` must be finite with min_target <= max_target, got {clip:?} \
+                 ([max, min, max_target, min_target])"
+            )));
         }
         Ok(Self {
             nets: self.nets.import("", arrays)?,

@@ -160,6 +160,10 @@ fn export_import_resumes_exactly() {
     ] {
         assert!(names.iter().any(|n| n == name), "{name} not in {names:?}");
     }
+    let mut state = straight.export();
+    state.iter_mut().find(|a| a.name == "value_clip").unwrap().values[2..].copy_from_slice(&[-1.0, 1.0]);
+    let e = new().import(&state, 7).unwrap_err().to_string();
+    assert!(e.contains("value_clip") && e.contains("min_target <= max_target"), "{e}");
     let mut wrong = Td7Agent::new(Td7Config { zs_dim: 4, ..cfg.clone() }, 5, 2, 3).unwrap();
     let e = wrong.import(&straight.export(), 5).unwrap_err().to_string();
     assert!(e.contains("shape"), "{e}");
