@@ -3,7 +3,7 @@
 (`bench_update`, the learner alone on batches it holds) for each learner, in one run, with the
 ratio, and PyTorch's update where bench_update.py has a peer.
 
-    MINARI_DATASETS_PATH=../shared/minari python benchmarks/bench_loop.py [--learners iql,td3bc,bc,rebrac,cql,demodice]
+    MINARI_DATASETS_PATH=../shared/minari python benchmarks/bench_loop.py [--learners iql,td3bc,bc,rebrac,cql,demodice,td7]
         [--reps 3] [--threads 2] [--scale 1.0] [--no-torch] [--seabo EXE] [--update-exe EXE]
 
 `seabo train` runs on the shared Hopper data (`seabo-bench/hopper/medium-v0` with SEABO rewards
@@ -32,7 +32,7 @@ import time
 
 from bench_update import BATCH, ROOT, TITLES, build, rust, torch_rate
 
-LEARNERS = ["iql", "td3bc", "bc", "rebrac", "cql", "demodice"]
+LEARNERS = ["iql", "td3bc", "bc", "rebrac", "cql", "demodice", "td7"]
 TITLES = {**TITLES, "bc": "BC"}
 BATCH = {**BATCH, "bc": 256}
 # (short, long) run lengths: about 3 s and 25-35 s of steps on 2 Zen 1 cores.
@@ -43,9 +43,10 @@ STEPS = {
     "rebrac": (100, 800),
     "cql": (20, 140),
     "demodice": (60, 700),
+    "td7": (60, 700),
 }
 # Timed steps of the update alone (a few seconds' worth).
-UPDATE_STEPS = {"rebrac": 60, "cql": 40, "demodice": 80}
+UPDATE_STEPS = {"rebrac": 60, "cql": 40, "demodice": 80, "td7": 80}
 DATASET, EXPERT = "seabo-bench/hopper/medium-v0", "seabo-bench/hopper/expert-v0"
 # Transitions of DATASET (`seabo info`).
 DATASET_ROWS = 200_066

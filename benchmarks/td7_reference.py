@@ -154,7 +154,7 @@ def table(torch_scores: dict, seabo: dict, seeds: list[int]) -> str:
 
 def parse_args() -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--steps", type=int, default=10_000)
+    ap.add_argument("--steps", type=int, default=30_000)
     ap.add_argument("--eval-every", type=int, default=1000)
     ap.add_argument("--episodes", type=int, default=5)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
