@@ -211,7 +211,7 @@ impl Learner for Td7Agent {
 
     /// LAP's priorities of the last batch's rows, when sampling by them.
     fn priorities(&self) -> Option<&[f32]> {
-        (self.cfg.prioritized && self.core.step > 0).then_some(self.priorities.as_slice())
+        (self.cfg.prioritized && !self.priorities.is_empty()).then_some(self.priorities.as_slice())
     }
 }
 

@@ -378,6 +378,8 @@ struct Chunk {
     d_action: [Vec<f32>; 2],
     d_zsa: [Vec<f32>; 2],
     d_pi: Vec<f32>,
+    /// The actor loss's gradient at each critic's output (`-1 / 2B`, every row).
+    d_q: Vec<f32>,
     scratch: Scratch,
     grads: Option<Trained>,
 }
@@ -600,11 +602,12 @@ pub(crate) fn actor_gradients(cfg: &Td7Config, st: &State, batch: &Batch, ws: &m
             let m = r1 - r0;
             let s = rm(&batch.observations[r0 * o..r1 * o], m, o);
             flush_subnormals(|| {
-                let dqs = vec![dq; m];
+                ch.d_q.clear();
+                ch.d_q.resize(m, dq);
                 for k in 0..2 {
                     let (da, dz) = (&mut ch.d_action[k], &mut ch.d_zsa[k]);
                     let sa = rm(&ch.pi_sa, m, o + a);
-                    critic_backward(&st.nets.q[k], sa, a, &ch.pi_q[k], &dqs, None, Some((da, dz)), &mut ch.scratch);
+                    critic_backward(&st.nets.q[k], sa, a, &ch.pi_q[k], &ch.d_q, None, Some((da, dz)), &mut ch.scratch);
                 }
                 let [z1, z2] = &mut ch.d_zsa;
                 z1.iter_mut().zip(z2.iter()).for_each(|(x, y)| *x += y);
