@@ -3,7 +3,8 @@
 (`bench_update`, the learner alone on batches it holds) for each learner, in one run, with the
 ratio, and PyTorch's update where bench_update.py has a peer.
 
-    MINARI_DATASETS_PATH=../shared/minari python benchmarks/bench_loop.py [--learners iql,td3bc,bc,rebrac,cql,demodice,td7]
+    MINARI_DATASETS_PATH=../shared/minari python benchmarks/bench_loop.py
+        [--learners iql,td3bc,bc,rebrac,cql,demodice,td7]
         [--reps 3] [--threads 2] [--scale 1.0] [--no-torch] [--seabo EXE] [--update-exe EXE]
 
 `seabo train` runs on the shared Hopper data (`seabo-bench/hopper/medium-v0` with SEABO rewards
