@@ -214,16 +214,20 @@ def table(torch_scores: dict, seabo: dict, seeds: list[int], methods: dict = MET
     return "\n".join(lines)
 
 
-def parse_args() -> argparse.Namespace:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--steps", type=int, default=10_000)
+def parse_args(
+    doc: str = __doc__, name: str = "cql", steps: int = 10_000, methods: dict = METHODS
+) -> argparse.Namespace:
+    """The command line of a learning-check reference (this one's, or another learner's: its
+    docstring `doc`, its sweep `hopper-{name}`, its length `steps` and `methods`)."""
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--steps", type=int, default=steps)
     ap.add_argument("--eval-every", type=int, default=1000)
     ap.add_argument("--episodes", type=int, default=5)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    ap.add_argument("--methods", nargs="+", default=list(methods), choices=list(methods))
     ap.add_argument("--parallel", type=int, default=2, help="runs at a time (one torch thread each)")
-    ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs/hopper-cql-torch"))
-    ap.add_argument("--seabo-runs", type=pathlib.Path, default=pathlib.Path("runs/sweeps/hopper-cql"))
+    ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path(f"runs/hopper-{name}-torch"))
+    ap.add_argument("--seabo-runs", type=pathlib.Path, default=pathlib.Path(f"runs/sweeps/hopper-{name}"))
     ap.add_argument("--smoke", action="store_true", help="200 steps, 1 episode, 1 seed")
     a = ap.parse_args()
     if a.smoke:
@@ -235,19 +239,22 @@ def parse_args() -> argparse.Namespace:
     return a
 
 
-def main():
-    a = parse_args()
+def main(a: argparse.Namespace | None = None, methods: dict = METHODS, train=train_run, name: str = "cql"):
+    """Trains every run of `a.methods` x `a.seeds` not already in `a.out` with `train` (a
+    module-level function of one job: on the dataset's true rewards, or on SEABO's for a method
+    named `*-seabo`), `a.parallel` at a time, and prints the table beside seabo's runs."""
+    a = a or parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
     base = pathlib.Path(os.environ["MINARI_DATASETS_PATH"]) / DATASET / "data"
-    with tempfile.TemporaryDirectory(prefix="cql-reference-") as tmp:
-        data = {"cql": base}
-        if "cql-seabo" in a.methods:
-            data["cql-seabo"] = annotate(pathlib.Path(tmp))
+    with tempfile.TemporaryDirectory(prefix=f"{name}-reference-") as tmp:
+        seabo_data = annotate(pathlib.Path(tmp)) if any(m.endswith("-seabo") for m in a.methods) else None
         jobs, records = [], []
         for m in a.methods:
             for seed in a.seeds:
                 job = dict(method=m, seed=seed, steps=a.steps, eval_every=a.eval_every, episodes=a.episodes)
-                job.update(data=str(data[m]), path=str(a.out / f"{m}-s{seed}.json"))
+                job.update(
+                    data=str(seabo_data if m.endswith("-seabo") else base), path=str(a.out / f"{m}-s{seed}.json")
+                )
                 rec = finished(pathlib.Path(job["path"]), job)
                 if rec:
                     records.append(rec)
@@ -255,11 +262,11 @@ def main():
                     jobs.append(job)
         t0 = time.time()
         with multiprocessing.get_context("spawn").Pool(min(a.parallel, max(len(jobs), 1))) as pool:
-            records += pool.map(train_run, jobs, chunksize=1)
+            records += pool.map(train, jobs, chunksize=1)
     print(f"\n{len(jobs)} runs trained in {time.time() - t0:.0f} s ({a.parallel} at a time)\n")
-    torch_scores = {m: {r["seed"]: r["score"] for r in records if r["method"] == m} for m in METHODS}
-    seabo = {m: seabo_scores(a.seabo_runs, m, a.seeds) for m in METHODS}
-    print(table(torch_scores, seabo, a.seeds))
+    torch_scores = {m: {r["seed"]: r["score"] for r in records if r["method"] == m} for m in methods}
+    seabo = {m: seabo_scores(a.seabo_runs, m, a.seeds) for m in methods}
+    print(table(torch_scores, seabo, a.seeds, methods))
     nan = [f"{r['method']} seed {r['seed']}" for r in records if r["score"] is None or math.isnan(r["score"])]
     if nan:
         sys.exit(f"runs without a score: {', '.join(nan)}")

@@ -33,20 +33,15 @@ steps, one episode, one seed.
 
 import argparse
 import json
-import math
-import multiprocessing
-import os
 import pathlib
 import statistics
-import sys
-import tempfile
 import time
 
 import minari
 import numpy as np
 import torch
 import cql_reference
-from cql_reference import SEED_MASK, annotate, check_hopper, finished, references, seabo_scores, transitions
+from cql_reference import SEED_MASK, check_hopper, references, transitions
 from seabo.report import DEFAULT_SCORING, run_score
 from td7_torch import TorchTD7
 
@@ -147,60 +142,13 @@ def train_run(job: dict) -> dict:
     return rec
 
 
-def table(torch_scores: dict, seabo: dict, seeds: list[int]) -> str:
-    """The Markdown table of both sides (cql_reference's, TD7's rows)."""
-    return cql_reference.table(torch_scores, seabo, seeds, METHODS)
-
-
 def parse_args() -> argparse.Namespace:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--steps", type=int, default=30_000)
-    ap.add_argument("--eval-every", type=int, default=1000)
-    ap.add_argument("--episodes", type=int, default=5)
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
-    ap.add_argument("--parallel", type=int, default=2, help="runs at a time (one torch thread each)")
-    ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs/hopper-td7-torch"))
-    ap.add_argument("--seabo-runs", type=pathlib.Path, default=pathlib.Path("runs/sweeps/hopper-td7"))
-    ap.add_argument("--smoke", action="store_true", help="200 steps, 1 episode, 1 seed")
-    a = ap.parse_args()
-    if a.smoke:
-        a.steps, a.eval_every, a.episodes, a.seeds = 200, 100, 1, a.seeds[:1]
-    if min(a.steps, a.eval_every, a.episodes, a.parallel) < 1:
-        ap.error("--steps, --eval-every, --episodes and --parallel must be at least 1")
-    if not os.environ.get("MINARI_DATASETS_PATH"):
-        ap.error("set MINARI_DATASETS_PATH to the folder holding seabo-bench/hopper (e.g. ../shared/minari)")
-    return a
+    """cql_reference's command line, at this check's length and methods."""
+    return cql_reference.parse_args(__doc__, "td7", 30_000, METHODS)
 
 
 def main():
-    a = parse_args()
-    a.out.mkdir(parents=True, exist_ok=True)
-    base = pathlib.Path(os.environ["MINARI_DATASETS_PATH"]) / DATASET / "data"
-    with tempfile.TemporaryDirectory(prefix="td7-reference-") as tmp:
-        data = {"td7": base}
-        if "td7-seabo" in a.methods:
-            data["td7-seabo"] = annotate(pathlib.Path(tmp))
-        jobs, records = [], []
-        for m in a.methods:
-            for seed in a.seeds:
-                job = dict(method=m, seed=seed, steps=a.steps, eval_every=a.eval_every, episodes=a.episodes)
-                job.update(data=str(data[m]), path=str(a.out / f"{m}-s{seed}.json"))
-                rec = finished(pathlib.Path(job["path"]), job)
-                if rec:
-                    records.append(rec)
-                else:
-                    jobs.append(job)
-        t0 = time.time()
-        with multiprocessing.get_context("spawn").Pool(min(a.parallel, max(len(jobs), 1))) as pool:
-            records += pool.map(train_run, jobs, chunksize=1)
-    print(f"\n{len(jobs)} runs trained in {time.time() - t0:.0f} s ({a.parallel} at a time)\n")
-    torch_scores = {m: {r["seed"]: r["score"] for r in records if r["method"] == m} for m in METHODS}
-    seabo = {m: seabo_scores(a.seabo_runs, m, a.seeds) for m in METHODS}
-    print(table(torch_scores, seabo, a.seeds))
-    nan = [f"{r['method']} seed {r['seed']}" for r in records if r["score"] is None or math.isnan(r["score"])]
-    if nan:
-        sys.exit(f"runs without a score: {', '.join(nan)}")
+    cql_reference.main(parse_args(), METHODS, train_run, "td7")
 
 
 if __name__ == "__main__":

@@ -53,7 +53,7 @@ def test_arrays_and_evaluation_equal_seabo(method, minari_root, tmp_path):
                 hidden_size=ref.CONFIG["hidden_size"], set={"td7.zs_dim": ref.CONFIG["zs_dim"]}, **expert)  # fmt: skip
     ckpt = str(run / "checkpoint.safetensors")
     header = json.loads(safe_open(ckpt, "np").metadata()["seabo"])
-    data = minari_root / ref.DATASET / "data" if method == "td7" else ref.annotate(tmp_path)
+    data = minari_root / ref.DATASET / "data" if method == "td7" else ref.cql_reference.annotate(tmp_path)
     d = ref.training_tensors(str(data))
     arrays = [d[k].numpy() for k in ("s", "s2", "a", "r", "not_done")]
     assert header["data_fingerprint"] == f"n={len(arrays[0])} obs=11 act=3 fnv={fnv(arrays)}"
@@ -123,9 +123,11 @@ def test_table_scores_the_final_ten(tmp_path):
         metrics.parent.mkdir(parents=True)
         lines = [{"kind": "train", "step": 1}] + [{"kind": "eval", "normalized_mean": float(v)} for v in values]
         metrics.write_text("".join(json.dumps(x) + "\n" for x in lines))
-    scores = ref.seabo_scores(tmp_path, "td7", [0, 1, 2])
+    scores = ref.cql_reference.seabo_scores(tmp_path, "td7", [0, 1, 2])
     assert scores == {0: 6.5, 2: 4.0}  # mean of 2..11; the run with one evaluation: that one
-    text = ref.table({"td7": {0: 1.0, 1: 3.0}, "td7-seabo": {}}, {"td7": scores, "td7-seabo": {}}, [0, 1, 2])
+    text = ref.cql_reference.table(
+        {"td7": {0: 1.0, 1: 3.0}, "td7-seabo": {}}, {"td7": scores, "td7-seabo": {}}, [0, 1, 2], ref.METHODS
+    )
     assert "| TD7 (true rewards) | 5.2 [4.0, 6.5] | 6.5, -, 4.0 | 2.0 [1.0, 3.0] | 1.0, 3.0, - |" in text
     assert "| TD7 + SEABO | - | - | - | - |" in text
 
