@@ -56,17 +56,18 @@ def test_hnsw_recall_on_hopper_keys(medium_keys):
     ek = np.hstack(transitions(read_episodes("seabo-bench/hopper/expert-v0")))[:20_000]
     q = medium_keys[:2000]
     d_exact = cKDTree(ek).query(q, k=1)[0]
-    ann = seabo.Annotator.from_keys(ek, 3, backend="hnsw", hnsw_m=16, hnsw_ef_construction=100, hnsw_ef_search=64)
+    ann = seabo.Annotator.from_keys(ek, 3, backend="hnsw", hnsw_m=16, hnsw_ef_construction=200, hnsw_ef_search=256)
     assert ann.backend == "hnsw"
-    assert ann.config["hnsw_m"] == 16 and ann.config["hnsw_ef_search"] == 64
+    assert ann.config["hnsw_m"] == 16 and ann.config["hnsw_ef_search"] == 256
     r = ann.rewards_from_keys(q)
     d = -np.log(r) * 6.0
     assert np.all(d >= d_exact * (1 - 1e-9)), "an approximate distance is below the exact one"
     recall = np.mean(np.abs(d - d_exact) <= 1e-9 * (1 + d_exact))
     # medium-v0's queries lie off the expert's data, where a graph misses more. hnsw_rs inserts in
-    # parallel, so the graph (and the recall) differs from build to build: measured 0.832 to 0.899
-    # over 6 builds
-    assert recall >= 0.78, recall
+    # parallel, so the graph (and the recall) differs from build to build: with efConstruction 100
+    # and efSearch 64 it ranged 0.708 to 0.936 (one build in a test run fell to 0.708); with 200
+    # and 256, 0.968 to 0.990 over 16 builds
+    assert recall >= 0.9, recall
     # the parameters survive pickling
     again = pickle.loads(pickle.dumps(ann))
     assert again.backend == "hnsw" and again.config == ann.config
