@@ -161,13 +161,24 @@ def train_run(job: dict) -> dict:
         if step % job["eval_every"] == 0 or step == job["steps"]:
             evals.append(evaluate(agent, d, job["episodes"], job["seed"], step))
     d["env"].close()
-    rec = {k: job[k] for k in ("method", "seed", "steps", "eval_every", "episodes")}
-    rec.update(evals=evals, wall_s=time.time() - t0, torch=torch.__version__)
+    return save_record(job, evals, t0, METHODS[job["method"]])
+
+
+#: The settings of a job that its record repeats, and that a finished record must match.
+JOB_KEYS = ("method", "seed", "steps", "eval_every", "episodes")
+
+
+def save_record(job: dict, evals: list[dict], t0: float, label: str, **extra) -> dict:
+    """A finished run's record: `job`'s settings, its evaluations, its wall time since `t0`,
+    torch's version, `extra` and its final-10 score; written to `job["path"]` through a temporary
+    file and announced under `label`."""
+    rec = {k: job[k] for k in JOB_KEYS}
+    rec.update(evals=evals, wall_s=time.time() - t0, torch=torch.__version__, **extra)
     rec["score"] = run_score([e["normalized_mean"] for e in evals], DEFAULT_SCORING)
     tmp = pathlib.Path(job["path"]).with_suffix(".tmp")
     tmp.write_text(json.dumps(rec, indent=1))
     tmp.rename(job["path"])
-    print(f"{METHODS[job['method']]} seed {job['seed']}: {rec['score']:.1f} in {rec['wall_s']:.0f} s", flush=True)
+    print(f"{label} seed {job['seed']}: {rec['score']:.1f} in {rec['wall_s']:.0f} s", flush=True)
     return rec
 
 
@@ -176,7 +187,7 @@ def finished(path: pathlib.Path, job: dict) -> dict | None:
     if not path.exists():
         return None
     rec = json.loads(path.read_text())
-    same = all(rec.get(k) == job[k] for k in ("method", "seed", "steps", "eval_every", "episodes"))
+    same = all(rec.get(k) == job[k] for k in JOB_KEYS)
     return rec if same else None
 
 

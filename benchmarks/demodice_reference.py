@@ -32,7 +32,6 @@ steps, one episode, one seed.
 """
 
 import argparse
-import json
 import math
 import multiprocessing
 import os
@@ -44,9 +43,8 @@ import minari
 import numpy as np
 import torch
 import cql_reference
-from cql_reference import check_hopper, evaluate, finished, references, seabo_scores
+from cql_reference import check_hopper, evaluate, finished, references, save_record, seabo_scores
 from demodice_torch import MEAN_MAX, MEAN_MIN, TorchDemoDICE
-from seabo.report import DEFAULT_SCORING, run_score
 
 DATASET = "seabo-bench/hopper/medium-v0"
 EXPERT = "seabo-bench/hopper/expert-v0"
@@ -171,15 +169,8 @@ def train_run(job: dict) -> dict:
         if step % job["eval_every"] == 0 or step == job["steps"]:
             evals.append(evaluate_agent(agent, d, job["episodes"], job["seed"], step))
     d["env"].close()
-    rec = {k: job[k] for k in ("method", "seed", "steps", "eval_every", "episodes")}
-    rec.update(evals=evals, wall_s=time.time() - t0, torch=torch.__version__, expert=d["expert"])
-    rec.update(transitions=d["s"].shape[0], initial_states=len(d["starts"]))
-    rec["score"] = run_score([e["normalized_mean"] for e in evals], DEFAULT_SCORING)
-    tmp = pathlib.Path(job["path"]).with_suffix(".tmp")
-    tmp.write_text(json.dumps(rec, indent=1))
-    tmp.rename(job["path"])
-    print(f"{METHODS[job['method']]} seed {job['seed']}: {rec['score']:.1f} in {rec['wall_s']:.0f} s", flush=True)
-    return rec
+    extra = dict(expert=d["expert"], transitions=d["s"].shape[0], initial_states=len(d["starts"]))
+    return save_record(job, evals, t0, METHODS[job["method"]], **extra)
 
 
 def table(torch_scores: dict, seabo: dict, seeds: list[int]) -> str:

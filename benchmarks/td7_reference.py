@@ -32,8 +32,6 @@ steps, one episode, one seed.
 """
 
 import argparse
-import json
-import pathlib
 import statistics
 import time
 
@@ -41,8 +39,7 @@ import minari
 import numpy as np
 import torch
 import cql_reference
-from cql_reference import SEED_MASK, check_hopper, references, transitions
-from seabo.report import DEFAULT_SCORING, run_score
+from cql_reference import SEED_MASK, check_hopper, references, save_record, transitions
 from td7_torch import TorchTD7
 
 DATASET = "seabo-bench/hopper/medium-v0"
@@ -130,16 +127,9 @@ def train_run(job: dict) -> dict:
         if step % job["eval_every"] == 0 or step == job["steps"]:
             evals.append(evaluate(agent, d, job["episodes"], job["seed"], step))
     d["env"].close()
-    rec = {k: job[k] for k in ("method", "seed", "steps", "eval_every", "episodes")}
-    rec.update(evals=evals, wall_s=time.time() - t0, torch=torch.__version__, value_clip=agent.value_clip())
     p = buffer.priority
-    rec["priorities"] = {"mean": p.mean().item(), "max": p.max().item(), "rows_above_1": int((p > 1).sum())}
-    rec["score"] = run_score([e["normalized_mean"] for e in evals], DEFAULT_SCORING)
-    tmp = pathlib.Path(job["path"]).with_suffix(".tmp")
-    tmp.write_text(json.dumps(rec, indent=1))
-    tmp.rename(job["path"])
-    print(f"{METHODS[job['method']]} seed {job['seed']}: {rec['score']:.1f} in {rec['wall_s']:.0f} s", flush=True)
-    return rec
+    priorities = {"mean": p.mean().item(), "max": p.max().item(), "rows_above_1": int((p > 1).sum())}
+    return save_record(job, evals, t0, METHODS[job["method"]], value_clip=agent.value_clip(), priorities=priorities)
 
 
 def parse_args() -> argparse.Namespace:
