@@ -30,6 +30,17 @@ def pytest_collection_modifyitems(items):
     items.sort(key=lambda item: rank.get(group[item.nodeid], len(rank)))
 
 
+def shared_hopper_root(*datasets: str):
+    """A module fixture's body: `MINARI_DATASETS_PATH` set to the shared Minari root while it
+    runs (skipped when one of `datasets` is not there), the root yielded."""
+    missing = [d for d in datasets if not (MINARI_ROOT / d).exists()]
+    if missing:
+        pytest.skip(f"shared datasets {', '.join(missing)} not found under {MINARI_ROOT}")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MINARI_DATASETS_PATH", str(MINARI_ROOT))
+        yield MINARI_ROOT
+
+
 def read_episodes(dataset_id: str):
     """All episodes of a shared Minari hdf5 dataset as dicts of numpy arrays."""
     path = MINARI_ROOT / dataset_id / "data" / "main_data.hdf5"

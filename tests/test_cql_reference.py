@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 import seabo
-from conftest import MINARI_ROOT
+from conftest import shared_hopper_root
 from safetensors import safe_open
 from safetensors.numpy import load_file
 from seabo.runfiles import read_jsonl
@@ -39,11 +39,7 @@ def fnv(arrays) -> str:
 
 @pytest.fixture(scope="module")
 def minari_root():
-    if not (MINARI_ROOT / ref.DATASET).exists() or not (MINARI_ROOT / ref.EXPERT).exists():
-        pytest.skip(f"shared datasets {ref.DATASET}, {ref.EXPERT} not found under {MINARI_ROOT}")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("MINARI_DATASETS_PATH", str(MINARI_ROOT))
-        yield MINARI_ROOT
+    yield from shared_hopper_root(ref.DATASET, ref.EXPERT)
 
 
 @pytest.mark.parametrize("method", ["cql", "cql-seabo"])
