@@ -4,6 +4,7 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::backend::GradientBackend;
+use crate::learner::Learner;
 use crate::nets::host::Batch;
 
 /// A batch of `size` random rows (every fifth one terminal).
@@ -41,4 +42,24 @@ pub(crate) fn burn_backends() -> Vec<GradientBackend> {
         v.push(GradientBackend::Cuda);
     }
     v
+}
+
+/// Two learners from `new`: one trained on every batch without a stop, and one trained on the
+/// first `stop` batches, exported, imported into a fresh learner and trained on the rest (what
+/// a resumed run does).
+pub(crate) fn straight_and_resumed<L: Learner>(new: impl Fn() -> L, batches: &[Batch], stop: usize) -> (L, L) {
+    let mut straight = new();
+    for b in batches {
+        straight.update(b).unwrap();
+    }
+    let mut first = new();
+    for b in &batches[..stop] {
+        first.update(b).unwrap();
+    }
+    let mut resumed = new();
+    resumed.import(&first.export(), first.step()).unwrap();
+    for b in &batches[stop..] {
+        resumed.update(b).unwrap();
+    }
+    (straight, resumed)
 }

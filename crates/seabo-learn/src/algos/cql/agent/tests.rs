@@ -2,7 +2,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::*;
-use crate::nets::testing::{assert_close, burn_backends, random_batch};
+use crate::nets::testing::{assert_close, burn_backends, random_batch, straight_and_resumed};
 
 fn config(backend: GradientBackend) -> CqlConfig {
     CqlConfig { hidden_size: 16, actor_layers: 2, critic_layers: 2, n_actions: 3, backend, ..CqlConfig::default() }
@@ -79,19 +79,7 @@ fn export_import_resumes_exactly() {
     let batches: Vec<Batch> = (0..5).map(|_| random_batch(&mut rng, 16, 5, 2)).collect();
     let cfg = CqlConfig { lagrange: true, ..config(GradientBackend::Fused) };
     let new = || CqlAgent::new(cfg.clone(), 5, 2, 3).unwrap();
-    let mut straight = new();
-    for b in &batches {
-        straight.update(b).unwrap();
-    }
-    let mut first = new();
-    for b in &batches[..2] {
-        first.update(b).unwrap();
-    }
-    let mut resumed = new();
-    resumed.import(&first.export(), first.step()).unwrap();
-    for b in &batches[2..] {
-        resumed.update(b).unwrap();
-    }
+    let (straight, resumed) = straight_and_resumed(new, &batches, 2);
     assert_eq!(resumed.export(), straight.export());
     let names: Vec<_> = straight.export().into_iter().map(|a| a.name).collect();
     for name in ["actor.log_std_offset", "adam_v.log_alpha_prime", "target_q2.2.bias", "adam_m.actor.2.weight"] {

@@ -4,7 +4,7 @@ use rand_chacha::ChaCha8Rng;
 use super::*;
 use crate::algos::td7::fused::CHUNK_ROWS;
 use crate::algos::td7::state::{Layers, ValueClip};
-use crate::nets::testing::{assert_close, burn_backends, random_batch};
+use crate::nets::testing::{assert_close, burn_backends, random_batch, straight_and_resumed};
 
 fn config(backend: GradientBackend) -> Td7Config {
     Td7Config { hidden_size: 16, zs_dim: 8, backend, ..Td7Config::default() }
@@ -132,19 +132,7 @@ fn export_import_resumes_exactly() {
     let batches: Vec<Batch> = (0..7).map(|_| random_batch(&mut rng, 16, 5, 2)).collect();
     let cfg = Td7Config { target_update_rate: 4, ..config(GradientBackend::Fused) };
     let new = || Td7Agent::new(cfg.clone(), 5, 2, 3).unwrap();
-    let mut straight = new();
-    for b in &batches {
-        straight.update(b).unwrap();
-    }
-    let mut first = new();
-    for b in &batches[..3] {
-        first.update(b).unwrap();
-    }
-    let mut resumed = new();
-    resumed.import(&first.export(), first.step()).unwrap();
-    for b in &batches[3..] {
-        resumed.update(b).unwrap();
-    }
+    let (straight, resumed) = straight_and_resumed(new, &batches, 3);
     assert_eq!(resumed.export(), straight.export());
     assert_eq!(resumed.priorities(), straight.priorities());
     let names: Vec<_> = straight.export().into_iter().map(|a| a.name).collect();
