@@ -1,11 +1,11 @@
 #!/usr/bin/env python3
 """Gradient steps per second of one learner at Hopper shapes (obs 11, action 3, the learner's batch: 256, ReBRAC 1024,
-DemoDICE 512, TD7 256):
+DemoDICE and SMODICE 512, TD7 256):
 seabo-learn (Rust; its fused backend and its burn-autodiff backend) next to a PyTorch
 implementation of the same update, same number of threads, in one run.
 
     CARGO_TARGET_DIR=... python benchmarks/bench_update.py
-        [--learner iql|td3bc|rebrac|cql|demodice|lobsdice|td7] [--threads 2] [--baseline EXE]
+        [--learner iql|td3bc|rebrac|cql|demodice|lobsdice|td7|smodice] [--threads 2] [--baseline EXE]
 
 The PyTorch peers: `iql_torch.py` (IQL written as CORL's `iql.py` is), `td3bc_torch.py` (the
 TD3+BC authors' update), `rebrac_torch.py` (CORL's ReBRAC update in PyTorch), `cql_torch.py`
@@ -13,7 +13,10 @@ TD3+BC authors' update), `rebrac_torch.py` (CORL's ReBRAC update in PyTorch), `c
 (the DemoDICE authors' update, transcribed: a cost, nu and the actor of 2 hidden layers of 256, with
 union, expert and initial-state rows of the batch size each; LobsDICE: its cost on (s, s')) and `td7_torch.py`
 (the TD7 authors' offline update, transcribed: the SALE encoder, twin critics and the actor, 256 wide, the
-LAP priorities of each batch computed and returned). For TD3+BC, ReBRAC and TD7 every timed block has an
+LAP priorities of each batch computed and returned) and `smodice_torch.py` (the SMODICE authors' update,
+transcribed: the discriminator's rewards of the batch, the value and the tanh-Gaussian actor 256 wide, the
+entropy coefficient, with initial-state rows of the batch size; the discriminator's own training, which runs
+before the updates, is not timed). For TD3+BC, ReBRAC and TD7 every timed block has an
 even number of steps, so half of them also update the actor (and, for TD3+BC and ReBRAC, the targets:
 policy delay 2; TD7's hard copies are every 250th step). Builds the Rust side with
 `cargo build --release -p seabo-learn --example bench_update`.
@@ -36,9 +39,19 @@ TITLES = {
     "demodice": "DemoDICE",
     "lobsdice": "LobsDICE",
     "td7": "TD7",
+    "smodice": "SMODICE",
 }
-# Each learner's default minibatch (ReBRAC's authors train on 1024, DemoDICE's and LobsDICE's on 512).
-BATCH = {"iql": 256, "td3bc": 256, "rebrac": 1024, "cql": 256, "demodice": 512, "lobsdice": 512, "td7": 256}
+# Each learner's default minibatch (ReBRAC's authors train on 1024, DemoDICE's, LobsDICE's and SMODICE's on 512).
+BATCH = {
+    "iql": 256,
+    "td3bc": 256,
+    "rebrac": 1024,
+    "cql": 256,
+    "demodice": 512,
+    "lobsdice": 512,
+    "td7": 256,
+    "smodice": 512,
+}
 
 
 def build():
@@ -91,6 +104,10 @@ def torch_agent(learner):
         from td7_torch import TorchTD7
 
         return TorchTD7(11, 3)  # the authors' defaults
+    if learner == "smodice":
+        from smodice_torch import TorchSMODICE
+
+        return TorchSMODICE(11, 3)  # the authors' defaults
     from iql_torch import TorchIQL
 
     return TorchIQL(11, 3)
@@ -118,6 +135,19 @@ def td7_batch(batch, g):
     }
 
 
+def smodice_batch(batch, g):
+    """A SMODICE batch as `TorchSMODICE.update` reads it: rows and as many initial states."""
+    import torch
+
+    return {
+        "observations": torch.rand(batch, 11, generator=g) * 2 - 1,
+        "actions": torch.rand(batch, 3, generator=g) * 2 - 1,
+        "next_observations": torch.rand(batch, 11, generator=g) * 2 - 1,
+        "not_done": torch.ones(batch, 1),
+        "initial_observations": torch.rand(batch, 11, generator=g) * 2 - 1,
+    }
+
+
 def torch_rate(learner, steps, threads, batch, reps):
     import torch
 
@@ -130,6 +160,8 @@ def torch_rate(learner, steps, threads, batch, reps):
         if learner in ("demodice", "lobsdice")
         else (td7_batch(batch, g),)
         if learner == "td7"
+        else (smodice_batch(batch, g),)
+        if learner == "smodice"
         else (
             torch.rand(batch, 11, generator=g) * 2 - 1,
             torch.rand(batch, 3, generator=g) * 2 - 1,

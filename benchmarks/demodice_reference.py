@@ -86,12 +86,13 @@ def best_episode(ds) -> tuple[int, float]:
     return -neg_id, ret
 
 
-def training_tensors(data_path: str, expert_path: str) -> dict:
-    """DemoDICE's training arrays as seabo builds them: the union's s, a, s' (states normalised,
-    float32 tensors), the rows of the expert (`expert_rows`) and of the initial states (`starts`)
-    as index tensors, the normalisation's mean and std (float64); the expert's id, return and
-    transition count; the union's termination flags (for seabo's data fingerprint only: DemoDICE
-    reads none); the dataset's reference scores and evaluation env."""
+def training_tensors(data_path: str, expert_path: str, std_eps: float = STATE_STD_EPS) -> dict:
+    """DemoDICE's training arrays as seabo builds them: the union's s, a, s' (states normalised
+    by the union's mean and std + `std_eps`, float32 tensors), the rows of the expert
+    (`expert_rows`) and of the initial states (`starts`) as index tensors, the normalisation's
+    mean and std (float64); the expert's id, return and transition count; the union's
+    termination flags (for seabo's data fingerprint only: DemoDICE reads none; SMODICE's
+    terminal mask); the dataset's reference scores and evaluation env."""
     ds, expert_ds = minari.MinariDataset(data_path), minari.MinariDataset(expert_path)
     check_hopper(ds)
     expert_id, expert_return = best_episode(expert_ds)
@@ -100,7 +101,7 @@ def training_tensors(data_path: str, expert_path: str) -> dict:
     n_medium, n_expert = len(medium["s"]), len(expert["s"])
     union = {k: np.concatenate([medium[k], expert[k]]) for k in ("s", "a", "s2", "term")}
     mean = union["s"].mean(axis=0)  # seabo's sums, row by row: numpy's along axis 0, the same numbers
-    std = union["s"].std(axis=0) + STATE_STD_EPS
+    std = union["s"].std(axis=0) + std_eps
     f32 = lambda x: torch.as_tensor(np.asarray(x, dtype=np.float32))  # noqa: E731
     return {
         "s": f32((union["s"] - mean) / std),

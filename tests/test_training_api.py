@@ -313,8 +313,8 @@ def _learners():
 
 @pytest.mark.parametrize("algo", _learners())
 def test_every_learners_policy_loads_as_numpy(root, tmp_path, algo):
-    """`load_policy` reads every registered learner's actor (ReBRAC's LayerNorm actor, CQL's and
-    DemoDICE's Gaussian heads included) and plays the episode that the Rust learner plays."""
+    """`load_policy` reads every registered learner's actor (ReBRAC's LayerNorm actor, CQL's,
+    DemoDICE's and SMODICE's Gaussian heads included) and plays the episode that the Rust learner plays."""
     import gymnasium as gym
     import seabo
 
@@ -322,6 +322,7 @@ def test_every_learners_policy_loads_as_numpy(root, tmp_path, algo):
     demonstrations = {"expert": EXPERT}  # the learners of an expert's demonstrations
     extras = {"rebrac": {"set": {"rebrac.actor_layernorm": True}}}
     extras |= {"demodice": demonstrations, "lobsdice": demonstrations}
+    extras["smodice"] = demonstrations | {"set": {"smodice.disc_steps": 8, "smodice.disc_batch_size": 16}}
     extra = extras.get(algo, {})
     r = seabo.train(
         MEDIUM,

@@ -42,5 +42,5 @@ fn main() {
     let mut agent = CqlAgent::new(cfg, o, a, 0).expect("a valid config");
     agent.import(&state, count(&input, "step") as u64).expect("a state of the learner's shapes");
     let stats = agent.update_with(&batch, &draws).expect("an update");
-    print_output(stats, &agent);
+    print_output(stats, &agent, &[]);
 }

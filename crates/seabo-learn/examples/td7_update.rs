@@ -34,5 +34,5 @@ fn main() {
     let mut agent = Td7Agent::new(cfg, o, a, 0).expect("a valid config");
     agent.import(&state, count(&input, "step") as u64).expect("a state of the learner's shapes");
     let stats = agent.update_with(&batch, &floats(&input["draws"], "noise")).expect("an update");
-    print_output(stats, &agent);
+    print_output(stats, &agent, &[]);
 }

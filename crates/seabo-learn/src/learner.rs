@@ -209,6 +209,15 @@ pub trait Learner: Send {
     fn exploration(&self) -> Exploration {
         Exploration::none(self.action_dim())
     }
+    /// Trains what the learner fits once before its first update (SMODICE's discriminator) on
+    /// minibatches that `draw(rows, batch)` samples (`rows` rows of the data and, for a learner
+    /// of demonstrations, as many of the expert's and of initial states); returns its
+    /// statistics. The trainer calls it before a fresh run's first update (a resumed run's
+    /// checkpoint holds what it trained). Nothing, by default.
+    fn pretrain(&mut self, draw: &mut dyn FnMut(usize, &mut Batch)) -> Result<Stats> {
+        let _ = draw;
+        Ok(Vec::new())
+    }
     /// The new sampling priorities of the last update's batch rows, in the batch's order, for
     /// a learner that samples by priority ([`LearnerConfig::prioritized`], TD7's LAP); the
     /// trainer stores them for those rows. `None` (every other learner) leaves them.

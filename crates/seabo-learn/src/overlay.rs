@@ -43,7 +43,7 @@ const RUN_OPTIONS: &[OptionSpec] = &[
     opt("hidden_size", &["{algo}.hidden_size"], ValueType::Count, "Width of the hidden layers of every network"),
     opt("discount", &["{algo}.discount"], ValueType::Number, "Discount"),
     opt("tau", &["{algo}.tau"], ValueType::Number, "Polyak rate of the target networks"),
-    opt("lr", &["{algo}.actor_lr", "{algo}.critic_lr", "{algo}.value_lr", "{algo}.encoder_lr", "{algo}.lr"], ValueType::Number, "Learning rate of every Adam optimiser"),
+    opt("lr", &["{algo}.actor_lr", "{algo}.critic_lr", "{algo}.value_lr", "{algo}.encoder_lr", "{algo}.lr", "{algo}.disc_lr"], ValueType::Number, "Learning rate of every Adam optimiser"),
     opt("gradient_backend", &["{algo}.backend"], ValueType::Choice(&crate::backend::GradientBackend::NAMES), "Gradient implementation: fused (hand-written on gemm, the fastest on CPU), burn (burn's autodiff, the reference), wgpu or cuda (burn on a GPU; needs the cargo feature of that name)"),
     opt("policy_noise", &["{algo}.policy_noise"], ValueType::Number, "std of the target policy smoothing noise"),
     opt("noise_clip", &["{algo}.noise_clip"], ValueType::Number, "clip of the smoothing noise"),
@@ -480,10 +480,13 @@ mod tests {
         .unwrap();
         assert_eq!(t.iql.expectile, 0.9);
         assert_eq!((t.iql.actor_lr, t.iql.critic_lr, t.iql.value_lr), (1e-4, 1e-4, 1e-4));
-        // `--lr` reaches every optimiser of a learner, TD7's encoder's too
+        // `--lr` reaches every optimiser of a learner, TD7's encoder's and SMODICE's discriminator's too
         let td7 = [set("algo", parse_value("td7")), set("lr", parse_value("1e-4"))];
         let m = merge(&TrainConfig::default(), &SeaboConfig::default(), &td7, false).unwrap();
         assert_eq!((m.train.td7.encoder_lr, m.train.td7.critic_lr, m.train.td7.actor_lr), (1e-4, 1e-4, 1e-4));
+        let smodice = [set("algo", parse_value("smodice")), set("lr", parse_value("1e-4"))];
+        let m = merge(&TrainConfig::default(), &SeaboConfig::default(), &smodice, false).unwrap();
+        assert_eq!((m.train.smodice.lr, m.train.smodice.disc_lr), (1e-4, 1e-4), "SMODICE's discriminator's too");
         assert_eq!(t.eval.every, 10);
         assert_eq!(t.iql.max_weight, 50.0);
         assert_eq!(t.reward.dataset_scaling, Some(crate::RewardScaling::None));

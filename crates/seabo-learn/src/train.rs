@@ -485,6 +485,9 @@ pub fn train(
     check_inputs(dataset, rewards)?;
     let mut run = Session::open(dataset, rewards, cfg, run_dir, options.resume)?;
     let (steps, start) = (run.cfg.steps, run.learner.step());
+    if start == 0 {
+        run.pretrain(logger.as_deref_mut())?;
+    }
     let end = options.stop_after.map_or(steps, |k| (start + k).min(steps));
     let bar = progress_bar(options.progress, steps, start);
     let mut batch = Batch::default();
@@ -575,6 +578,25 @@ impl<'a> Session<'a> {
             None => open_metrics(&metrics_path, true)?,
         };
         Ok(Self { dataset, cfg, learner, data, rng, window, metrics, metrics_path, ckpt_path })
+    }
+
+    /// What the learner trains before its first update ([`Learner::pretrain`]), on minibatches
+    /// of the run's sampler; its statistics, if it reports any, written as a `pretrain` line
+    /// at step 0.
+    fn pretrain(&mut self, logger: Option<&mut (dyn ScalarLogger + '_)>) -> Result<()> {
+        let (data, rng, learner) = (&mut self.data, &mut self.rng, &mut self.learner);
+        let stats = rayon::scope(|_| learner.pretrain(&mut |rows, batch| data.sample(rng, rows, batch)))?;
+        if stats.is_empty() {
+            return Ok(());
+        }
+        let stats: BTreeMap<String, f64> = stats.into_iter().map(|(k, v)| (k.to_string(), v)).collect();
+        let line = serde_json::to_string(&TrainLine { kind: "pretrain", step: 0, stats: &stats })
+            .map_err(|e| LearnError::Format(e.to_string()))?;
+        writeln!(self.metrics, "{line}").map_err(io_err(format!("writing {}", self.metrics_path.display())))?;
+        if let Some(l) = logger {
+            l.log("pretrain", 0, &stats.into_iter().collect::<Vec<_>>())?;
+        }
+        Ok(())
     }
 
     /// One gradient step on a fresh minibatch, its statistics added to the log window and the

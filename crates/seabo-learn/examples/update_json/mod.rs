@@ -1,4 +1,4 @@
-//! The JSON of the one-update examples (`cql_update`, `demodice_update`, `td7_update`): one object on stdin
+//! The JSON of the one-update examples (`cql_update`, `demodice_update`, `smodice_update`, `td7_update`): one object on stdin
 //! with `"config"`, `"obs_dim"`, `"action_dim"`, `"step"`, `"state"` (every tensor the learner
 //! exports, `[{"name", "shape", "values"}, ...]`), `"batch"` and `"draws"`; one line on stdout,
 //! `{"stats": {...}, "state": [...]}`.
@@ -45,15 +45,18 @@ pub fn state(input: &Value) -> Vec<NamedArray> {
         .collect()
 }
 
-/// Prints the update's statistics, the learner's every tensor after it and, for a learner
-/// that samples by priority, the batch rows' new priorities (`"priorities"`).
-pub fn print_output(stats: Stats, learner: &dyn Learner) {
+/// Prints the update's statistics, the learner's every tensor after it, for a learner that
+/// samples by priority the batch rows' new priorities (`"priorities"`), and `extra` fields.
+pub fn print_output(stats: Stats, learner: &dyn Learner, extra: &[(&str, Value)]) {
     let stats: serde_json::Map<String, Value> = stats.into_iter().map(|(k, v)| (k.to_string(), json!(v))).collect();
     let state: Vec<Value> =
         learner.export().into_iter().map(|t| json!({"name": t.name, "shape": t.shape, "values": t.values})).collect();
     let mut out = json!({"stats": stats, "state": state});
     if let Some(p) = learner.priorities() {
         out["priorities"] = json!(p);
+    }
+    for (k, v) in extra {
+        out[*k] = v.clone();
     }
     println!("{out}");
 }

@@ -15,6 +15,7 @@ pub mod demodice;
 pub mod iql;
 pub mod lobsdice;
 pub mod rebrac;
+pub mod smodice;
 pub mod td3bc;
 pub mod td7;
 
@@ -79,6 +80,7 @@ registry! {
     demodice: demodice::DemodiceConfig,
     lobsdice: lobsdice::LobsdiceConfig,
     td7: td7::Td7Config,
+    smodice: smodice::SmodiceConfig,
 }
 
 struct TablesVisitor;
