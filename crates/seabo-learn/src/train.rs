@@ -486,7 +486,7 @@ pub fn train(
     let mut run = Session::open(dataset, rewards, cfg, run_dir, options.resume)?;
     let (steps, start) = (run.cfg.steps, run.learner.step());
     if start == 0 {
-        run.pretrain(logger.as_deref_mut())?;
+        run.pretrain(options.progress, logger.as_deref_mut())?;
     }
     let end = options.stop_after.map_or(steps, |k| (start + k).min(steps));
     let bar = progress_bar(options.progress, steps, start);
@@ -582,10 +582,22 @@ impl<'a> Session<'a> {
 
     /// What the learner trains before its first update ([`Learner::pretrain`]), on minibatches
     /// of the run's sampler; its statistics, if it reports any, written as a `pretrain` line
-    /// at step 0.
-    fn pretrain(&mut self, logger: Option<&mut (dyn ScalarLogger + '_)>) -> Result<()> {
+    /// at step 0; with `progress`, a counter of its minibatches on stderr.
+    fn pretrain(&mut self, progress: bool, logger: Option<&mut (dyn ScalarLogger + '_)>) -> Result<()> {
         let (data, rng, learner) = (&mut self.data, &mut self.rng, &mut self.learner);
-        let stats = rayon::scope(|_| learner.pretrain(&mut |rows, batch| data.sample(rng, rows, batch)))?;
+        let bar = if progress { ProgressBar::new_spinner() } else { ProgressBar::hidden() };
+        bar.set_style(
+            ProgressStyle::with_template("{spinner} [{elapsed_precise}] pretraining: {pos} minibatches ({per_sec})")
+                .expect("valid template"),
+        );
+        let stats = rayon::scope(|_| {
+            learner.pretrain(&mut |rows, batch| {
+                bar.inc(1);
+                data.sample(rng, rows, batch)
+            })
+        });
+        bar.finish_and_clear();
+        let stats = stats?;
         if stats.is_empty() {
             return Ok(());
         }
