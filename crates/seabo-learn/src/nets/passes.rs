@@ -147,6 +147,43 @@ pub(crate) fn backward(net: &Mlp, x: Mat, acts: &Acts, dout: &[f32], g: &mut Mlp
     matmul(g_w0, h, x.t(), Mat::row_major(&s.dz, b, h), false);
 }
 
+/// `exp(x) - 1` for `x <= 0`, within 2 ulp of it, in operations that vectorise (the C
+/// library's `expm1f` is a call per value, and took a quarter of an update): `x = n ln 2 + r`
+/// with `|r| <= ln 2 / 2`, `exp(r) - 1` by its Taylor series to `r⁷` (remainder below 2e-8 of
+/// it), then `2ⁿ (exp(r) - 1) + (2ⁿ - 1)`, exact in `r` where `n = 0` (small `|x|`).
+#[inline(always)]
+pub(crate) fn exp_m1_negative(x: f32) -> f32 {
+    // below -30, exp(x) - 1 rounds to -1 in f32
+    let x = x.max(-30.0);
+    // n = round(x / ln 2) by the float shift trick; 2^n from its exponent bits (n >= -44)
+    const SHIFT: f32 = 12_582_912.0; // 1.5 * 2^23
+    let n = (x * std::f32::consts::LOG2_E + SHIFT) - SHIFT;
+    let r = (x - n * 0.693_145_75) - n * 1.428_606_8e-6;
+    let q = r
+        * (1.0
+            + r * (1.0 / 2.0
+                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+    let scale = f32::from_bits(((n as i32 + 127) << 23) as u32);
+    scale * q + (scale - 1.0)
+}
+
+/// `tanh x` within 3 ulp of the C library's, in operations that vectorise:
+/// `-sign(x) e / (2 + e)` with `e = exp(-2|x|) - 1` ([`exp_m1_negative`]).
+#[inline(always)]
+pub(crate) fn tanh_vectorised(x: f32) -> f32 {
+    let e = exp_m1_negative(-2.0 * x.abs());
+    (-e / (2.0 + e)).copysign(x)
+}
+
+simd! {
+/// `x = tanh(x + bias)` row by row.
+pub(crate) fn bias_tanh(x: &mut [f32], bias: &[f32]) {
+    for row in x.chunks_exact_mut(bias.len()) {
+        row.iter_mut().zip(bias).for_each(|(v, b)| *v = tanh_vectorised(*v + b));
+    }
+}
+}
+
 /// `[x, y]` row by row into `dst`.
 pub(crate) fn side_by_side(dst: &mut Vec<f32>, x: &[f32], xw: usize, y: &[f32], yw: usize, rows: usize) {
     dst.clear();
@@ -166,5 +203,48 @@ pub(crate) fn add_into(g: &mut Mlp, x: &Mlp) {
 pub(crate) fn add_into_tensors(g: &mut [Vec<f32>], x: &[Vec<f32>]) {
     for (g, x) in g.iter_mut().zip(x) {
         g.iter_mut().zip(x).for_each(|(g, x)| *g += x);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Distance in units of the last place of `want`.
+    fn ulps(got: f32, want: f32) -> f32 {
+        let ulp = f32::from_bits(want.abs().to_bits() + 1) - want.abs();
+        (got - want).abs() / ulp
+    }
+
+    /// The vectorised `exp(x) - 1` is within 2 ulp of the C library's over its range, near 0
+    /// included, and -1 far below it.
+    #[test]
+    fn the_vectorised_exponential_is_the_libraries_to_two_ulp() {
+        let (mut x, mut worst) = (-1e-30f32, 0f32);
+        while x > -40.0 {
+            worst = worst.max(ulps(exp_m1_negative(x), x.exp_m1()));
+            x *= 1.0007;
+        }
+        assert!(worst <= 2.0, "{worst} ulp");
+        assert_eq!(exp_m1_negative(0.0), 0.0);
+        assert_eq!(exp_m1_negative(-100.0), -1.0);
+    }
+
+    /// The vectorised `tanh` is within 3 ulp of the C library's on both sides of 0, odd, 0 at
+    /// 0 and ±1 far out.
+    #[test]
+    fn the_vectorised_tanh_is_the_libraries_to_three_ulp() {
+        let (mut x, mut worst) = (1e-30f32, 0f32);
+        while x < 40.0 {
+            for v in [x, -x] {
+                worst = worst.max(ulps(tanh_vectorised(v), v.tanh()));
+            }
+            x *= 1.0007;
+        }
+        assert!(worst <= 3.0, "{worst} ulp");
+        assert_eq!((tanh_vectorised(0.0), tanh_vectorised(100.0), tanh_vectorised(-100.0)), (0.0, 1.0, -1.0));
+        let mut x = vec![0.3, -0.2, 5.0, -5.0];
+        bias_tanh(&mut x, &[0.1, 0.2]);
+        assert_eq!(x, [0.3f32 + 0.1, -0.2f32 + 0.2, 5.0f32 + 0.1, -5.0f32 + 0.2].map(tanh_vectorised));
     }
 }

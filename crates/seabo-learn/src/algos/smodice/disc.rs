@@ -13,6 +13,7 @@ use super::state::DISC_STATS;
 use crate::learner::Stats;
 use crate::nets::deep_mlp::DeepMlp;
 use crate::nets::host::{col_sums, matmul, Mat};
+use crate::nets::passes::bias_tanh;
 
 /// Activations of one forward pass of the discriminator.
 #[derive(Default)]
@@ -22,14 +23,12 @@ pub(crate) struct TanhActs {
     pub out: Vec<f32>,
 }
 
-/// `x W + b` then `tanh`, into `dst` (`rows x W's columns`).
+/// `x W + b` then `tanh` (vectorised, within 3 ulp of the C library's), into `dst` (`rows x W's columns`).
 fn tanh_layer(dst: &mut Vec<f32>, x: Mat, w: &[f32], b: &[f32]) {
     let n = b.len();
     dst.resize(x.rows * n, 0.0);
     matmul(dst, n, x, Mat::row_major(w, x.cols, n), false);
-    for row in dst.chunks_exact_mut(n) {
-        row.iter_mut().zip(b).for_each(|(v, b)| *v = (*v + b).tanh());
-    }
+    bias_tanh(dst, b);
 }
 
 /// The discriminator's logits at `x` (`rows x input`), its activations kept in `acts`.

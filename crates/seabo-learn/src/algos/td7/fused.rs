@@ -20,7 +20,7 @@ use rayon::prelude::*;
 use super::config::Td7Config;
 use super::state::{Layers, Linear, State, Trained, ValueClip, ZSA};
 use crate::nets::host::{col_sums, fill_rows, flush_subnormals, matmul, relu, Batch, Mat};
-use crate::nets::passes::relu_backward;
+use crate::nets::passes::{exp_m1_negative, relu_backward};
 
 /// Rows per parallel chunk.
 pub(crate) const CHUNK_ROWS: usize = 128;
@@ -59,26 +59,6 @@ fn dense_back(l: &Linear, x: Mat, dy: &[f32], g: Option<&mut Linear>, dx: Option
 #[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 pub(crate) fn elu(x: &mut [f32]) {
     x.iter_mut().for_each(|v| *v = if *v > 0.0 { *v } else { exp_m1_negative(*v) });
-}
-
-/// `exp(x) - 1` for `x <= 0`, within 2 ulp of it, in operations that vectorise (the C
-/// library's `expm1f` is a call per value, and took a quarter of an update): `x = n ln 2 + r`
-/// with `|r| <= ln 2 / 2`, `exp(r) - 1` by its Taylor series to `r⁷` (remainder below 2e-8 of
-/// it), then `2ⁿ (exp(r) - 1) + (2ⁿ - 1)`, exact in `r` where `n = 0` (small `|x|`).
-#[inline(always)]
-pub(crate) fn exp_m1_negative(x: f32) -> f32 {
-    // below -30, exp(x) - 1 rounds to -1 in f32
-    let x = x.max(-30.0);
-    // n = round(x / ln 2) by the float shift trick; 2^n from its exponent bits (n >= -44)
-    const SHIFT: f32 = 12_582_912.0; // 1.5 * 2^23
-    let n = (x * std::f32::consts::LOG2_E + SHIFT) - SHIFT;
-    let r = (x - n * 0.693_145_75) - n * 1.428_606_8e-6;
-    let q = r
-        * (1.0
-            + r * (1.0 / 2.0
-                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
-    let scale = f32::from_bits(((n as i32 + 127) << 23) as u32);
-    scale * q + (scale - 1.0)
 }
 
 /// `dst = g ⊙ elu'`, from the ELU's outputs `y` (its derivative is 1 where `y > 0`, else

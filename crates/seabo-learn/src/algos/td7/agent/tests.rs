@@ -227,21 +227,3 @@ fn defaults_refusals_priorities_and_acting() {
     assert_ne!(a, act_with(&agent.state.nets.encoder));
     assert!(a.iter().all(|v| v.abs() <= 1.0));
 }
-
-/// The vectorised `exp(x) - 1` of the ELU is within 2 ulp of the C library's over its range,
-/// near 0 included, and -1 far below it.
-#[test]
-fn the_elu_exponential_is_the_libraries_to_two_ulp() {
-    use crate::algos::td7::fused::exp_m1_negative;
-    let ulp = |v: f32| f32::from_bits(v.abs().to_bits() + 1) - v.abs();
-    let mut x = -1e-30f32;
-    let mut worst = 0f32;
-    while x > -40.0 {
-        let (got, want) = (exp_m1_negative(x), x.exp_m1());
-        worst = worst.max((got - want).abs() / ulp(want));
-        x *= 1.0007;
-    }
-    assert!(worst <= 2.0, "{worst} ulp");
-    assert_eq!(exp_m1_negative(0.0), 0.0);
-    assert_eq!(exp_m1_negative(-100.0), -1.0);
-}
