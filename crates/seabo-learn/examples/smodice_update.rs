@@ -41,12 +41,14 @@ fn main() {
                 size,
                 observations,
                 actions: floats(b, "actions"),
-                rewards: vec![0.0; size], // SMODICE's rewards are its discriminator's
+                rewards: Vec::new(), // SMODICE's rewards are its discriminator's, set below
                 next_observations: floats(b, "next_observations"),
                 not_done: floats(b, "not_done"),
                 initial_observations: floats(b, "initial_observations"),
                 ..Batch::default()
             };
+            let mut batch = batch;
+            batch.rewards = agent.rewards(&batch.observations);
             let draws = Draws { noise: floats(&input["draws"], "noise") };
             agent.update_with(&batch, &draws).expect("an update")
         }

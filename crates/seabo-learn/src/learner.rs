@@ -218,6 +218,14 @@ pub trait Learner: Send {
         let _ = draw;
         Ok(Vec::new())
     }
+    /// The rewards of the data's rows (`observations`: row-major, normalised) for a learner
+    /// that makes its own (SMODICE: its discriminator's logits), which the trainer stores in
+    /// place of the data's once [`Learner::pretrain`] is done (and again after a resume, from
+    /// the checkpoint's state). `None`, by default: the data's rewards stay.
+    fn own_rewards(&self, observations: &[f32]) -> Option<Vec<f32>> {
+        let _ = observations;
+        None
+    }
     /// The new sampling priorities of the last update's batch rows, in the batch's order, for
     /// a learner that samples by priority ([`LearnerConfig::prioritized`], TD7's LAP); the
     /// trainer stores them for those rows. `None` (every other learner) leaves them.

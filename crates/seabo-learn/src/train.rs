@@ -224,6 +224,22 @@ impl TrainData {
         }
     }
 
+    /// Replaces every row's reward by `rewards` (a learner's own, [`Learner::own_rewards`]).
+    fn set_rewards(&mut self, rewards: Vec<f32>) -> Result<()> {
+        if rewards.len() != self.n {
+            return Err(LearnError::Config(format!(
+                "the learner labelled {} rows of data holding {} (it must label every row)",
+                rewards.len(),
+                self.n
+            )));
+        }
+        if let Some(i) = rewards.iter().position(|r| !r.is_finite()) {
+            return Err(LearnError::Dataset(format!("the learner's reward of row {i} is {}", rewards[i])));
+        }
+        self.rewards = rewards;
+        Ok(())
+    }
+
     /// Transitions held.
     pub(crate) fn len(&self) -> usize {
         self.n
@@ -487,6 +503,9 @@ pub fn train(
     let (steps, start) = (run.cfg.steps, run.learner.step());
     if start == 0 {
         run.pretrain(options.progress, logger.as_deref_mut())?;
+    }
+    if let Some(r) = run.learner.own_rewards(&run.data.observations) {
+        run.data.set_rewards(r)?;
     }
     let end = options.stop_after.map_or(steps, |k| (start + k).min(steps));
     let bar = progress_bar(options.progress, steps, start);

@@ -8,7 +8,8 @@
 //! `mean softplus(-D(E)) + mean softplus(D(X)) + λ mean (‖∇ₓD(x̃)‖ - 1)²` at `x̃ = m E +
 //! (1 - m) X`, one uniform `m` per row, minibatches of `disc_batch_size` rows of each. Its
 //! first layer stays at its initial values: the authors' optimiser holds the layers after it.
-//! Then it is fixed, and the reward of a row is its logit `log D(s) / (1 - D(s))`.
+//! Then it is fixed, and the reward of a row is its logit `log D(s) / (1 - D(s))`, which the
+//! trainer computes once for every row ([`Learner::own_rewards`]) and the batches carry.
 //!
 //! **One update**, step `t` (from 1), every forward pass at the parameters the step starts
 //! from, a minibatch of `B` rows and `B` initial states:
@@ -42,6 +43,9 @@ use crate::nets::network::Network;
 /// The discriminator statistics [`Learner::pretrain`] reports: their means over the last
 /// steps, at most this many.
 const PRETRAIN_WINDOW: usize = 100;
+
+/// Rows per block of [`SmodiceAgent::rewards`] (its activations: two `tanh` layers of them).
+const REWARD_BLOCK: usize = 4096;
 
 /// SMODICE learner state: the value, actor and entropy coefficient with their Adam moments,
 /// the discriminator, the step count and the fused path's buffers.
@@ -176,9 +180,16 @@ impl SmodiceAgent {
         }
     }
 
-    /// The discriminator's rewards (logits) at normalised states `x` (`n x obs_dim`).
+    /// The discriminator's rewards (logits) at normalised states `x` (`n x obs_dim`), in
+    /// parallel blocks of rows.
     pub fn rewards(&self, x: &[f32]) -> Vec<f32> {
-        disc::rewards(&self.state.disc, x, &mut TanhActs::default())
+        use rayon::prelude::*;
+        let block = REWARD_BLOCK * self.core.obs_dim;
+        let blocks: Vec<Vec<f32>> = x
+            .par_chunks(block.max(1))
+            .map(|rows| flush_subnormals(|| disc::rewards(&self.state.disc, rows, &mut TanhActs::default())))
+            .collect();
+        blocks.concat()
     }
 }
 
@@ -214,6 +225,11 @@ impl Learner for SmodiceAgent {
             .enumerate()
             .map(|(i, &name)| (name, last.iter().map(|s| s[i].1).sum::<f64>() / count))
             .collect())
+    }
+
+    /// The discriminator's logits at the data's normalised states.
+    fn own_rewards(&self, observations: &[f32]) -> Option<Vec<f32>> {
+        Some(self.rewards(observations))
     }
 
     /// `tanh` of the policy's (clipped) mean.

@@ -1,8 +1,11 @@
 //! SMODICE's update gradients on host buffers, every derivative written out by hand.
 //!
-//! The value runs once on one matrix of the initial states, the data's `s'` and its `s`; the
-//! actor once on the data's states. The discriminator's rewards and the actor's pass run on
-//! one thread, the value's on the other.
+//! The rewards are the batch's: the trainer labels every row once with the fixed
+//! discriminator's logits ([`crate::learner::Learner::own_rewards`]), the numbers the authors'
+//! loop recomputes for every minibatch. The work splits in two halves of about equal cost, one
+//! per thread: the value on the initial states and the data's `s'` (`2B` rows) on one, the
+//! actor and the value on the data's `s` (`B` rows) on the other; the value's two parameter
+//! gradients are summed.
 //!
 //! The actor's loss at one row and action dimension, with `μ`, `ℓ` the clipped mean and log
 //! standard deviation, `σ = exp ℓ`:
@@ -18,11 +21,11 @@
 //! autodiff ([`super::reference`]).
 
 use super::config::{Divergence, SmodiceConfig};
-use super::disc::{self, TanhActs};
 use super::state::{named_stats, Draws, State, Trained, EPS};
 use crate::learner::Stats;
 use crate::nets::deep_mlp::{backward, forward, Acts, DeepMlp, Scratch};
 use crate::nets::host::{flush_subnormals, Batch, Mat};
+use crate::nets::network::Network;
 
 /// One network's buffers: its input rows, activations, output gradient and scratch.
 #[derive(Default)]
@@ -35,9 +38,13 @@ struct NetBuffers {
 
 /// Buffers of one update.
 pub(crate) struct Workspace {
-    value: NetBuffers,
+    /// The value on the initial states and the data's `s'`.
+    value_ahead: NetBuffers,
+    /// The value on the data's `s`.
+    value_now: NetBuffers,
     actor: NetBuffers,
-    disc: TanhActs,
+    /// The value's parameter gradient from its rows on `s` (added to `grads.value`).
+    value_now_grads: DeepMlp,
     /// The gradients of every trained value.
     pub grads: Trained,
 }
@@ -45,9 +52,10 @@ pub(crate) struct Workspace {
 impl Workspace {
     pub fn new(like: &Trained) -> Self {
         Self {
-            value: NetBuffers::default(),
+            value_ahead: NetBuffers::default(),
+            value_now: NetBuffers::default(),
             actor: NetBuffers::default(),
-            disc: TanhActs::default(),
+            value_now_grads: like.value.zeros_like(),
             grads: like.zeros_like(),
         }
     }
@@ -72,38 +80,19 @@ pub(crate) fn divergence_terms(f: Divergence, e: &[f64]) -> (f64, Vec<f64>, Vec<
     }
 }
 
-/// The value's forward on the initial states, the data's `s'` and its `s` (`3B` rows).
-fn value_forward(net: &DeepMlp, batch: &Batch, buf: &mut NetBuffers) {
+/// The value's forward on the rows of `parts`, one after the other.
+fn value_forward(net: &DeepMlp, parts: &[&[f32]], buf: &mut NetBuffers) {
     buf.x.clear();
-    for part in [&batch.initial_observations, &batch.next_observations, &batch.observations] {
-        buf.x.extend_from_slice(part);
-    }
-    forward(net, Mat::row_major(&buf.x, 3 * batch.size, net.input), &mut buf.acts);
+    parts.iter().for_each(|p| buf.x.extend_from_slice(p));
+    forward(net, Mat::row_major(&buf.x, buf.x.len() / net.input, net.input), &mut buf.acts);
 }
 
-/// After [`value_forward`]: the gradients of `(1 - γ) mean V(s₀) + v_loss1` into `g` given
-/// `de` (its gradient with respect to each residual), plus the weight decay `v_l2_reg · p`.
-fn value_backward(
-    cfg: &SmodiceConfig,
-    net: &DeepMlp,
-    batch: &Batch,
-    de: &[f64],
-    buf: &mut NetBuffers,
-    g: &mut DeepMlp,
-) {
-    let b = batch.size;
-    let gamma = cfg.discount;
-    buf.dout.resize(3 * b, 0.0);
-    buf.dout[..b].fill(((1.0 - gamma) / b as f64) as f32);
-    for i in 0..b {
-        buf.dout[b + i] = (gamma * batch.not_done[i] as f64 * de[i]) as f32;
-        buf.dout[2 * b + i] = -de[i] as f32;
-    }
-    backward(net, Mat::row_major(&buf.x, 3 * b, net.input), &buf.acts, &buf.dout, Some(g), None, &mut buf.scratch);
-    let wd = cfg.v_l2_reg as f32;
-    for (g, p) in g.t.iter_mut().zip(&net.t) {
-        g.iter_mut().zip(p).for_each(|(g, p)| *g += wd * p);
-    }
+/// After [`value_forward`]: the parameter gradients into `g` for the output gradients `dout`
+/// of its rows.
+fn value_backward(net: &DeepMlp, dout: Vec<f32>, buf: &mut NetBuffers, g: &mut DeepMlp) {
+    buf.dout = dout;
+    let x = Mat::row_major(&buf.x, buf.dout.len(), net.input);
+    backward(net, x, &buf.acts, &buf.dout, Some(g), None, &mut buf.scratch);
 }
 
 /// The actor's terms of one update.
@@ -189,19 +178,22 @@ pub(crate) fn gradients(
 ) -> Stats {
     let p = &st.trained;
     let b = batch.size;
-    let Workspace { value, actor, disc: disc_acts, grads } = ws;
-    let (rewards, ()) = rayon::join(
+    let Workspace { value_ahead, value_now, actor, value_now_grads, grads } = ws;
+    let (obs, rewards) = (&batch.observations, &batch.rewards);
+    rayon::join(
         || {
             flush_subnormals(|| {
-                let r = disc::rewards(&st.disc, &batch.observations, disc_acts);
-                forward(&p.actor, Mat::row_major(&batch.observations, b, p.actor.input), &mut actor.acts);
-                r
+                value_forward(&p.value, &[&batch.initial_observations, &batch.next_observations], value_ahead)
             })
         },
-        || flush_subnormals(|| value_forward(&p.value, batch, value)),
+        || {
+            flush_subnormals(|| {
+                forward(&p.actor, Mat::row_major(obs, b, p.actor.input), &mut actor.acts);
+                value_forward(&p.value, &[obs], value_now);
+            })
+        },
     );
-    let v = &value.acts.out;
-    let (init, next, now) = (&v[..b], &v[b..2 * b], &v[2 * b..3 * b]);
+    let (init, next, now) = (&value_ahead.acts.out[..b], &value_ahead.acts.out[b..], &value_now.acts.out);
     let e: Vec<f64> = (0..b)
         .map(|i| rewards[i] as f64 + batch.not_done[i] as f64 * cfg.discount * next[i] as f64 - now[i] as f64)
         .collect();
@@ -209,14 +201,25 @@ pub(crate) fn gradients(
     let v_loss0 = (1.0 - cfg.discount) * init.iter().map(|&x| x as f64).sum::<f64>() / b as f64;
     let log_alpha = p.log_ent_coeff[0] as f64;
     let alpha = cfg.entropy_constraint.then(|| log_alpha.exp());
+    // the value's output gradients: (1 - γ)/B at s₀, γ (1 - done) ∂/∂e at s', -∂/∂e at s
+    let gamma = cfg.discount;
+    let mut d_ahead = vec![((1.0 - gamma) / b as f64) as f32; b];
+    d_ahead.extend((0..b).map(|i| (gamma * batch.not_done[i] as f64 * de[i]) as f32));
+    let d_now: Vec<f32> = de.iter().map(|&d| -d as f32).collect();
     let (terms, ()) = rayon::join(
         || {
             flush_subnormals(|| {
+                value_backward(&p.value, d_now, value_now, value_now_grads);
                 actor_backward(cfg, &p.actor, batch, &weights, alpha, &d.noise, actor, &mut grads.actor)
             })
         },
-        || flush_subnormals(|| value_backward(cfg, &p.value, batch, &de, value, &mut grads.value)),
+        || flush_subnormals(|| value_backward(&p.value, d_ahead, value_ahead, &mut grads.value)),
     );
+    // the two halves' value gradients, plus the weight decay `v_l2_reg · p`
+    let wd = cfg.v_l2_reg as f32;
+    for ((g, h), w) in grads.value.t.iter_mut().zip(&value_now_grads.t).zip(&p.value.t) {
+        g.iter_mut().zip(h).zip(w).for_each(|((g, h), w)| *g += h + wd * w);
+    }
     // ent_coeff_loss = -log α · (mean log π(ã|s) + target), its gradient in log α
     let ent_target = terms.sampled_log_prob + target_entropy;
     grads.log_ent_coeff[0] = if cfg.entropy_constraint { -ent_target as f32 } else { 0.0 };

@@ -36,9 +36,8 @@ pub(crate) fn gradients(
     let track = |t: Tensor<2>| t.autodiff().require_grad();
     let mut g = p.zeros_like();
 
-    // The rewards: the discriminator's logits, fixed.
-    let dt = deep_tensors(&st.disc, dev);
-    let (_, _, reward) = tanh_net(&dt, m(&batch.observations, o));
+    // The rewards: the batch's (the fixed discriminator's logits, labelled by the trainer).
+    let reward = m(&batch.rewards, 1);
 
     // The value.
     let vt: Vec<_> = deep_tensors(&p.value, dev).into_iter().map(track).collect();

@@ -270,3 +270,17 @@ fn defaults_initialisation_refusals_and_acting() {
     assert!((a[0] - 7.24f64.tanh()).abs() < 1e-6, "{a:?}");
     assert!(a.iter().all(|x| x.abs() <= 1.0));
 }
+
+/// The rewards the trainer stores are the discriminator's logits at every row, the same in
+/// blocks as in one pass.
+#[test]
+fn its_own_rewards_are_the_discriminators_logits_at_every_row() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut agent = SmodiceAgent::new(config(GradientBackend::Fused), 3, 2, 1).unwrap();
+    perturb(&mut agent, &mut rng, 0.5);
+    let x = rows(&mut rng, (REWARD_BLOCK + 904) * 3, -2.0, 2.0);
+    let own = agent.own_rewards(&x).unwrap();
+    let one_pass = disc::rewards(&agent.state.disc, &x, &mut TanhActs::default());
+    assert_eq!((own.len(), &own), (REWARD_BLOCK + 904, &one_pass));
+    assert!(own.iter().any(|&r| r > 0.0) && own.iter().any(|&r| r < 0.0), "{:?}", &own[..4]);
+}
