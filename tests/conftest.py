@@ -1,6 +1,9 @@
 """Shared fixtures: the ../shared Minari hopper datasets, read with h5py (independent of seabo)."""
 
+import json
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import h5py
@@ -39,6 +42,20 @@ def shared_hopper_root(*datasets: str):
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("MINARI_DATASETS_PATH", str(MINARI_ROOT))
         yield MINARI_ROOT
+
+
+def reference_smoke(script, root, out, record: str, *args: str):
+    """A learning-check reference's smoke run (`--smoke --seeds 5`, `args` added, its records
+    in `out`) on the shared Minari root `root`: the finished process, its first evaluations
+    (steps 100 and 200) and score checked, and the record `{record}-s5.json`."""
+    env = dict(os.environ, MINARI_DATASETS_PATH=str(root))
+    cmd = [sys.executable, str(script), "--smoke", "--seeds", "5", *args, "--out", str(out), "--seabo-runs", str(out)]
+    p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    rec = json.loads((Path(out) / f"{record}-s5.json").read_text())
+    assert [e["step"] for e in rec["evals"]] == [100, 200] and np.isfinite(rec["score"])
+    assert rec["score"] == pytest.approx(np.mean([e["normalized_mean"] for e in rec["evals"]]))
+    return p, rec
 
 
 def read_episodes(dataset_id: str):

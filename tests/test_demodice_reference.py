@@ -8,15 +8,13 @@ defaults are the sweep's; its table scores runs by final10; and `--smoke` runs e
 
 import importlib.util
 import json
-import os
 import pathlib
-import subprocess
 import sys
 
 import numpy as np
 import pytest
 from _seabo_cli import run as seabo_run
-from conftest import read_episodes, shared_hopper_root
+from conftest import read_episodes, reference_smoke, shared_hopper_root
 from safetensors import safe_open
 from safetensors.numpy import load_file
 from seabo.runfiles import read_jsonl
@@ -132,21 +130,5 @@ def test_table_scores_the_final_ten(tmp_path):
 
 
 def test_smoke_run_completes(minari_root, tmp_path):
-    env = dict(os.environ, MINARI_DATASETS_PATH=str(minari_root))
-    cmd = [
-        sys.executable,
-        str(SCRIPT),
-        "--smoke",
-        "--seeds",
-        "5",
-        "--out",
-        str(tmp_path),
-        "--seabo-runs",
-        str(tmp_path),
-    ]
-    p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stderr
-    rec = json.loads((tmp_path / "demodice-s5.json").read_text())
-    assert [e["step"] for e in rec["evals"]] == [100, 200] and np.isfinite(rec["score"])
-    assert rec["score"] == pytest.approx(np.mean([e["normalized_mean"] for e in rec["evals"]]))
+    p, rec = reference_smoke(SCRIPT, minari_root, tmp_path, "demodice")
     assert f"| {ref.METHODS['demodice']} | - | - | {rec['score']:.1f} [" in p.stdout

@@ -10,14 +10,13 @@ returns; its defaults are the sweep's (once there is one); and `--smoke` runs en
 
 import importlib.util
 import json
-import os
 import pathlib
 import subprocess
 import sys
 
 import numpy as np
 import pytest
-from conftest import read_episodes, shared_hopper_root
+from conftest import read_episodes, reference_smoke, shared_hopper_root
 
 torch = pytest.importorskip("torch")
 pytest.importorskip("minari")
@@ -198,23 +197,7 @@ def test_defaults_are_the_sweeps(monkeypatch):
 
 
 def test_smoke_run_completes(minari_root, tmp_path):
-    env = dict(os.environ, MINARI_DATASETS_PATH=str(minari_root))
-    cmd = [
-        sys.executable,
-        str(SCRIPT),
-        "--smoke",
-        "--seeds",
-        "5",
-        "--out",
-        str(tmp_path),
-        "--seabo-runs",
-        str(tmp_path),
-    ]
-    p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stderr
-    rec = json.loads((tmp_path / "smodice-s5.json").read_text())
-    assert [e["step"] for e in rec["evals"]] == [100, 200] and np.isfinite(rec["score"])
-    assert rec["score"] == pytest.approx(np.mean([e["normalized_mean"] for e in rec["evals"]]))
+    p, rec = reference_smoke(SCRIPT, minari_root, tmp_path, "smodice")
     assert rec["disc_passes"] == ref.SMOKE_DISC_PASSES and rec["disc_steps"] == 4 * ref.SMOKE_DISC_PASSES
     assert np.isfinite(rec["disc_loss_last_pass"]) and rec["initial_states"] >= 456
     assert f"| {ref.METHODS['smodice']} | - | - | {rec['score']:.1f} [" in p.stdout

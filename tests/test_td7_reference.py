@@ -8,15 +8,13 @@ runs by final10; and `--smoke` runs end to end."""
 
 import importlib.util
 import json
-import os
 import pathlib
-import subprocess
 import sys
 
 import numpy as np
 import pytest
 import seabo
-from conftest import shared_hopper_root
+from conftest import reference_smoke, shared_hopper_root
 from safetensors import safe_open
 from safetensors.numpy import load_file
 from seabo.runfiles import read_jsonl
@@ -129,13 +127,6 @@ def test_table_scores_the_final_ten(tmp_path):
 
 
 def test_smoke_run_completes(minari_root, tmp_path):
-    env = dict(os.environ, MINARI_DATASETS_PATH=str(minari_root))
-    cmd = [sys.executable, str(SCRIPT), "--smoke", "--seeds", "5", "--methods", "td7"]
-    cmd += ["--out", str(tmp_path), "--seabo-runs", str(tmp_path)]
-    p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stderr
-    rec = json.loads((tmp_path / "td7-s5.json").read_text())
-    assert [e["step"] for e in rec["evals"]] == [100, 200] and np.isfinite(rec["score"])
-    assert rec["score"] == pytest.approx(np.mean([e["normalized_mean"] for e in rec["evals"]]))
+    p, rec = reference_smoke(SCRIPT, minari_root, tmp_path, "td7", "--methods", "td7")
     assert rec["priorities"]["rows_above_1"] > 0  # LAP wrote priorities back
     assert f"| {ref.METHODS['td7']} | - | - | {rec['score']:.1f} [" in p.stdout

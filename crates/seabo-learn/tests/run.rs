@@ -196,18 +196,18 @@ fn every_learner_resumes_bit_identically_from_its_checkpoint() {
     for algo in seabo_learn::Algo::NAMES {
         // a learner of demonstrations imitates the dataset's own best episode
         let demonstrations = seabo_learn::Algo::named(algo).unwrap().entry().data == LearnerData::Demonstrations;
+        let mut flags =
+            vec![("algo", algo), ("steps", "30"), ("hidden_size", "16"), ("batch_size", "32"), ("log_every", "1")];
+        flags.push(("checkpoint_every", "10"));
+        if algo == "smodice" {
+            // a short pretraining: its result is in the checkpoint all the same
+            flags.extend([("smodice.disc_steps", "40"), ("smodice.disc_hidden_size", "16")]);
+        }
         let spec = |dir: &str| RunSpec {
             dataset: DatasetRef { source: medium.clone(), ..DatasetRef::default() },
             run_dir: tmp.join(algo).join(dir),
             expert: demonstrations.then(|| "self".to_string()),
-            settings: settings(&[
-                ("algo", algo),
-                ("steps", "30"),
-                ("hidden_size", "16"),
-                ("batch_size", "32"),
-                ("log_every", "1"),
-                ("checkpoint_every", "10"),
-            ]),
+            settings: settings(&flags),
             no_eval: true,
             ..RunSpec::default()
         };

@@ -28,9 +28,9 @@ use super::state::{Actor, Draws, State, Trained};
 use crate::backend::{Device, GradientBackend};
 use crate::error::Result;
 use crate::learner::{check_losses, Learner, LearnerCore, Stats};
-use crate::nets::deep_mlp::{forward, Acts};
-use crate::nets::host::{flush_subnormals, Batch, Mat, NamedArray};
-use crate::nets::input::{act_input, check_batch};
+use crate::nets::host::{flush_subnormals, Batch, NamedArray};
+use crate::nets::input::check_batch;
+use crate::nets::network::act_gaussian_mean;
 
 /// CQL learner state: the trained values, the target critics, Adam moments, the step count and
 /// the fused path's buffers.
@@ -107,11 +107,7 @@ impl Learner for CqlAgent {
 
     /// `tanh` of the policy's mean.
     fn act(&self, observations: &[f64]) -> Result<Vec<f64>> {
-        let (o, a) = (self.core.obs_dim, self.core.action_dim);
-        let x = act_input(&self.core.obs_norm, observations, o)?;
-        let mut acts = Acts::default();
-        forward(&self.state.trained.actor.net, Mat::row_major(&x, x.len() / o, o), &mut acts);
-        Ok(acts.out.chunks_exact(2 * a).flat_map(|row| row[..a].iter().map(|m| m.tanh() as f64)).collect())
+        act_gaussian_mean(&self.state.trained.actor.net, &self.core, observations, f32::INFINITY)
     }
 
     /// `actor.*` (its log-std scalars `actor.log_std_multiplier`, `actor.log_std_offset`

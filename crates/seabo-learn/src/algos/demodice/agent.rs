@@ -31,9 +31,9 @@ use super::state::{Draws, State, Trained, MEAN_RANGE};
 use crate::backend::{Device, GradientBackend};
 use crate::error::{LearnError, Result};
 use crate::learner::{check_losses, Learner, LearnerCore, Stats};
-use crate::nets::deep_mlp::{forward, Acts};
-use crate::nets::host::{flush_subnormals, Batch, Mat, NamedArray};
-use crate::nets::input::{act_input, check_batch};
+use crate::nets::host::{flush_subnormals, Batch, NamedArray};
+use crate::nets::input::check_batch;
+use crate::nets::network::act_gaussian_mean;
 
 /// DemoDICE learner state: the three networks, their Adam moments, the step count and the
 /// fused path's buffers.
@@ -127,12 +127,8 @@ impl Learner for DemodiceAgent {
 
     /// `tanh` of the policy's (clipped) mean.
     fn act(&self, observations: &[f64]) -> Result<Vec<f64>> {
-        let (o, a) = (self.core.obs_dim, self.core.action_dim);
-        let x = act_input(&self.core.obs_norm, observations, o)?;
-        let mut acts = Acts::default();
-        forward(&self.state.trained.actor, Mat::row_major(&x, x.len() / o, o), &mut acts);
-        let mean = |m: f32| m.clamp(MEAN_RANGE.0, MEAN_RANGE.1).tanh() as f64;
-        Ok(acts.out.chunks_exact(2 * a).flat_map(|row| row[..a].iter().map(|&m| mean(m))).collect())
+        debug_assert_eq!(MEAN_RANGE.0, -MEAN_RANGE.1);
+        act_gaussian_mean(&self.state.trained.actor, &self.core, observations, MEAN_RANGE.1)
     }
 
     /// `cost.*`, `nu.*` (their output biases `*.2.bias` held at 0), `actor.*` (output: the

@@ -35,10 +35,10 @@ use super::state::{init_discriminator, DiscOptimizer, Draws, State, Trained, DIS
 use crate::backend::{Device, GradientBackend};
 use crate::error::{LearnError, Result};
 use crate::learner::{check_losses, Learner, LearnerCore, Stats};
-use crate::nets::deep_mlp::{forward, Acts, DeepMlp};
-use crate::nets::host::{flush_subnormals, Batch, Mat, NamedArray};
-use crate::nets::input::{act_input, check_batch};
-use crate::nets::network::Network;
+use crate::nets::deep_mlp::DeepMlp;
+use crate::nets::host::{flush_subnormals, Batch, NamedArray};
+use crate::nets::input::check_batch;
+use crate::nets::network::{act_gaussian_mean, Network};
 
 /// The discriminator statistics [`Learner::pretrain`] reports: their means over the last
 /// steps, at most this many.
@@ -234,13 +234,7 @@ impl Learner for SmodiceAgent {
 
     /// `tanh` of the policy's (clipped) mean.
     fn act(&self, observations: &[f64]) -> Result<Vec<f64>> {
-        let (o, a) = (self.core.obs_dim, self.core.action_dim);
-        let x = act_input(&self.core.obs_norm, observations, o)?;
-        let mut acts = Acts::default();
-        forward(&self.state.trained.actor, Mat::row_major(&x, x.len() / o, o), &mut acts);
-        let clip = self.cfg.mean_clip as f32;
-        let mean = |m: f32| m.clamp(-clip, clip).tanh() as f64;
-        Ok(acts.out.chunks_exact(2 * a).flat_map(|row| row[..a].iter().map(|&m| mean(m))).collect())
+        act_gaussian_mean(&self.state.trained.actor, &self.core, observations, self.cfg.mean_clip as f32)
     }
 
     /// `value.*`, `actor.*` (output: the mean, then the log standard deviation),

@@ -2,6 +2,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::*;
+use crate::nets::deep_mlp::{forward, Acts};
+use crate::nets::host::Mat;
 use crate::nets::testing::{assert_close, burn_backends, random_batch, straight_and_resumed};
 
 fn config(backend: GradientBackend) -> CqlConfig {
