@@ -1,15 +1,17 @@
 //! The deeper networks of ReBRAC and CQL: ReLU MLPs of `depth` hidden layers, each optionally
 //! followed by LayerNorm (flax's `nn.LayerNorm`: over the features, ε = 1e-6, a learned scale
 //! and shift), with ReBRAC's initialisation (CQL sets its own), their PyTorch-layout export,
-//! and their host passes (each matmul one `gemm` call; the bias and ReLU in one pass, the
-//! LayerNorm in one more).
+//! their host passes (each matmul one `gemm` call; the bias and ReLU in one pass, the
+//! LayerNorm in one more), and the deterministic actions of a Gaussian actor built of one.
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::error::Result;
+use crate::learner::LearnerCore;
 use crate::nets::adam::Params;
 use crate::nets::host::{col_sums, matmul, Mat, NamedArray};
+use crate::nets::input::act_input;
 use crate::nets::mlp::find;
 use crate::nets::network::Network;
 use crate::nets::passes::{bias_relu, narrow_matmul, where_positive};
@@ -470,4 +472,21 @@ pub(crate) fn backward(
             return;
         }
     }
+}
+
+/// The deterministic actions of a Gaussian actor (`actor`'s output: `action_dim` means, then
+/// as many log standard deviations) for raw observations: `tanh` of each mean clipped to
+/// `[-mean_clip, mean_clip]` (infinite: no clip), after `core`'s width check and normalisation.
+pub(crate) fn act_gaussian_mean(
+    actor: &DeepMlp,
+    core: &LearnerCore,
+    observations: &[f64],
+    mean_clip: f32,
+) -> Result<Vec<f64>> {
+    let (o, a) = (core.obs_dim, core.action_dim);
+    let x = act_input(&core.obs_norm, observations, o)?;
+    let mut acts = Acts::default();
+    forward(actor, Mat::row_major(&x, x.len() / o, o), &mut acts);
+    let mean = |m: f32| m.clamp(-mean_clip, mean_clip).tanh() as f64;
+    Ok(acts.out.chunks_exact(2 * a).flat_map(|row| row[..a].iter().map(|&m| mean(m))).collect())
 }

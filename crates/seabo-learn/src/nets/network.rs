@@ -1,12 +1,11 @@
 //! A network kind as the learners' shared parts see it ([`Network`]: TD3+BC's and BC's
 //! [`Mlp`], ReBRAC's deeper LayerNorm MLP), and the export, import and acting that every
-//! learner built of such networks shares (a Gaussian actor's among them).
+//! learner built of such networks shares.
 
 use crate::error::Result;
 use crate::learner::LearnerCore;
 use crate::nets::adam::Params;
-use crate::nets::deep_mlp::{forward, Acts, DeepMlp};
-use crate::nets::host::{Mat, NamedArray};
+use crate::nets::host::NamedArray;
 use crate::nets::input::act_input;
 use crate::nets::mlp::Mlp;
 
@@ -69,21 +68,4 @@ pub(crate) fn import_group<N: Network, const K: usize>(
 pub(crate) fn act<N: Network>(actor: &N, core: &LearnerCore, observations: &[f64]) -> Result<Vec<f64>> {
     let x = act_input(&core.obs_norm, observations, core.obs_dim)?;
     Ok(actor.act(&x).into_iter().map(f64::from).collect())
-}
-
-/// The deterministic actions of a Gaussian actor (`actor`'s output: `action_dim` means, then
-/// as many log standard deviations) for raw observations: `tanh` of each mean clipped to
-/// `[-mean_clip, mean_clip]` (infinite: no clip), after `core`'s width check and normalisation.
-pub(crate) fn act_gaussian_mean(
-    actor: &DeepMlp,
-    core: &LearnerCore,
-    observations: &[f64],
-    mean_clip: f32,
-) -> Result<Vec<f64>> {
-    let (o, a) = (core.obs_dim, core.action_dim);
-    let x = act_input(&core.obs_norm, observations, o)?;
-    let mut acts = Acts::default();
-    forward(actor, Mat::row_major(&x, x.len() / o, o), &mut acts);
-    let mean = |m: f32| m.clamp(-mean_clip, mean_clip).tanh() as f64;
-    Ok(acts.out.chunks_exact(2 * a).flat_map(|row| row[..a].iter().map(|&m| mean(m))).collect())
 }

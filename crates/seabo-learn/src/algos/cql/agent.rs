@@ -28,9 +28,9 @@ use super::state::{Actor, Draws, State, Trained};
 use crate::backend::{Device, GradientBackend};
 use crate::error::Result;
 use crate::learner::{check_losses, Learner, LearnerCore, Stats};
+use crate::nets::deep_mlp::act_gaussian_mean;
 use crate::nets::host::{flush_subnormals, Batch, NamedArray};
 use crate::nets::input::check_batch;
-use crate::nets::network::act_gaussian_mean;
 
 /// CQL learner state: the trained values, the target critics, Adam moments, the step count and
 /// the fused path's buffers.

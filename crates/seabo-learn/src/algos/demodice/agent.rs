@@ -31,9 +31,9 @@ use super::state::{Draws, State, Trained, MEAN_RANGE};
 use crate::backend::{Device, GradientBackend};
 use crate::error::{LearnError, Result};
 use crate::learner::{check_losses, Learner, LearnerCore, Stats};
+use crate::nets::deep_mlp::act_gaussian_mean;
 use crate::nets::host::{flush_subnormals, Batch, NamedArray};
 use crate::nets::input::check_batch;
-use crate::nets::network::act_gaussian_mean;
 
 /// DemoDICE learner state: the three networks, their Adam moments, the step count and the
 /// fused path's buffers.

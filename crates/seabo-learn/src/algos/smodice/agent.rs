@@ -35,10 +35,11 @@ use super::state::{init_discriminator, DiscOptimizer, Draws, State, Trained, DIS
 use crate::backend::{Device, GradientBackend};
 use crate::error::{LearnError, Result};
 use crate::learner::{check_losses, Learner, LearnerCore, Stats};
+use crate::nets::deep_mlp::act_gaussian_mean;
 use crate::nets::deep_mlp::DeepMlp;
 use crate::nets::host::{flush_subnormals, Batch, NamedArray};
 use crate::nets::input::check_batch;
-use crate::nets::network::{act_gaussian_mean, Network};
+use crate::nets::network::Network;
 
 /// The discriminator statistics [`Learner::pretrain`] reports: their means over the last
 /// steps, at most this many.
