@@ -10,11 +10,15 @@ evaluate keeps evaluate_episode_rtg's returns-to-go."""
 
 import copy
 import importlib.util
+import json
 import math
+import os
 import pathlib
+import subprocess
 
 import numpy as np
 import pytest
+from _update_compare import assert_matches
 
 torch = pytest.importorskip("torch")
 
@@ -686,3 +690,136 @@ def test_evaluate_runs_hopper_v5():
     ret, length = dt_torch.evaluate(env, model, 3600.0, max_ep_len=5, seed=0)
     assert 1 <= length <= 5 and math.isfinite(ret)
     env.close()
+
+
+# --- seabo-learn's update against the transcription ------------------------------------------------
+
+
+@pytest.fixture(scope="session")
+def dt_update():
+    """seabo-learn's `dt_update` example, built: updates and an episode's actions of a JSON
+    document. Skips when the example is missing or does not build."""
+    if not (ROOT / "crates" / "seabo-learn" / "examples" / "dt_update.rs").exists():
+        pytest.skip("no example dt_update (crates/seabo-learn/examples/dt_update.rs)")
+    exe = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target")) / "release" / "examples" / "dt_update"
+    cmd = ["cargo", "build", "--release", "-q", "--workspace", "--example", "dt_update"]
+    p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    if p.returncode != 0:
+        pytest.skip(f"the dt_update example does not build ({' '.join(cmd)}):\n{p.stderr[-3000:]}")
+    return exe
+
+
+def f32(x):
+    return np.asarray(x, dtype=np.float32).astype(np.float64)
+
+
+def rust_cfg(model):
+    """The model's settings as seabo's `dt` table (the keys both share)."""
+    keys = ("context_len", "embed_dim", "n_layer", "n_head", "dropout", "embd_dropout", "weight_decay",
+            "warmup_steps", "grad_clip", "max_ep_len", "scale", "layer_norm_eps", "adam_beta1", "adam_beta2",
+            "adam_eps")
+    c = model.cfg
+    out = {k: c[k] for k in keys}
+    out["lr"] = c["learning_rate"]
+    out["activation"] = c["activation"].replace("_", "-")
+    return out
+
+
+def rust_run(exe, model, step, state, updates, episode=None):
+    doc = {"config": rust_cfg(model), "obs_dim": S, "action_dim": A, "step": step, "state": state, "updates": []}
+    for batch, draws in updates:
+        b = {k: np.asarray(batch[k]).reshape(-1).tolist() for k in ("states", "actions", "timesteps", "mask")}
+        b["returns_to_go"] = np.asarray(batch["returns_to_go"])[:, :-1].reshape(-1).tolist()
+        d = {k: np.asarray(v).reshape(-1).tolist() for k, v in (draws or {}).items()}
+        doc["updates"].append({"batch": b, "draws": d})
+    if episode is not None:
+        doc["episode"] = {k: np.asarray(v).reshape(-1).tolist() for k, v in episode.items()}
+    out = subprocess.run([str(exe)], input=json.dumps(doc), capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, f"dt_update failed: {out.stderr}"
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def f32_state(model):
+    return [{**e, "values": f32(e["values"]).tolist()} for e in model.named_state()]
+
+
+# name -> (config, updates already done, updates, dropout on)
+RUST_CASES = {
+    "warmup": ({"warmup_steps": 10}, 0, 2, False),
+    "dropout": ({"dropout": 0.2, "embd_dropout": 0.1}, 0, 2, True),
+    "resumed-clipped": ({"warmup_steps": 3, "grad_clip": 0.05, "weight_decay": 0.1}, 5, 2, False),
+    "gelu-one-head": ({"n_head": 1, "activation": "gelu_new", "grad_clip": 100.0}, 0, 1, False),
+}
+
+
+@pytest.mark.parametrize("case", sorted(RUST_CASES))
+def test_seabo_dt_update_equals_torch(dt_update, case):
+    """seabo-learn's float32 updates against the float64 transcription from the same float32
+    state, batches (windows cut at trajectory ends, so left-padded ones among them) and keep-
+    masks: every statistic and every tensor (AdamW's moments included) within 1e-5."""
+    extra, step0, n_updates, dropout = RUST_CASES[case]
+    rng = np.random.default_rng(300 + sorted(RUST_CASES).index(case))
+    trajs = trajectories(rng, (9, 3, 14))
+    model = model64(rng, **extra)
+    if step0:
+        for _ in range(step0):
+            model.update(get_batch(trajs, 4, K, rng))
+    state = f32_state(model)
+    model.load_state(state, step=step0)
+    updates, stats = [], []
+    ends = {"trajectory": [0, 1, 2, 2, 0, 1], "start": [7, 1, 12, 0, 2, 0]}  # four windows cut short
+    for u in range(n_updates):
+        batch = get_batch(trajs, 6, K, rng, draws=ends if u == 0 else None)
+        batch = {k: (f32(v) if k in ("states", "actions", "returns_to_go") else v) for k, v in batch.items()}
+        assert u or (batch["mask"] == 0).sum() == 11, "four padded windows"
+        draws = {k: v.numpy() for k, v in model.draw(6, K).items()} if dropout else None
+        assert bool(draws) == dropout
+        stats.append(model.update(batch, draws=draws))
+        updates.append((batch, draws))
+    rust = rust_run(dt_update, model, step0, state, updates)
+    want = model.named_state() + [{"name": "condition", "shape": [2], "values": [0.0, 1.0]}]
+    for i, (got, w) in enumerate(zip(rust["all_stats"], stats)):
+        for k in dt_torch.STATS:
+            assert abs(got[k] - w[k]) <= 1e-5 * max(1.0, abs(w[k])), f"{case} update {i + 1} {k}: {got[k]} vs {w[k]}"
+    if case == "resumed-clipped":
+        assert all(s["grad_norm"] > 0.05 for s in stats), "the clip bites"
+    assert_matches(rust, stats[-1], want, case, dt_torch.STATS)
+
+
+@pytest.mark.parametrize("schedule", [False, True])
+def test_seabo_dt_episode_actions_equal_torch(dt_update, schedule):
+    """seabo-learn's episode policy along 8 steps of an episode (more than K = 5: the history
+    slides) against the transcription's `act` on the same history: the states normalised by the
+    given mean and std, the returns-to-go from the target over scale falling by each reward over
+    scale (or by target / length per step), within 1e-5."""
+    rng = np.random.default_rng(41)
+    model = model64(rng, scale=10.0)
+    state = f32_state(model)
+    model.load_state(state)
+    target, length = 12.0, 6
+    obs = rng.standard_normal((8, S)) * 2.0 + 1.0
+    rewards = rng.uniform(0.0, 2.0, 8)
+    mean, std = f32(rng.standard_normal(S)), f32(rng.uniform(0.5, 2.0, S))
+    model.state_mean, model.state_std = mean, std
+    rtg, actions, want = [target / 10.0], [], []
+    for t in range(8):
+        if t:
+            rtg.append(rtg[-1] - (target / length if schedule else rewards[t - 1]) / 10.0)
+        actions.append(np.zeros(A))
+        a = model.act(obs[: t + 1], np.stack(actions), np.asarray(rtg), np.arange(t + 1))
+        actions[-1] = a
+        want.append(a)
+    cond = {"name": "condition", "shape": [2], "values": [target, float(length)]}
+    doc_model = copy.copy(model)
+    if schedule:
+        doc_model.cfg = {**model.cfg}
+    episode = {"observations": obs, "rewards": rewards, "obs_mean": mean, "obs_std": std}
+    exe_cfg = rust_cfg(model)
+    doc = {"config": {**exe_cfg, "returns_to_go": "schedule" if schedule else "env-reward"}, "obs_dim": S,
+           "action_dim": A, "step": 0, "state": state + [cond], "updates": [],
+           "episode": {k: np.asarray(v).reshape(-1).tolist() for k, v in episode.items()}}
+    out = subprocess.run([str(dt_update)], input=json.dumps(doc), capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    got = np.asarray(json.loads(out.stdout.strip().splitlines()[-1])["actions"])
+    assert got.shape == (8, A)
+    np.testing.assert_allclose(got, np.stack(want), atol=1e-5)

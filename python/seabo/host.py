@@ -166,6 +166,7 @@ class VectorEpisodes:
         self._success: list[bool | None] = [None] * episodes
         self._seed, self._next = seed, width
         self._episode = np.arange(width)  # slot -> its episode, -1 once parked
+        self._last_reward = np.zeros(width)  # slot -> its episode's previous reward
         obs, _ = self.vec.reset(seed=[self._episode_seed(i) for i in range(width)])
         self._obs = np.array(obs, dtype=np.float64).reshape(width, -1)
 
@@ -184,6 +185,12 @@ class VectorEpisodes:
             return None
         return [bool(s) for s in self._success]
 
+    def running(self) -> tuple[list[int], list[float]]:
+        """The running episodes' indices and the reward each got at its previous step (0 at its
+        first), in the order of :meth:`observations`."""
+        live = self._episode >= 0
+        return self._episode[live].tolist(), self._last_reward[live].tolist()
+
     def observations(self) -> np.ndarray:
         """The observations of the running episodes (float64 rows, slot order); empty when
         every episode has ended."""
@@ -198,6 +205,7 @@ class VectorEpisodes:
         obs, reward, terminated, truncated, info = self.vec.step(batch)
         self._obs = np.array(obs, dtype=np.float64).reshape(len(live), -1)
         self._returns[self._episode[live]] += reward[live]
+        self._last_reward[live] = reward[live]
         if info:
             for slot in np.flatnonzero(live):
                 self._note_success(self._episode[slot], info, slot)
@@ -218,6 +226,7 @@ class VectorEpisodes:
         for slot in np.flatnonzero(ended):
             if self._next < len(self._returns):
                 self._episode[slot], seeds[slot], refill[slot] = self._next, self._episode_seed(self._next), True
+                self._last_reward[slot] = 0.0
                 self._next += 1
             else:
                 self._episode[slot] = -1

@@ -9,8 +9,27 @@ use crate::error::Result;
 /// The file name of the learning-curve plot a run with evaluations draws.
 pub const LEARNING_CURVE_FILE: &str = "learning_curve.png";
 
-/// A batched policy: `n x obs_dim` raw observations in, `n x action_dim` actions out.
-pub type Policy<'a> = dyn Fn(&[f64]) -> Result<Vec<f64>> + 'a;
+/// What a policy sees at one step of the episodes running side by side.
+#[derive(Clone, Copy, Debug)]
+pub struct PolicyInput<'a> {
+    /// `n x obs_dim` raw observations, one row per running episode.
+    pub observations: &'a [f64],
+    /// Each row's episode (its index among the evaluation's episodes): a new index starts an
+    /// episode.
+    pub episodes: &'a [usize],
+    /// The reward each row's episode got at its previous step (0 at its first).
+    pub rewards: &'a [f64],
+}
+
+/// A batched policy: a [`PolicyInput`] of `n` rows in, `n x action_dim` actions out.
+pub type Policy<'a> = dyn Fn(&PolicyInput<'_>) -> Result<Vec<f64>> + 'a;
+
+/// A policy that remembers the steps of each running episode ([`PolicyInput::episodes`]), as the
+/// Decision Transformer acts on its history ([`crate::Learner::episode_policy`]).
+pub trait EpisodePolicy {
+    /// The actions of one step, `n x action_dim`.
+    fn act(&mut self, input: &PolicyInput<'_>) -> Result<Vec<f64>>;
+}
 
 /// Runs a policy in an environment and reports the undiscounted return of each episode.
 pub trait Evaluator {

@@ -31,7 +31,7 @@ use crate::error::{io_err, LearnError, Result};
 use crate::eval::{Evaluator, OnlineEnv};
 use crate::learner::{Learner, OnlinePhase};
 use crate::nets::host::{Batch, NamedArray};
-use crate::train::{self, EvalRecord, LogWindow, TrainData, TrainOptions};
+use crate::train::{self, BatchNeeds, EvalRecord, LogWindow, TrainData, TrainOptions};
 
 /// The prefix of the online transitions' arrays in a fine-tuning checkpoint.
 pub const REPLAY_PREFIX: &str = "replay";
@@ -155,7 +155,7 @@ impl<'a> Online<'a> {
         );
         let learner = online_learner(start, &phase)?;
         let train_cfg = start.header.config.clone();
-        let mut buffer = TrainData::new(offline.data, offline.rewards, learner.obs_norm(), false, false, false);
+        let mut buffer = TrainData::new(offline.data, offline.rewards, learner.obs_norm(), &BatchNeeds::default());
         if buffer.fingerprint != offline.checkpoint.header.data_fingerprint {
             return Err(LearnError::Checkpoint {
                 path: ckpt_path,

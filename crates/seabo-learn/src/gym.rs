@@ -12,7 +12,7 @@ use pyo3::types::PyList;
 
 use crate::error::{LearnError, Result};
 use crate::eval::EnvRecipe;
-use crate::eval::{Evaluator, Policy};
+use crate::eval::{Evaluator, Policy, PolicyInput};
 
 fn py_err(py: Python<'_>, context: &str, e: PyErr) -> LearnError {
     let tb = e.traceback(py).and_then(|t| t.format().ok()).map(|t| format!("\n{t}")).unwrap_or_default();
@@ -166,7 +166,9 @@ impl GymEvaluator {
                 break;
             }
             let rows = obs.len() / self.obs_dim.max(1);
-            let actions = policy(&obs)?;
+            let (episodes, rewards): (Vec<usize>, Vec<f64>) =
+                run.call_method0("running").and_then(|r| r.extract()).map_err(|e| py_err(py, "running episodes", e))?;
+            let actions = policy(&PolicyInput { observations: &obs, episodes: &episodes, rewards: &rewards })?;
             if actions.len() != rows * a_dim {
                 return Err(LearnError::Eval(format!(
                     "policy returned {} values for {rows} rows of {a_dim} actions",

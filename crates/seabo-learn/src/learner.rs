@@ -8,7 +8,9 @@ use serde::{Deserialize, Serialize};
 use crate::backend::{Device, GradientBackend};
 use crate::dataset::{OfflineDataset, RewardScaling};
 use crate::error::{LearnError, Result};
+pub use crate::eval::EpisodePolicy;
 use crate::nets::host::{Batch, NamedArray, ObsNorm};
+use crate::windows::WindowSpec;
 
 /// A learner's entry in the registry ([`crate::algos::LEARNERS`]): what the run pipeline, the
 /// help texts and the reports know of it besides its hyper-parameters (its table in
@@ -226,6 +228,18 @@ pub trait Learner: Send {
         let _ = observations;
         None
     }
+    /// What a learner conditioned on returns (the Decision Transformer) learns of the training
+    /// episodes: each one's return of the training rewards and its length, given by the trainer
+    /// before the first update of a fresh or resumed run. Nothing, by default.
+    fn see_episodes(&mut self, episodes: &[(f64, usize)]) {
+        let _ = episodes;
+    }
+    /// A policy that keeps a history of each running episode (the Decision Transformer's), made
+    /// fresh for each evaluation; `None` (every other learner): [`Learner::act`] on each step's
+    /// observations.
+    fn episode_policy(&self) -> Option<Box<dyn EpisodePolicy + '_>> {
+        None
+    }
     /// The new sampling priorities of the last update's batch rows, in the batch's order, for
     /// a learner that samples by priority ([`LearnerConfig::prioritized`], TD7's LAP); the
     /// trainer stores them for those rows. `None` (every other learner) leaves them.
@@ -297,6 +311,11 @@ pub trait LearnerConfig {
     /// uniformly: TD7's LAP.
     fn prioritized(&self) -> bool {
         false
+    }
+    /// The windows of consecutive steps the learner's batches hold instead of rows, for a
+    /// learner of sequences (the Decision Transformer; [`Batch::window`]); `None` by default.
+    fn windows(&self) -> Option<WindowSpec> {
+        None
     }
     /// A fresh learner for a run of `total_steps` steps, initialised from `seed`.
     fn build(&self, obs_dim: usize, action_dim: usize, total_steps: u64, seed: u64) -> Result<Box<dyn Learner>>;

@@ -22,6 +22,7 @@ pub mod overlay;
 pub mod presets;
 mod priorities;
 pub mod run;
+pub mod windows;
 
 /// The former module paths of the learners.
 pub use algos::iql::agent;
@@ -40,7 +41,7 @@ pub mod eval;
 pub mod train;
 
 pub use config::new_learner;
-pub use eval::{Evaluator, Policy};
+pub use eval::{EpisodePolicy, Evaluator, Policy, PolicyInput};
 pub use learner::{Learner, LearnerConfig, LearnerData, Stats};
 pub use run::{run, Rewards, RunHooks, RunRecord, RunReport, RunRequest, RunSpec};
 pub use train::{evaluate_run, train, EvalRecord, TrainOptions, TrainSummary};

@@ -16,10 +16,11 @@ use crate::checkpoint::{self, CheckpointHeader};
 use crate::config::TrainConfig;
 use crate::dataset::{normalized_score, OfflineDataset};
 use crate::error::{io_err, LearnError, Result};
-use crate::eval::{mean_std, Evaluator};
+use crate::eval::{mean_std, Evaluator, PolicyInput};
 use crate::learner::{Learner, LearnerData};
 use crate::nets::host::{Batch, NamedArray, ObsNorm};
 use crate::priorities::SumTree;
+use crate::windows::{EpisodeWindows, WindowSpec};
 
 pub use crate::config::new_learner;
 
@@ -153,6 +154,8 @@ pub(crate) struct TrainData {
     batch_rows: Vec<usize>,
     /// The rows of the expert and initial-state draws being sampled (reused).
     rows: Vec<usize>,
+    /// For a learner of windows: the episodes they are cut from (else none).
+    windows: Option<EpisodeWindows>,
 }
 
 /// The action of each transition's next step in its episode (an episode's last transition
@@ -169,23 +172,46 @@ fn next_actions(d: &OfflineDataset, actions: &[f32]) -> Vec<f32> {
     out
 }
 
+/// What a learner's batches hold besides the rows' transitions (all off by default).
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct BatchNeeds {
+    /// Each row's next action ([`crate::learner::LearnerConfig::needs_next_actions`]).
+    pub next_actions: bool,
+    /// The expert's demonstrations and the episodes' first states
+    /// ([`LearnerData::Demonstrations`]).
+    pub demonstrations: bool,
+    /// Rows drawn by priority ([`crate::learner::LearnerConfig::prioritized`]).
+    pub prioritized: bool,
+    /// Windows of steps instead of rows ([`crate::learner::LearnerConfig::windows`]).
+    pub windows: Option<WindowSpec>,
+}
+
+impl BatchNeeds {
+    /// What the learner of `cfg` asks for.
+    fn of(cfg: &TrainConfig) -> Self {
+        let learner = cfg.learner();
+        Self {
+            next_actions: learner.needs_next_actions(),
+            demonstrations: cfg.algo.entry().data == LearnerData::Demonstrations,
+            prioritized: learner.prioritized(),
+            windows: learner.windows(),
+        }
+    }
+}
+
 impl TrainData {
-    /// The training arrays of `d` with `rewards`, observations normalised by `norm`; with
-    /// `with_next_actions` each row's next action, with `with_demonstrations` the rows of `d`'s
-    /// demonstrations and of its episodes' first states, and with `prioritized` a sampling
-    /// priority per row, each 1 (TD7's `load_D4RL`).
-    pub(crate) fn new(
-        d: &OfflineDataset,
-        rewards: &[f64],
-        norm: &ObsNorm,
-        with_next_actions: bool,
-        with_demonstrations: bool,
-        prioritized: bool,
-    ) -> Self {
+    /// The training arrays of `d` with `rewards`, observations normalised by `norm`, and what
+    /// `needs` asks for: each row's next action; the rows of `d`'s demonstrations and of its
+    /// episodes' first states; a sampling priority per row, each 1 (TD7's `load_D4RL`); the
+    /// episodes that windows are cut from.
+    pub(crate) fn new(d: &OfflineDataset, rewards: &[f64], norm: &ObsNorm, needs: &BatchNeeds) -> Self {
+        let (with_next_actions, with_demonstrations, prioritized) =
+            (needs.next_actions, needs.demonstrations, needs.prioritized);
         let observations = norm.apply(&d.observations, d.obs_dim);
         let next_observations = norm.apply(&d.next_observations, d.obs_dim);
         let actions = unit_actions(d);
         let next_actions = if with_next_actions { next_actions(d, &actions) } else { Vec::new() };
+        let windows = needs.windows.map(|spec| EpisodeWindows::new(spec, d.episode_ranges(), rewards));
         let rewards: Vec<f32> = rewards.iter().map(|&r| r as f32).collect();
         let not_done: Vec<f32> = d.terminations.iter().map(|&t| if t { 0.0 } else { 1.0 }).collect();
         // FNV-1a over every value the sampler can return.
@@ -219,6 +245,7 @@ impl TrainData {
             not_done,
             next_actions,
             tree: prioritized.then(|| SumTree::new(d.len(), 1.0)),
+            windows,
             batch_rows: Vec::new(),
             rows: Vec::new(),
         }
@@ -236,8 +263,16 @@ impl TrainData {
         if let Some(i) = rewards.iter().position(|r| !r.is_finite()) {
             return Err(LearnError::Dataset(format!("the learner's reward of row {i} is {}", rewards[i])));
         }
+        if let Some(w) = &mut self.windows {
+            w.set_rewards(&rewards.iter().map(|&r| f64::from(r)).collect::<Vec<_>>());
+        }
         self.rewards = rewards;
         Ok(())
+    }
+
+    /// The episodes' returns and lengths, for a learner of windows (else none).
+    fn episodes(&self) -> Option<Vec<(f64, usize)>> {
+        self.windows.as_ref().map(EpisodeWindows::episodes)
     }
 
     /// Transitions held.
@@ -248,6 +283,9 @@ impl TrainData {
     /// Refuses to append to data sampled by priority: fine-tuning samples uniformly, and TD7,
     /// the learner that samples by priority, has no online form.
     fn appendable(&self) -> Result<()> {
+        if self.windows.is_some() {
+            return Err(LearnError::Config("data sampled as episode windows takes no appended transitions".into()));
+        }
         match self.tree {
             Some(_) => Err(LearnError::Config("data sampled by priority takes no appended transitions".into())),
             None => Ok(()),
@@ -328,6 +366,10 @@ impl TrainData {
     /// or, for data sampled by priority, each row in proportion to its priority: the row
     /// indices first, then each array gathered in one pass over them.
     pub(crate) fn sample(&mut self, rng: &mut ChaCha8Rng, size: usize, out: &mut Batch) {
+        if let Some(w) = &self.windows {
+            let (o, a) = (self.obs_dim, self.action_dim);
+            return w.sample(rng, size, (&self.observations, o), (&self.actions, a), out);
+        }
         let n = self.n;
         self.batch_rows.clear();
         match &self.tree {
@@ -446,13 +488,18 @@ pub fn evaluate_learner(
     ref_scores: (Option<f64>, Option<f64>),
 ) -> Result<EvalRecord> {
     let noise = std::cell::RefCell::new(ChaCha8Rng::seed_from_u64(seed ^ 0x6e6f_6973_6500));
-    let policy = |obs: &[f64]| {
+    let memory = std::cell::RefCell::new(learner.episode_policy());
+    let policy = |input: &PolicyInput<'_>| {
+        let noisy: Vec<f64>;
+        let mut input = *input;
         if obs_noise > 0.0 {
             let mut rng = noise.borrow_mut();
-            let noisy: Vec<f64> = obs.iter().map(|&x| x + obs_noise * rng.sample::<f64, _>(StandardNormal)).collect();
-            learner.act(&noisy)
-        } else {
-            learner.act(obs)
+            noisy = input.observations.iter().map(|&x| x + obs_noise * rng.sample::<f64, _>(StandardNormal)).collect();
+            input.observations = &noisy;
+        }
+        match memory.borrow_mut().as_mut() {
+            Some(p) => p.act(&input),
+            None => learner.act(input.observations),
         }
     };
     let returns = evaluator.evaluate(&policy, episodes, seed)?;
@@ -506,6 +553,9 @@ pub fn train(
     }
     if let Some(r) = run.learner.own_rewards(&run.data.observations) {
         run.data.set_rewards(r)?;
+    }
+    if let Some(episodes) = run.data.episodes() {
+        run.learner.see_episodes(&episodes);
     }
     let end = options.stop_after.map_or(steps, |k| (start + k).min(steps));
     let bar = progress_bar(options.progress, steps, start);
@@ -576,17 +626,15 @@ impl<'a> Session<'a> {
         };
         cfg.validate()?;
         let learner = make_learner(resumed.as_ref(), &cfg, dataset)?;
-        let with_demonstrations = cfg.algo.entry().data == LearnerData::Demonstrations;
-        if with_demonstrations && dataset.demonstrations.is_empty() {
+        let needs = BatchNeeds::of(&cfg);
+        if needs.demonstrations && dataset.demonstrations.is_empty() {
             return Err(LearnError::Config(format!(
                 "{} imitates an expert's demonstrations and the data marks none: give an expert \
                  (`--expert DATASET`, or `--expert self`)",
                 cfg.algo.name()
             )));
         }
-        let (next_actions, prioritized) = (cfg.learner().needs_next_actions(), cfg.learner().prioritized());
-        let mut data =
-            TrainData::new(dataset, rewards, learner.obs_norm(), next_actions, with_demonstrations, prioritized);
+        let mut data = TrainData::new(dataset, rewards, learner.obs_norm(), &needs);
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         let mut window: LogWindow = (BTreeMap::new(), 0);
         let metrics = match &resumed {
@@ -974,7 +1022,7 @@ mod tests {
     }
 
     fn train_data(d: &OfflineDataset, prioritized: bool) -> TrainData {
-        TrainData::new(d, &d.rewards, &ObsNorm::default(), false, false, prioritized)
+        TrainData::new(d, &d.rewards, &ObsNorm::default(), &BatchNeeds { prioritized, ..BatchNeeds::default() })
     }
 
     #[test]

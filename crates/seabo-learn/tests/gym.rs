@@ -5,7 +5,7 @@
 
 use seabo_learn::gym::{init_embedded_python, GymEvaluator};
 use seabo_learn::run::EnvRecipe;
-use seabo_learn::{Evaluator, IqlAgent, IqlConfig, LearnError};
+use seabo_learn::{Evaluator, IqlAgent, IqlConfig, LearnError, PolicyInput};
 
 fn id(s: &str) -> EnvRecipe {
     EnvRecipe::Id(s.to_string())
@@ -19,7 +19,7 @@ fn setup() {
 fn hopper_episodes_run_in_lockstep_and_are_seeded() {
     setup();
     let agent = IqlAgent::new(IqlConfig { hidden_size: 16, ..IqlConfig::default() }, 11, 3, 10, 0).unwrap();
-    let policy = |obs: &[f64]| agent.act(obs);
+    let policy = |input: &PolicyInput<'_>| agent.act(input.observations);
     let mut ev3 = GymEvaluator::new(&id("Hopper-v5"), 11, 3, 3).unwrap();
     let r3 = ev3.evaluate(&policy, 4, 7).unwrap();
     let mut ev1 = GymEvaluator::new(&id("Hopper-v5"), 11, 3, 1).unwrap();

@@ -164,7 +164,9 @@ struct OneStep;
 impl Evaluator for OneStep {
     fn evaluate(&mut self, policy: &Policy<'_>, episodes: usize, _seed: u64) -> seabo_learn::Result<Vec<f64>> {
         let obs = vec![0.1; 2 * episodes];
-        Ok(policy(&obs)?.chunks(1).map(|a| a[0]).collect())
+        let (ids, rewards): (Vec<usize>, Vec<f64>) = ((0..episodes).collect(), vec![0.0; episodes]);
+        let input = PolicyInput { observations: &obs, episodes: &ids, rewards: &rewards };
+        Ok(policy(&input)?.chunks(1).map(|a| a[0]).collect())
     }
 }
 

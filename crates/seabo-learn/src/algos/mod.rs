@@ -12,6 +12,7 @@ pub mod bc;
 pub(crate) mod checks;
 pub mod cql;
 pub mod demodice;
+pub mod dt;
 pub mod iql;
 pub mod lobsdice;
 pub mod rebrac;
@@ -81,6 +82,7 @@ registry! {
     lobsdice: lobsdice::LobsdiceConfig,
     td7: td7::Td7Config,
     smodice: smodice::SmodiceConfig,
+    dt: dt::DtConfig,
 }
 
 struct TablesVisitor;

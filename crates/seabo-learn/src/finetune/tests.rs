@@ -224,7 +224,7 @@ fn the_buffer_holds_the_offline_data_then_the_online_transitions_in_order() {
         };
     }
     // In memory: the offline data first, then the online transitions.
-    let mut buffer = TrainData::new(&data, &rewards, &c.header.obs_norm().unwrap(), false, false, false);
+    let mut buffer = TrainData::new(&data, &rewards, &c.header.obs_norm().unwrap(), &BatchNeeds::default());
     let offline_len = buffer.len();
     buffer.import_appended(&ck.arrays, REPLAY_PREFIX).unwrap();
     assert_eq!(buffer.len(), offline_len + 70);

@@ -35,6 +35,17 @@ pub struct Batch {
     /// With the demonstrations: `size x obs_dim` first states of episodes of the data (the
     /// expert's included), drawn uniformly; else empty.
     pub initial_observations: Vec<f32>,
+    /// For a learner of windows ([`crate::learner::LearnerConfig::windows`], the Decision
+    /// Transformer): the steps per window, else 0. Its batch is `size` windows of `window`
+    /// steps, left-padded: `observations` and `actions` hold `size · window` rows (zeros on
+    /// the padding), and the rewards, next observations and flags none.
+    pub window: usize,
+    /// With windows: each step's undiscounted return-to-go in its episode (`size · window`).
+    pub returns_to_go: Vec<f32>,
+    /// With windows: each step's index in its episode.
+    pub timesteps: Vec<u32>,
+    /// With windows: 1 on real steps, 0 on the padding.
+    pub mask: Vec<f32>,
 }
 
 /// A named host copy of one tensor, for checkpoints.
