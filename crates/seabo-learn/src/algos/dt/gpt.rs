@@ -448,7 +448,7 @@ impl Masks {
     /// step)`, its sites in the order embd, then per layer attn, attn_resid, mlp_resid) or
     /// copied from `given`.
     #[allow(clippy::too_many_arguments)]
-    fn fill(&mut self, dims: &Dims, dropout: Dropout<'_>, w0: usize, nb: usize, k: usize) {
+    pub(crate) fn fill(&mut self, dims: &Dims, dropout: Dropout<'_>, w0: usize, nb: usize, k: usize) {
         let (n, e, h, l) = (3 * k, dims.embed, dims.heads, dims.layers);
         let (tok, att) = (n * e, h * n * n);
         let rates = match dropout {
