@@ -5,7 +5,7 @@ seabo-learn (Rust; its fused backend and its burn-autodiff backend) next to a Py
 implementation of the same update, same number of threads, in one run.
 
     CARGO_TARGET_DIR=... python benchmarks/bench_update.py
-        [--learner iql|td3bc|rebrac|cql|demodice|lobsdice|td7|smodice] [--threads 2] [--baseline EXE]
+        [--learner iql|td3bc|rebrac|cql|demodice|lobsdice|td7|smodice|dt] [--threads 2] [--baseline EXE]
 
 The PyTorch peers: `iql_torch.py` (IQL written as CORL's `iql.py` is), `td3bc_torch.py` (the
 TD3+BC authors' update), `rebrac_torch.py` (CORL's ReBRAC update in PyTorch), `cql_torch.py`
@@ -16,7 +16,8 @@ union, expert and initial-state rows of the batch size each; LobsDICE: its cost 
 LAP priorities of each batch computed and returned) and `smodice_torch.py` (the SMODICE authors' update,
 transcribed: the discriminator's rewards of the batch, the value and the tanh-Gaussian actor 256 wide, the
 entropy coefficient, with initial-state rows of the batch size; the discriminator's own training, which runs
-before the updates, is not timed). For TD3+BC, ReBRAC and TD7 every timed block has an
+before the updates, is not timed) and `dt_torch.py` (the Decision Transformer authors' update, transcribed: 64
+windows of 20 steps, 3 blocks 128 wide, torch's own dropout; seabo's DT has its fused backend alone). For TD3+BC, ReBRAC and TD7 every timed block has an
 even number of steps, so half of them also update the actor (and, for TD3+BC and ReBRAC, the targets:
 policy delay 2; TD7's hard copies are every 250th step). Builds the Rust side with
 `cargo build --release -p seabo-learn --example bench_update`.
@@ -40,6 +41,7 @@ TITLES = {
     "lobsdice": "LobsDICE",
     "td7": "TD7",
     "smodice": "SMODICE",
+    "dt": "Decision Transformer",
 }
 # Each learner's default minibatch (ReBRAC's authors train on 1024, DemoDICE's, LobsDICE's and SMODICE's on 512).
 BATCH = {
@@ -51,6 +53,7 @@ BATCH = {
     "lobsdice": 512,
     "td7": 256,
     "smodice": 512,
+    "dt": 64,
 }
 
 
@@ -108,6 +111,10 @@ def torch_agent(learner):
         from smodice_torch import TorchSMODICE
 
         return TorchSMODICE(11, 3)  # the authors' defaults
+    if learner == "dt":
+        from dt_torch import TorchDT
+
+        return TorchDT(11, 3)  # the authors' defaults
     from iql_torch import TorchIQL
 
     return TorchIQL(11, 3)
@@ -148,6 +155,19 @@ def smodice_batch(batch, g):
     }
 
 
+def dt_batch(batch, g, k=20):
+    """A Decision Transformer batch as `TorchDT.update` reads it: `batch` full windows of `k` steps."""
+    import torch
+
+    return {
+        "states": torch.rand(batch, k, 11, generator=g) * 2 - 1,
+        "actions": torch.rand(batch, k, 3, generator=g) * 2 - 1,
+        "returns_to_go": torch.rand(batch, k + 1, 1, generator=g) * 3,
+        "timesteps": torch.randint(0, 980, (batch, 1), generator=g) + torch.arange(k),
+        "mask": torch.ones(batch, k),
+    }
+
+
 def torch_rate(learner, steps, threads, batch, reps):
     import torch
 
@@ -162,6 +182,8 @@ def torch_rate(learner, steps, threads, batch, reps):
         if learner == "td7"
         else (smodice_batch(batch, g),)
         if learner == "smodice"
+        else (dt_batch(batch, g), "native")
+        if learner == "dt"
         else (
             torch.rand(batch, 11, generator=g) * 2 - 1,
             torch.rand(batch, 3, generator=g) * 2 - 1,
@@ -205,7 +227,8 @@ def main():
     steps = a.steps + a.steps % 2 if a.learner in ("td3bc", "rebrac", "td7") else a.steps
     load0 = os.getloadavg()[0]
     exe = build()
-    rows = [rust(exe, a.learner, steps, a.threads, a.batch, a.reps, b) for b in a.backends.split(",") if b]
+    backends = ["fused"] if a.learner == "dt" else [b for b in a.backends.split(",") if b]
+    rows = [rust(exe, a.learner, steps, a.threads, a.batch, a.reps, b) for b in backends]
     if a.baseline:
         r, _ = rust(a.baseline, a.learner, steps, a.threads, a.batch, a.reps, "fused")
         rows.append((r, "baseline (fused)"))

@@ -72,7 +72,8 @@ What differs from the authors, and nothing else:
 - `update(batch, draws=)` takes the dropout keep-masks of one update (1 keep, 0 drop, scaled by
   1 / (1 - p) inside; see `dropout_sites`) so that another implementation can be fed the same
   numbers; with `draws=None` they are drawn from the learner's own generator (theirs: nn.Dropout,
-  the global one). `dropout=0, embd_dropout=0` (the comparison tests') draws none. `embd_dropout`
+  the global one); `draws=NATIVE` runs torch's own `F.dropout` (the authors' nn.Dropout: what
+  benchmarks/bench_update.py times). `dropout=0, embd_dropout=0` (the comparison tests') draws none. `embd_dropout`
   is a key of its own: the authors pass `--dropout` to resid_pdrop and attn_pdrop only, so the
   embedding dropout stays GPT2Config's default 0.1 whatever `--dropout` says.
 - `get_batch` takes a numpy Generator (theirs: `np.random.choice` for the trajectories,
@@ -152,11 +153,16 @@ def activation(name):
     raise ValueError(f"activation {name!r}: one of relu, gelu, gelu_new, tanh")
 
 
+NATIVE = "native"  # `update(draws=NATIVE)`: torch's own dropout (the authors' nn.Dropout), for timing
+
+
 def _drop(x, p, masks, name):
     """Dropout with a given keep-mask (`masks[name]`, 0/1), scaled by 1 / (1 - p) as nn.Dropout;
-    none when `masks` is None (evaluation) or p is 0."""
+    none when `masks` is None (evaluation) or p is 0; torch's `F.dropout` for `masks=NATIVE`."""
     if masks is None or p == 0.0:
         return x
+    if isinstance(masks, str):
+        return F.dropout(x, p, training=True)
     return x * masks[name] / (1.0 - p)
 
 
@@ -314,6 +320,10 @@ class TorchDT(nn.Module):
     def _draws(self, draws, b, t):
         if draws is None:
             return self.draw(b, t)
+        if isinstance(draws, str):
+            if draws != NATIVE:
+                raise ValueError(f"draws: {draws!r}; give keep-masks, None or {NATIVE!r}")
+            return NATIVE
         out = {}
         for name, (p, shape) in self.dropout_sites(b, t).items():
             if p == 0.0:

@@ -324,6 +324,8 @@ def test_every_learners_policy_loads_as_numpy(root, tmp_path, algo):
     extras |= {"demodice": demonstrations, "lobsdice": demonstrations}
     extras["smodice"] = demonstrations | {"set": {"smodice.disc_steps": 8, "smodice.disc_batch_size": 16}}
     extra = extras.get(algo, {})
+    if algo == "dt":
+        extra = {"set": {"dt.context_len": 4, "dt.n_layer": 1}}
     r = seabo.train(
         MEDIUM,
         algo=algo,
@@ -335,6 +337,12 @@ def test_every_learners_policy_loads_as_numpy(root, tmp_path, algo):
         no_eval=True,
         **extra,
     )
+    if algo == "dt":  # its policy keeps each episode's history: Rust's evaluation alone
+        with pytest.raises(ValueError, match="seabo.evaluate"):
+            seabo.load_policy(r.run_dir)
+        (first,) = seabo.evaluate(r.run_dir, episodes=1, seed=5)["returns"]
+        assert seabo.evaluate(r.run_dir, episodes=1, seed=5)["returns"] == [first]
+        return
     policy = seabo.load_policy(r.run_dir)
     assert (policy.obs_dim, policy.action_dim) == (11, 3)
     env = gym.make("Hopper-v5")

@@ -277,6 +277,11 @@ def load_policy(run_dir: str | os.PathLike, *, action_space=None) -> Policy:
         norm = tuple(tensors.get(f"actor.{i}.norm.{k}") for k in ("weight", "bias"))
         layers.append((tensors[f"actor.{i}.weight"], tensors[f"actor.{i}.bias"], None if norm[0] is None else norm))
         i += 1
+    if not layers and "embed_timestep.weight" in tensors:
+        raise ValueError(
+            f"{run_dir}: a Decision Transformer acts on each episode's history, which load_policy's numpy "
+            "policies do not keep: evaluate it with seabo.evaluate(run_dir) or `seabo evaluate RUN_DIR`"
+        )
     if not layers:
         raise ValueError(f"{run_dir}: the checkpoint holds no actor.N.weight tensors")
     mean = None if header.get("obs_mean") is None else np.asarray(header["obs_mean"])

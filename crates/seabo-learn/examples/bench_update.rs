@@ -31,7 +31,9 @@ fn main() {
     if let Some(b) = arg(3) {
         doc[table]["batch_size"] = b.parse::<usize>().expect("batch").into();
     }
-    doc[table]["backend"] = backend.into();
+    if doc[table].get("backend").is_some() {
+        doc[table]["backend"] = backend.into();
+    }
     if algo == Algo::Iql && arg(5) == Some("gaussian") {
         doc["iql"]["actor"] = "gaussian".into();
     }
@@ -43,10 +45,15 @@ fn main() {
     let rows: usize = arg(6).map(|s| s.parse().expect("rows")).unwrap_or(0);
     let mut data = random_rows(&mut rng, if rows > 0 { rows } else { 16 * batch_size }, o, a);
     data.demonstrations = algo.entry().data == LearnerData::Demonstrations;
+    let window = cfg.learner().windows().map_or(0, |w| w.len);
     let fixed: Vec<Batch> = (0..16)
         .map(|k| {
             let mut b = Batch::default();
-            data.gather(k * batch_size..(k + 1) * batch_size, &mut b);
+            if window > 0 {
+                data.windows(&mut rng, batch_size, window, &mut b);
+            } else {
+                data.gather(k * batch_size..(k + 1) * batch_size, &mut b);
+            }
             b
         })
         .collect();
@@ -55,7 +62,7 @@ fn main() {
     let mut sampled = Batch::default();
     let mut update = |i: usize| {
         rayon::scope(|_| {
-            let batch = if rows > 0 {
+            let batch = if rows > 0 && window == 0 {
                 data.sample(&mut rng, batch_size, &mut sampled);
                 &sampled
             } else {
@@ -136,6 +143,23 @@ impl Rows {
         }
         out.not_done.clear();
         out.not_done.resize(out.size, 1.0);
+    }
+
+    /// `size` full windows of `k` consecutive rows (a learner of sequences' batch): returns-to-go
+    /// in [0, 3), timesteps from a start in [0, 980).
+    fn windows(&self, rng: &mut rand_chacha::ChaCha8Rng, size: usize, k: usize, out: &mut Batch) {
+        let starts: Vec<usize> = (0..size).map(|_| rng.random_range(0..self.n - k)).collect();
+        self.gather(starts.iter().flat_map(|&s| s..s + k).collect::<Vec<_>>().into_iter(), out);
+        out.size = size;
+        out.window = k;
+        out.returns_to_go = (0..size * k).map(|_| rng.random_range(0.0..3.0)).collect();
+        out.timesteps = (0..size)
+            .flat_map(|_| {
+                let t0 = rng.random_range(0..980u32);
+                t0..t0 + k as u32
+            })
+            .collect();
+        out.mask = vec![1.0; size * k];
     }
 
     /// `size` rows drawn uniformly with replacement.

@@ -40,7 +40,7 @@ const RUN_OPTIONS: &[OptionSpec] = &[
     OptionSpec::switch("normalize_states", &["{algo}.normalize_states"], "Normalise observations with the dataset's mean and std"),
     opt("reward_scaling", &["reward.{rewards}_scaling"], ValueType::Choice(&["none", "locomotion", "antmaze", "times100"]), "Scaling of the training rewards: none, locomotion (IQL: r * 1000 / return spread), antmaze (IQL: r - 1) or times100 (ReBRAC's AntMaze: r * 100) (unset: the preset's for the learner, else the learner's own: IQL locomotion for true rewards, none for SEABO's)"),
     opt("batch_size", &["{algo}.batch_size"], ValueType::Count, "Minibatch size"),
-    opt("hidden_size", &["{algo}.hidden_size"], ValueType::Count, "Width of the hidden layers of every network"),
+    opt("hidden_size", &["{algo}.hidden_size", "{algo}.embed_dim"], ValueType::Count, "Width of the hidden layers of every network (the Decision Transformer's embed_dim)"),
     opt("discount", &["{algo}.discount"], ValueType::Number, "Discount"),
     opt("tau", &["{algo}.tau"], ValueType::Number, "Polyak rate of the target networks"),
     opt("lr", &["{algo}.actor_lr", "{algo}.critic_lr", "{algo}.value_lr", "{algo}.encoder_lr", "{algo}.lr", "{algo}.disc_lr"], ValueType::Number, "Learning rate of every Adam optimiser"),

@@ -203,6 +203,10 @@ fn every_learner_resumes_bit_identically_from_its_checkpoint() {
             // a short pretraining: its result is in the checkpoint all the same
             flags.extend([("smodice.disc_steps", "40"), ("smodice.disc_hidden_size", "16")]);
         }
+        if algo == "dt" {
+            // windows of 4 steps through one block: the dropout masks of every step are keyed by it
+            flags.extend([("dt.context_len", "4"), ("dt.n_layer", "1")]);
+        }
         let spec = |dir: &str| RunSpec {
             dataset: DatasetRef { source: medium.clone(), ..DatasetRef::default() },
             run_dir: tmp.join(algo).join(dir),

@@ -8,7 +8,15 @@ const O: usize = 3;
 const A: usize = 2;
 
 fn small() -> DtConfig {
-    DtConfig { context_len: 4, batch_size: 10, embed_dim: 8, n_layer: 2, n_head: 2, max_ep_len: 30, ..DtConfig::default() }
+    DtConfig {
+        context_len: 4,
+        batch_size: 10,
+        embed_dim: 8,
+        n_layer: 2,
+        n_head: 2,
+        max_ep_len: 30,
+        ..DtConfig::default()
+    }
 }
 
 /// Episodes of 9, 3 and 14 steps of random normalised states, actions and rewards, and the
