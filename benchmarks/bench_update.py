@@ -17,10 +17,10 @@ LAP priorities of each batch computed and returned) and `smodice_torch.py` (the 
 transcribed: the discriminator's rewards of the batch, the value and the tanh-Gaussian actor 256 wide, the
 entropy coefficient, with initial-state rows of the batch size; the discriminator's own training, which runs
 before the updates, is not timed) and `dt_torch.py` (the Decision Transformer authors' update, transcribed: 64
-windows of 20 steps, 3 blocks 128 wide, torch's own dropout; seabo's DT has its fused backend alone). For TD3+BC, ReBRAC and TD7 every timed block has an
-even number of steps, so half of them also update the actor (and, for TD3+BC and ReBRAC, the targets:
-policy delay 2; TD7's hard copies are every 250th step). Builds the Rust side with
-`cargo build --release -p seabo-learn --example bench_update`.
+windows of 20 steps, 3 blocks 128 wide, torch's own dropout; seabo's DT has its fused backend alone).
+For TD3+BC, ReBRAC and TD7 every timed block has an even number of steps, so half of them also update the
+actor (and, for TD3+BC and ReBRAC, the targets: policy delay 2; TD7's hard copies are every 250th step).
+Builds the Rust side with `cargo build --release -p seabo-learn --example bench_update`.
 """
 
 import argparse

@@ -715,9 +715,23 @@ def f32(x):
 
 def rust_cfg(model):
     """The model's settings as seabo's `dt` table (the keys both share)."""
-    keys = ("context_len", "embed_dim", "n_layer", "n_head", "dropout", "embd_dropout", "weight_decay",
-            "warmup_steps", "grad_clip", "max_ep_len", "scale", "layer_norm_eps", "adam_beta1", "adam_beta2",
-            "adam_eps")
+    keys = (
+        "context_len",
+        "embed_dim",
+        "n_layer",
+        "n_head",
+        "dropout",
+        "embd_dropout",
+        "weight_decay",
+        "warmup_steps",
+        "grad_clip",
+        "max_ep_len",
+        "scale",
+        "layer_norm_eps",
+        "adam_beta1",
+        "adam_beta2",
+        "adam_eps",
+    )
     c = model.cfg
     out = {k: c[k] for k in keys}
     out["lr"] = c["learning_rate"]
@@ -815,9 +829,15 @@ def test_seabo_dt_episode_actions_equal_torch(dt_update, schedule):
         doc_model.cfg = {**model.cfg}
     episode = {"observations": obs, "rewards": rewards, "obs_mean": mean, "obs_std": std}
     exe_cfg = rust_cfg(model)
-    doc = {"config": {**exe_cfg, "returns_to_go": "schedule" if schedule else "env-reward"}, "obs_dim": S,
-           "action_dim": A, "step": 0, "state": state + [cond], "updates": [],
-           "episode": {k: np.asarray(v).reshape(-1).tolist() for k, v in episode.items()}}
+    doc = {
+        "config": {**exe_cfg, "returns_to_go": "schedule" if schedule else "env-reward"},
+        "obs_dim": S,
+        "action_dim": A,
+        "step": 0,
+        "state": state + [cond],
+        "updates": [],
+        "episode": {k: np.asarray(v).reshape(-1).tolist() for k, v in episode.items()},
+    }
     out = subprocess.run([str(dt_update)], input=json.dumps(doc), capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     got = np.asarray(json.loads(out.stdout.strip().splitlines()[-1])["actions"])

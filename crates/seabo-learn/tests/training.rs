@@ -3,8 +3,8 @@
 
 use rand::{Rng, SeedableRng};
 use seabo_learn::{
-    checkpoint, train, EvalConfig, Evaluator, IqlAgent, IqlConfig, Learner, OfflineDataset, Policy, TrainConfig,
-    TrainOptions,
+    checkpoint, train, EvalConfig, Evaluator, IqlAgent, IqlConfig, Learner, OfflineDataset, Policy, PolicyInput,
+    TrainConfig, TrainOptions,
 };
 
 /// One-step episodes: in every state, action +0.8 earns 1 and action -0.8 earns 0.
