@@ -226,13 +226,14 @@ def table(torch_scores: dict, seabo: dict, seeds: list[int], methods: dict = MET
 
 
 def parse_args(
-    doc: str = __doc__, name: str = "cql", steps: int = 10_000, methods: dict = METHODS
+    doc: str = __doc__, name: str = "cql", steps: int = 10_000, methods: dict = METHODS, eval_every: int = 1000
 ) -> argparse.Namespace:
     """The command line of a learning-check reference (this one's, or another learner's: its
-    docstring `doc`, its sweep `hopper-{name}`, its length `steps` and `methods`)."""
+    docstring `doc`, its sweep `hopper-{name}`, its length `steps`, `methods` and evaluation
+    interval `eval_every`)."""
     ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=int, default=steps)
-    ap.add_argument("--eval-every", type=int, default=1000)
+    ap.add_argument("--eval-every", type=int, default=eval_every)
     ap.add_argument("--episodes", type=int, default=5)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--methods", nargs="+", default=list(methods), choices=list(methods))

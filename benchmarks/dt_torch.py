@@ -579,10 +579,11 @@ def get_batch(
 # --- evaluation -----------------------------------------------------------------------------------
 
 
-def evaluate(env, model, target_return, max_ep_len=None, scale=None, seed=None):
+def evaluate(env, model, target_return, max_ep_len=None, scale=None, seed=None, per_step=None):
     """`evaluate_episode_rtg` (mode "normal") of `model` on a Gymnasium env conditioned on
     `target_return` (raw, e.g. 3600; divided by `scale` here as experiment.py's eval_episodes
-    does): (episode return, episode length)."""
+    does): (episode return, episode length). With `per_step`, the return-to-go falls by it (over
+    `scale`) after each step instead of by the reward (seabo's `returns_to_go = "schedule"`)."""
     max_ep_len = model.cfg["max_ep_len"] if max_ep_len is None else max_ep_len
     scale = model.cfg["scale"] if scale is None else scale
     state, _ = env.reset(seed=seed)
@@ -595,7 +596,7 @@ def evaluate(env, model, target_return, max_ep_len=None, scale=None, seed=None):
         actions[-1] = action
         state, reward, terminated, truncated, _ = env.step(action)
         states.append(np.asarray(state, dtype=np.float64))
-        rtg.append(rtg[-1] - reward / scale)
+        rtg.append(rtg[-1] - (reward if per_step is None else per_step) / scale)
         timesteps.append(t + 1)
         episode_return += float(reward)
         episode_length += 1

@@ -24,6 +24,9 @@ use std::collections::HashMap;
 
 use super::config::{DtConfig, ReturnsToGo};
 use super::gpt::{Dims, Dropout, Gpt, Masks, Rates, Windows, Workspace};
+#[cfg(feature = "burn-reference")]
+use super::reference;
+use crate::backend::{Device, GradientBackend};
 use crate::error::{LearnError, Result};
 use crate::eval::{EpisodePolicy, PolicyInput};
 use crate::learner::{check_losses, Learner, LearnerCore, Stats};
@@ -44,6 +47,8 @@ pub struct DtAgent {
     core: LearnerCore,
     dims: Dims,
     seed: u64,
+    #[cfg_attr(not(feature = "burn-reference"), allow(dead_code))] // read by burn's gradients alone
+    device: Device,
     gpt: Gpt,
     adam_m: Gpt,
     adam_v: Gpt,
@@ -58,12 +63,7 @@ impl DtAgent {
     /// a resumed run must be built with the seed of the original before [`Learner::import`].
     pub fn new(cfg: DtConfig, obs_dim: usize, action_dim: usize, seed: u64) -> Result<Self> {
         cfg.validate()?;
-        let (core, _device, mut rng) = LearnerCore::start(
-            obs_dim,
-            action_dim,
-            crate::backend::GradientBackend::Fused,
-            seed ^ 0xd7_0000_0000_0001,
-        )?;
+        let (core, device, mut rng) = LearnerCore::start(obs_dim, action_dim, cfg.backend, seed ^ 0xd7_0000_0000_0001)?;
         let dims = Dims {
             obs: obs_dim,
             act: action_dim,
@@ -86,6 +86,7 @@ impl DtAgent {
             cfg,
             core,
             seed,
+            device,
             condition,
             ws: Workspace::default(),
         })
@@ -146,7 +147,7 @@ impl DtAgent {
             Some(masks) => Dropout::Given { rates, masks },
             None => Dropout::Drawn { rates, seed: self.seed, step: t },
         };
-        let loss = self.ws.gradients(&self.gpt, &self.dims, &x, dropout, &mut self.grads);
+        let loss = self.gradients(&x, dropout)?;
         let grad_norm = self.clip_gradients();
         let lr = self.cfg.lr * (t as f64 / self.cfg.warmup_steps as f64).min(1.0);
         flush_subnormals(|| self.adamw(lr, t));
@@ -154,6 +155,39 @@ impl DtAgent {
         let stats = vec![(STATS[0], loss), (STATS[1], loss), (STATS[2], lr), (STATS[3], grad_norm)];
         check_losses(&stats, t, "lower lr or grad_clip")?;
         Ok(stats)
+    }
+
+    /// The gradients of the action loss on `x` into `self.grads`, and the loss.
+    fn gradients(&mut self, x: &Windows<'_>, dropout: Dropout<'_>) -> Result<f64> {
+        match self.cfg.backend {
+            GradientBackend::Fused => Ok(self.ws.gradients(&self.gpt, &self.dims, x, dropout, &mut self.grads)),
+            #[cfg(feature = "burn-reference")]
+            _ => {
+                let (rates, drawn);
+                let masks = match dropout {
+                    Dropout::Off => {
+                        rates = Rates { embd: 0.0, block: 0.0 };
+                        None
+                    }
+                    Dropout::Given { rates: r, masks } => {
+                        rates = r;
+                        Some(masks)
+                    }
+                    Dropout::Drawn { rates: r, .. } => {
+                        rates = r;
+                        let mut m = Masks::default();
+                        m.fill(&self.dims, dropout, 0, x.b, x.k);
+                        drawn = m;
+                        Some(&drawn)
+                    }
+                };
+                let (g, loss) = reference::gradients(&self.dims, &self.device, &self.gpt, x, masks, rates)?;
+                self.grads = g;
+                Ok(loss)
+            }
+            #[cfg(not(feature = "burn-reference"))]
+            other => Err(other.unavailable()),
+        }
     }
 
     /// Scales the gradients to global norm at most `grad_clip` as PyTorch's `clip_grad_norm_`;

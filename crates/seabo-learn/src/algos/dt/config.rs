@@ -3,6 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::algos::checks::{Checks, Interval};
+use crate::backend::GradientBackend;
 use crate::dataset::OfflineDataset;
 use crate::error::Result;
 use crate::nets::host::ObsNorm;
@@ -104,6 +105,8 @@ pub struct DtConfig {
     pub normalize_states: bool,
     /// Added to the standard deviation of the state normalisation.
     pub state_std_eps: f64,
+    /// Implementation of the gradients.
+    pub backend: GradientBackend,
 }
 
 impl Default for DtConfig {
@@ -133,6 +136,7 @@ impl Default for DtConfig {
             adam_eps: 1e-8,
             normalize_states: true,
             state_std_eps: 1e-6,
+            backend: GradientBackend::Fused,
         }
     }
 }
@@ -169,7 +173,9 @@ impl DtConfig {
         if let Some(t) = self.target_return {
             c.require(t.is_finite(), || format!("target_return must be finite, got {t}"))?;
         }
-        c.adam(self.adam_beta1, self.adam_beta2, self.adam_eps)
+        c.adam(self.adam_beta1, self.adam_beta2, self.adam_eps)?;
+        self.backend.device()?;
+        Ok(())
     }
 
     /// The authors' state normalisation for `dataset` (`(s - mean) / (std + eps)`), or none

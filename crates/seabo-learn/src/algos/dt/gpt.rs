@@ -256,15 +256,19 @@ struct Acts {
     s_emb: Vec<f32>,
     a_emb: Vec<f32>,
     layers: Vec<LayerActs>,
-    /// After the last block, then `ln_f`'s normalised values, reciprocal std and output.
+    /// After the last block (its state tokens' rows), then `ln_f`'s normalised values,
+    /// reciprocal std and output.
     x_last: Vec<f32>,
     f_hat: Vec<f32>,
     f_rstd: Vec<f32>,
     hf: Vec<f32>,
-    /// The state tokens' hidden states and the predicted actions.
-    hs: Vec<f32>,
+    /// The predicted actions.
     pred: Vec<f32>,
     masks: Masks,
+    /// The state tokens' rows of the last block's residual input and of its two residual
+    /// dropout masks (scratch).
+    sel: Vec<f32>,
+    sel_mask: [Vec<f32>; 2],
 }
 
 #[derive(Default)]
@@ -279,8 +283,9 @@ struct LayerActs {
     p: Vec<f32>,
     /// After dropout (what multiplies the values).
     pd: Vec<f32>,
-    /// The heads' outputs before `c_proj`.
+    /// The heads' outputs before `c_proj`, and (in the last block) their state tokens' rows.
     att: Vec<f32>,
+    att_sel: Vec<f32>,
     x_mid: Vec<f32>,
     ln2_hat: Vec<f32>,
     ln2_rstd: Vec<f32>,
@@ -304,6 +309,8 @@ struct Grads {
     dpd: Vec<f32>,
     dhs: Vec<f32>,
     dz: Vec<f32>,
+    /// The last block's residual dropout masks at the state tokens' rows.
+    sel_mask: [Vec<f32>; 2],
 }
 
 /// One block of windows' buffers.
@@ -505,6 +512,24 @@ impl Masks {
     }
 }
 
+/// The state tokens' rows (`3 j + 1` of each step `j`) of `src` (rows of `e`; empty for an
+/// empty `src`) into `out`.
+fn state_rows(src: &[f32], e: usize, steps: usize, out: &mut Vec<f32>) {
+    out.clear();
+    if !src.is_empty() {
+        (0..steps).for_each(|j| out.extend_from_slice(&src[(3 * j + 1) * e..(3 * j + 2) * e]));
+    }
+}
+
+/// `src`'s rows (one per step) at the state tokens' rows of `3 steps` zero rows, into `out`.
+fn scatter_state_rows(src: &[f32], e: usize, steps: usize, out: &mut Vec<f32>) {
+    out.clear();
+    out.resize(3 * steps * e, 0.0);
+    for j in 0..steps {
+        out[(3 * j + 1) * e..(3 * j + 2) * e].copy_from_slice(&src[j * e..(j + 1) * e]);
+    }
+}
+
 /// `x ⊙ mask / (1 - p)` in place (nothing for an empty mask).
 fn drop_in_place(x: &mut [f32], mask: &[f32], p: f64) {
     if !mask.is_empty() {
@@ -594,30 +619,35 @@ fn forward(p: &Gpt, dims: &Dims, x: &Windows<'_>, w0: usize, nb: usize, dropout:
                 matmul(&mut la.att[w * n * e + hh * hd..], e, pw, v, false);
             }
         }
+        // The last block's outputs are read at the state tokens alone (the action head's input):
+        // from its attention output on, it runs on those rows.
+        let last = i + 1 == dims.layers;
+        let rr = if last { steps } else { rows };
+        let (att, x_res, resid_mask, mlp_mask) = if last {
+            state_rows(&la.att, e, steps, &mut la.att_sel);
+            state_rows(&la.x_in, e, steps, &mut acts.sel);
+            state_rows(&acts.masks.attn_resid[i], e, steps, &mut acts.sel_mask[0]);
+            state_rows(&acts.masks.mlp_resid[i], e, steps, &mut acts.sel_mask[1]);
+            (&la.att_sel, &acts.sel, &acts.sel_mask[0], &acts.sel_mask[1])
+        } else {
+            (&la.att, &la.x_in, &acts.masks.attn_resid[i], &acts.masks.mlp_resid[i])
+        };
         let mut y = std::mem::take(&mut la.x_mid);
-        linear(&mut y, &la.att, rows, t(4), t(5), e);
-        if !acts.masks.attn_resid[i].is_empty() {
-            drop_in_place(&mut y, &acts.masks.attn_resid[i], rates.block);
-        }
-        y.iter_mut().zip(&la.x_in).for_each(|(y, x)| *y += x);
+        linear(&mut y, att, rr, t(4), t(5), e);
+        drop_in_place(&mut y, resid_mask, rates.block);
+        y.iter_mut().zip(x_res).for_each(|(y, x)| *y += x);
         la.x_mid = y;
         layer_norm(&la.x_mid, t(6), t(7), dims.ln_eps, &mut la.ln2_hat, &mut la.ln2_rstd, &mut la.h2);
-        linear(&mut la.pre, &la.h2, rows, t(8), t(9), e);
+        linear(&mut la.pre, &la.h2, rr, t(8), t(9), e);
         activate(dims.activation, &la.pre, &mut la.f);
-        linear(&mut h, &la.f, rows, t(10), t(11), 4 * e);
-        if !acts.masks.mlp_resid[i].is_empty() {
-            drop_in_place(&mut h, &acts.masks.mlp_resid[i], rates.block);
-        }
+        linear(&mut h, &la.f, rr, t(10), t(11), 4 * e);
+        drop_in_place(&mut h, mlp_mask, rates.block);
         h.iter_mut().zip(&la.x_mid).for_each(|(y, x)| *y += x);
     }
     acts.x_last = h;
     let hi = dims.head();
     layer_norm(&acts.x_last, &p.t[hi], &p.t[hi + 1], dims.ln_eps, &mut acts.f_hat, &mut acts.f_rstd, &mut acts.hf);
-    acts.hs.resize(steps * e, 0.0);
-    for j in 0..steps {
-        acts.hs[j * e..(j + 1) * e].copy_from_slice(&acts.hf[(3 * j + 1) * e..(3 * j + 2) * e]);
-    }
-    linear(&mut acts.pred, &acts.hs, steps, &p.t[hi + 2], &p.t[hi + 3], e);
+    linear(&mut acts.pred, &acts.hf, steps, &p.t[hi + 2], &p.t[hi + 3], e);
     acts.pred.iter_mut().for_each(|v| *v = v.tanh());
 }
 
@@ -658,17 +688,13 @@ fn backward(
     }
     let (gw, rest) = g.t.split_at_mut(hi + 2);
     let (pw, pb) = rest.split_at_mut(1);
-    linear_backward(&gr.dz, &acts.hs, steps, &p.t[hi + 2], e, &mut pw[0], &mut pb[0], Some((&mut gr.dhs, false)));
-    gr.dy.clear();
-    gr.dy.resize(rows * e, 0.0);
-    for j in 0..steps {
-        gr.dy[(3 * j + 1) * e..(3 * j + 2) * e].copy_from_slice(&gr.dhs[j * e..(j + 1) * e]);
-    }
+    linear_backward(&gr.dz, &acts.hf, steps, &p.t[hi + 2], e, &mut pw[0], &mut pb[0], Some((&mut gr.dhs, false)));
+    // the last block's rows from its attention output on are the state tokens' (see forward)
     gr.dx.clear();
-    gr.dx.resize(rows * e, 0.0);
+    gr.dx.resize(steps * e, 0.0);
     {
         let (lw, lb) = gw[hi..hi + 2].split_at_mut(1);
-        layer_norm_backward(&gr.dy, &acts.f_hat, &acts.f_rstd, &p.t[hi], &mut lw[0], &mut lb[0], &mut gr.dx);
+        layer_norm_backward(&gr.dhs, &acts.f_hat, &acts.f_rstd, &p.t[hi], &mut lw[0], &mut lb[0], &mut gr.dx);
     }
     let (hd, heads) = (dims.head_dim(), dims.heads);
     let inv_sqrt = 1.0 / (hd as f32).sqrt();
@@ -677,19 +703,26 @@ fn backward(
         let t = |kk: usize| &p.t[dims.block(i, kk)];
         let b0 = dims.block(i, 0);
         let gb = &mut gw[b0..b0 + PER_BLOCK];
+        let last = i + 1 == dims.layers;
+        let rr = if last { steps } else { rows };
+        let (resid_mask, mlp_mask) = if last {
+            state_rows(&acts.masks.attn_resid[i], e, steps, &mut gr.sel_mask[0]);
+            state_rows(&acts.masks.mlp_resid[i], e, steps, &mut gr.sel_mask[1]);
+            (&gr.sel_mask[0], &gr.sel_mask[1])
+        } else {
+            (&acts.masks.attn_resid[i], &acts.masks.mlp_resid[i])
+        };
         // MLP branch: dx is the gradient of the block's output
         gr.dy.clone_from(&gr.dx);
-        if !acts.masks.mlp_resid[i].is_empty() {
-            drop_in_place(&mut gr.dy, &acts.masks.mlp_resid[i], rates.block);
-        }
+        drop_in_place(&mut gr.dy, mlp_mask, rates.block);
         {
             let (a, b) = gb.split_at_mut(11);
-            linear_backward(&gr.dy, &la.f, rows, t(10), 4 * e, &mut a[10], &mut b[0], Some((&mut gr.dwide, false)));
+            linear_backward(&gr.dy, &la.f, rr, t(10), 4 * e, &mut a[10], &mut b[0], Some((&mut gr.dwide, false)));
         }
         activate_backward(dims.activation, &la.pre, &mut gr.dwide);
         {
             let (a, b) = gb.split_at_mut(9);
-            linear_backward(&gr.dwide, &la.h2, rows, t(8), e, &mut a[8], &mut b[0], Some((&mut gr.dh, false)));
+            linear_backward(&gr.dwide, &la.h2, rr, t(8), e, &mut a[8], &mut b[0], Some((&mut gr.dh, false)));
         }
         {
             let (a, b) = gb.split_at_mut(7);
@@ -697,12 +730,18 @@ fn backward(
         }
         // attention branch: dx is now the gradient of x_mid
         gr.dy.clone_from(&gr.dx);
-        if !acts.masks.attn_resid[i].is_empty() {
-            drop_in_place(&mut gr.dy, &acts.masks.attn_resid[i], rates.block);
-        }
+        drop_in_place(&mut gr.dy, resid_mask, rates.block);
         {
+            let att = if last { &la.att_sel } else { &la.att };
             let (a, b) = gb.split_at_mut(5);
-            linear_backward(&gr.dy, &la.att, rows, t(4), e, &mut a[4], &mut b[0], Some((&mut gr.datt, false)));
+            linear_backward(&gr.dy, att, rr, t(4), e, &mut a[4], &mut b[0], Some((&mut gr.datt, false)));
+        }
+        if last {
+            // back to every token's row: the others' gradients are 0
+            scatter_state_rows(&gr.datt, e, steps, &mut gr.dh);
+            std::mem::swap(&mut gr.datt, &mut gr.dh);
+            scatter_state_rows(&gr.dx, e, steps, &mut gr.dh);
+            std::mem::swap(&mut gr.dx, &mut gr.dh);
         }
         gr.dqkv.clear();
         gr.dqkv.resize(rows * 3 * e, 0.0);

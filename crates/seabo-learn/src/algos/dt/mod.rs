@@ -6,6 +6,8 @@
 pub mod agent;
 pub mod config;
 pub(crate) mod gpt;
+#[cfg(feature = "burn-reference")]
+pub(crate) mod reference;
 
 pub use agent::DtAgent;
 pub use config::{Activation, DtConfig, ReturnsToGo};

@@ -198,3 +198,45 @@ fn a_checkpoint_names_the_authors_tensors() {
     let e = b.import(&arrays, 3).unwrap_err().to_string();
     assert!(e.contains("ln_f.weight"), "{e}");
 }
+
+/// The hand-written gradients equal burn's autodiff of the same model, loss and dropout masks:
+/// two heads, padded windows, every dropout site on; with ReLU and with GPT2's GELU.
+#[cfg(feature = "burn-reference")]
+#[test]
+fn fused_gradients_equal_burns_autodiff() {
+    use crate::nets::testing::assert_close;
+    let d = data(11);
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let b = loop {
+        let b = batch(&d, &mut rng, 11);
+        if b.mask.iter().filter(|&&m| m == 0.0).count() >= 3 {
+            break b;
+        }
+    };
+    for activation in [super::super::Activation::Relu, super::super::Activation::GeluNew] {
+        let a = agent(DtConfig { activation, dropout: 0.2, embd_dropout: 0.1, ..small() });
+        let rtg: Vec<f32> = b.returns_to_go.iter().map(|r| r / 1000.0).collect();
+        let x = Windows {
+            b: 11,
+            k: 4,
+            states: &b.observations,
+            actions: &b.actions,
+            returns_to_go: &rtg,
+            timesteps: &b.timesteps,
+            mask: &b.mask,
+        };
+        let rates = a.rates();
+        let mut masks = Masks::default();
+        masks.fill(&a.dims, Dropout::Drawn { rates, seed: 1, step: 1 }, 0, 11, 4);
+        let mut fused = Gpt::zeros(&a.dims);
+        let loss =
+            Workspace::default().gradients(&a.gpt, &a.dims, &x, Dropout::Given { rates, masks: &masks }, &mut fused);
+        let (burn, burn_loss) =
+            crate::algos::dt::reference::gradients(&a.dims, &a.device, &a.gpt, &x, Some(&masks), rates).unwrap();
+        assert!((loss - burn_loss).abs() <= 1e-5 * burn_loss.abs().max(1.0), "{loss} vs {burn_loss}");
+        for ((name, _), (f, g)) in a.dims.tensors().iter().zip(fused.t.iter().zip(&burn.t)) {
+            assert_close(&format!("{activation:?} {name}"), f, g);
+        }
+        assert!(fused.t.iter().all(|t| t.iter().any(|&v| v != 0.0)), "every tensor has a gradient");
+    }
+}
