@@ -337,19 +337,20 @@ def test_every_learners_policy_loads_as_numpy(root, tmp_path, algo):
         no_eval=True,
         **extra,
     )
-    if algo == "dt":  # its policy keeps each episode's history: Rust's evaluation alone
-        with pytest.raises(ValueError, match="seabo.evaluate"):
-            seabo.load_policy(r.run_dir)
-        (first,) = seabo.evaluate(r.run_dir, episodes=1, seed=5)["returns"]
-        assert seabo.evaluate(r.run_dir, episodes=1, seed=5)["returns"] == [first]
-        return
     policy = seabo.load_policy(r.run_dir)
     assert (policy.obs_dim, policy.action_dim) == (11, 3)
     env = gym.make("Hopper-v5")
     obs, _ = env.reset(seed=5)
-    ret, done = 0.0, False
+    ret, done, rew = 0.0, False, None
+    if algo == "dt":  # its policy keeps the episode's history, and reads each step's reward
+        policy.reset()
     while not done:
-        obs, rew, term, trunc, _ = env.step(policy(obs))
+        obs, rew, term, trunc, _ = env.step(policy(obs, rew) if algo == "dt" else policy(obs))
         ret += rew
         done = term or trunc
     assert seabo.evaluate(r.run_dir, episodes=1, seed=5)["returns"][0] == pytest.approx(ret, rel=1e-3, abs=1e-3)
+    if algo == "dt":
+        policy.reset()
+        policy(obs)
+        with pytest.raises(ValueError, match="previous step's reward"):
+            policy(obs)

@@ -263,7 +263,9 @@ class SalePolicy(Policy):
 
 
 def load_policy(run_dir: str | os.PathLike, *, action_space=None) -> Policy:
-    """The policy of a run directory as a :class:`Policy` (numpy observation(s) -> action(s)).
+    """The policy of a run directory as a :class:`Policy` (numpy observation(s) -> action(s)); a
+    Decision Transformer's as a :class:`seabo.dt_policy.DecisionTransformerPolicy`, which keeps
+    the episode's history (``reset()``, then ``policy(obs)`` and ``policy(obs, reward)``).
 
     Reads ``checkpoint.safetensors`` (tensors ``actor.0.weight`` ... in PyTorch's layout)
     with the ``safetensors`` package. Actions are
@@ -277,12 +279,8 @@ def load_policy(run_dir: str | os.PathLike, *, action_space=None) -> Policy:
         norm = tuple(tensors.get(f"actor.{i}.norm.{k}") for k in ("weight", "bias"))
         layers.append((tensors[f"actor.{i}.weight"], tensors[f"actor.{i}.bias"], None if norm[0] is None else norm))
         i += 1
-    if not layers and "embed_timestep.weight" in tensors:
-        raise ValueError(
-            f"{run_dir}: a Decision Transformer acts on each episode's history, which load_policy's numpy "
-            "policies do not keep: evaluate it with seabo.evaluate(run_dir) or `seabo evaluate RUN_DIR`"
-        )
-    if not layers:
+    sequence = "embed_timestep.weight" in tensors  # a Decision Transformer
+    if not layers and not sequence:
         raise ValueError(f"{run_dir}: the checkpoint holds no actor.N.weight tensors")
     mean = None if header.get("obs_mean") is None else np.asarray(header["obs_mean"])
     std = None if header.get("obs_std") is None else np.asarray(header["obs_std"])
@@ -299,6 +297,10 @@ def load_policy(run_dir: str | os.PathLike, *, action_space=None) -> Policy:
             action_space = None
     if action_space is not None:
         low, high = np.asarray(action_space.low, np.float64), np.asarray(action_space.high, np.float64)
+    if sequence:
+        from seabo.dt_policy import DecisionTransformerPolicy
+
+        return DecisionTransformerPolicy(tensors, header["config"]["dt"], mean, std, low, high)
     if "fixed_encoder.zs.0.weight" in tensors:  # TD7
         encoder = [(tensors[f"fixed_encoder.zs.{i}.weight"], tensors[f"fixed_encoder.zs.{i}.bias"]) for i in range(3)]
         return SalePolicy(layers, encoder, mean, std, low, high, header.get("action_dim"))
