@@ -17,7 +17,7 @@ LAP priorities of each batch computed and returned) and `smodice_torch.py` (the 
 transcribed: the discriminator's rewards of the batch, the value and the tanh-Gaussian actor 256 wide, the
 entropy coefficient, with initial-state rows of the batch size; the discriminator's own training, which runs
 before the updates, is not timed) and `dt_torch.py` (the Decision Transformer authors' update, transcribed: 64
-windows of 20 steps, 3 blocks 128 wide, torch's own dropout; seabo's DT has its fused backend alone).
+windows of 20 steps, 3 blocks 128 wide, torch's own dropout).
 For TD3+BC, ReBRAC and TD7 every timed block has an even number of steps, so half of them also update the
 actor (and, for TD3+BC and ReBRAC, the targets: policy delay 2; TD7's hard copies are every 250th step).
 Builds the Rust side with `cargo build --release -p seabo-learn --example bench_update`.
@@ -227,8 +227,7 @@ def main():
     steps = a.steps + a.steps % 2 if a.learner in ("td3bc", "rebrac", "td7") else a.steps
     load0 = os.getloadavg()[0]
     exe = build()
-    backends = ["fused"] if a.learner == "dt" else [b for b in a.backends.split(",") if b]
-    rows = [rust(exe, a.learner, steps, a.threads, a.batch, a.reps, b) for b in backends]
+    rows = [rust(exe, a.learner, steps, a.threads, a.batch, a.reps, b) for b in a.backends.split(",") if b]
     if a.baseline:
         r, _ = rust(a.baseline, a.learner, steps, a.threads, a.batch, a.reps, "fused")
         rows.append((r, "baseline (fused)"))
