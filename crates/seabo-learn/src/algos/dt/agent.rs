@@ -163,24 +163,17 @@ impl DtAgent {
             GradientBackend::Fused => Ok(self.ws.gradients(&self.gpt, &self.dims, x, dropout, &mut self.grads)),
             #[cfg(feature = "burn-reference")]
             _ => {
-                let (rates, drawn);
+                // burn's model takes the masks of the whole batch
+                let mut drawn = Masks::default();
                 let masks = match dropout {
-                    Dropout::Off => {
-                        rates = Rates { embd: 0.0, block: 0.0 };
-                        None
-                    }
-                    Dropout::Given { rates: r, masks } => {
-                        rates = r;
-                        Some(masks)
-                    }
-                    Dropout::Drawn { rates: r, .. } => {
-                        rates = r;
-                        let mut m = Masks::default();
-                        m.fill(&self.dims, dropout, 0, x.b, x.k);
-                        drawn = m;
+                    Dropout::Off => None,
+                    Dropout::Given { masks, .. } => Some(masks),
+                    Dropout::Drawn { .. } => {
+                        drawn.fill(&self.dims, dropout, 0, x.b, x.k);
                         Some(&drawn)
                     }
                 };
+                let rates = dropout.rates();
                 let (g, loss) = reference::gradients(&self.dims, &self.device, &self.gpt, x, masks, rates)?;
                 self.grads = g;
                 Ok(loss)

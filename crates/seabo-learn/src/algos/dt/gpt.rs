@@ -192,6 +192,16 @@ pub(crate) enum Dropout<'a> {
     Given { rates: Rates, masks: &'a Masks },
 }
 
+impl Dropout<'_> {
+    /// The rates (0 for [`Dropout::Off`]).
+    pub fn rates(self) -> Rates {
+        match self {
+            Dropout::Off => Rates { embd: 0.0, block: 0.0 },
+            Dropout::Drawn { rates, .. } | Dropout::Given { rates, .. } => rates,
+        }
+    }
+}
+
 /// The two dropout rates: of the embeddings (`embd`) and of the blocks (attention weights and
 /// both residual branches).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -309,8 +319,6 @@ struct Grads {
     dpd: Vec<f32>,
     dhs: Vec<f32>,
     dz: Vec<f32>,
-    /// The last block's residual dropout masks at the state tokens' rows.
-    sel_mask: [Vec<f32>; 2],
 }
 
 /// One block of windows' buffers.
@@ -386,7 +394,6 @@ fn layer_norm(x: &[f32], g: &[f32], b: &[f32], eps: f32, hat: &mut Vec<f32>, rst
 
 /// The backward of [`layer_norm`]: `dg += Σ dy x̂`, `db += Σ dy`, and `dx += r (dx̂ - mean dx̂ -
 /// x̂ mean(dx̂ x̂))` with `dx̂ = dy g`.
-#[allow(clippy::too_many_arguments)]
 fn layer_norm_backward(
     dy: &[f32],
     hat: &[f32],
@@ -454,14 +461,10 @@ impl Masks {
     /// The masks of windows `w0..w0 + nb`: drawn (window `w` from stream `w` of `(seed,
     /// step)`, its sites in the order embd, then per layer attn, attn_resid, mlp_resid) or
     /// copied from `given`.
-    #[allow(clippy::too_many_arguments)]
     pub(crate) fn fill(&mut self, dims: &Dims, dropout: Dropout<'_>, w0: usize, nb: usize, k: usize) {
         let (n, e, h, l) = (3 * k, dims.embed, dims.heads, dims.layers);
         let (tok, att) = (n * e, h * n * n);
-        let rates = match dropout {
-            Dropout::Off => Rates { embd: 0.0, block: 0.0 },
-            Dropout::Drawn { rates, .. } | Dropout::Given { rates, .. } => rates,
-        };
+        let rates = dropout.rates();
         let size = |p: f64, per: usize| if p > 0.0 { nb * per } else { 0 };
         self.embd.resize(size(rates.embd, tok), 0.0);
         for v in [&mut self.attn, &mut self.attn_resid, &mut self.mlp_resid] {
@@ -538,20 +541,13 @@ fn drop_in_place(x: &mut [f32], mask: &[f32], p: f64) {
     }
 }
 
-fn rates_of(dropout: Dropout<'_>) -> Rates {
-    match dropout {
-        Dropout::Off => Rates { embd: 0.0, block: 0.0 },
-        Dropout::Drawn { rates, .. } | Dropout::Given { rates, .. } => rates,
-    }
-}
-
 /// The forward pass of windows `w0..w0 + nb` of `x` into `acts` (the predicted actions in
 /// `acts.pred`, `nb k x act`).
 fn forward(p: &Gpt, dims: &Dims, x: &Windows<'_>, w0: usize, nb: usize, dropout: Dropout<'_>, acts: &mut Acts) {
     let (k, e, s_dim, a_dim) = (x.k, dims.embed, dims.obs, dims.act);
     let (n, steps) = (3 * k, nb * k);
     let rows = nb * n;
-    let rates = rates_of(dropout);
+    let rates = dropout.rates();
     acts.masks.fill(dims, dropout, w0, nb, k);
     let (st0, st1) = (w0 * k, (w0 + nb) * k);
     // embeddings
@@ -706,9 +702,7 @@ fn backward(
         let last = i + 1 == dims.layers;
         let rr = if last { steps } else { rows };
         let (resid_mask, mlp_mask) = if last {
-            state_rows(&acts.masks.attn_resid[i], e, steps, &mut gr.sel_mask[0]);
-            state_rows(&acts.masks.mlp_resid[i], e, steps, &mut gr.sel_mask[1]);
-            (&gr.sel_mask[0], &gr.sel_mask[1])
+            (&acts.sel_mask[0], &acts.sel_mask[1]) // the forward pass's, of the last block
         } else {
             (&acts.masks.attn_resid[i], &acts.masks.mlp_resid[i])
         };
@@ -852,7 +846,7 @@ impl Workspace {
     /// loss (`mean (pred - a)²` over the real steps and action dimensions).
     pub fn gradients(&mut self, p: &Gpt, dims: &Dims, x: &Windows<'_>, dropout: Dropout<'_>, grads: &mut Gpt) -> f64 {
         let count = x.mask.iter().sum::<f32>() * dims.act as f32;
-        let rates = rates_of(dropout);
+        let rates = dropout.rates();
         let b = x.b;
         let losses: Vec<f64> = self
             .blocks(b)
