@@ -41,6 +41,7 @@ from cql_reference import SEED_MASK, check_hopper, references, save_record
 import dt_torch
 from dt_torch import NATIVE, TorchDT, get_batch, state_stats
 
+DATASET, EXPERT = cql_reference.DATASET, cql_reference.EXPERT
 METHODS = {"dt": "DT (true rewards)", "dt-seabo": "DT + SEABO"}
 CONFIG = {"embed_dim": 64, "n_layer": 2, "context_len": 10, "warmup_steps": 1000, "batch_size": 32}
 STEPS = 5000
@@ -113,9 +114,12 @@ def train_run(job: dict) -> dict:
     return save_record(job, evals, t0, METHODS[job["method"]], target_return=target[0], target_length=target[1])
 
 
+def parse_args():
+    return cql_reference.parse_args(__doc__, "dt", STEPS, METHODS, eval_every=500)
+
+
 def main():
-    a = cql_reference.parse_args(__doc__, "dt", STEPS, METHODS, eval_every=500)
-    cql_reference.main(a, METHODS, train_run, "dt")
+    cql_reference.main(parse_args(), METHODS, train_run, "dt")
 
 
 if __name__ == "__main__":
