@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::backend::{Device, GradientBackend};
 use crate::dataset::{OfflineDataset, RewardScaling};
 use crate::error::{LearnError, Result};
-pub use crate::eval::EpisodePolicy;
+use crate::eval::EpisodePolicy;
 use crate::nets::host::{Batch, NamedArray, ObsNorm};
 use crate::windows::WindowSpec;
 

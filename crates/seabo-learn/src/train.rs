@@ -280,8 +280,9 @@ impl TrainData {
         self.n
     }
 
-    /// Refuses to append to data sampled by priority: fine-tuning samples uniformly, and TD7,
-    /// the learner that samples by priority, has no online form.
+    /// Refuses to append to data sampled by priority or as episode windows: fine-tuning samples
+    /// rows uniformly, and TD7 and the Decision Transformer, the learners that sample so, have
+    /// no online form.
     fn appendable(&self) -> Result<()> {
         if self.windows.is_some() {
             return Err(LearnError::Config("data sampled as episode windows takes no appended transitions".into()));

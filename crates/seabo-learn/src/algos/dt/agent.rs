@@ -122,8 +122,12 @@ impl DtAgent {
         {
             return Err(LearnError::Dataset(format!(
                 "the Decision Transformer's batch must be {b} windows of {k} steps (observations {o}, actions \
-                 {a} wide, with returns-to-go, timesteps and masks), got windows of {} steps",
-                batch.window
+                 {a} wide, with returns-to-go, timesteps and masks), got windows of {} steps with {} observation, \
+                 {} action and {} mask values",
+                batch.window,
+                batch.observations.len(),
+                batch.actions.len(),
+                batch.mask.len()
             )));
         }
         let rates = self.rates();

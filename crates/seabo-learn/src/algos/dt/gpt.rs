@@ -442,18 +442,15 @@ fn activate_backward(kind: Activation, pre: &[f32], d: &mut [f32]) {
     }
 }
 
-/// Keep-masks of `len` entries at rate `p` (1 keep, 0 drop), 16 random bits each: kept when
-/// they are at least `p · 2¹⁶`.
-fn draw_keep(rng: &mut ChaCha8Rng, p: f64, len: usize, out: &mut Vec<f32>) {
+/// Keep-masks at rate `p` (1 keep, 0 drop) into `dst`, 16 random bits each (the low then the
+/// high half of each of `rng`'s words): kept when they are at least `p · 2¹⁶`; `bytes` is
+/// scratch.
+fn draw_keep(rng: &mut ChaCha8Rng, p: f64, dst: &mut [f32], bytes: &mut Vec<u8>) {
     let threshold = (p * 65536.0).round() as u32;
-    out.clear();
-    while out.len() < len {
-        let r = rng.next_u32();
-        for half in [r & 0xffff, r >> 16] {
-            if out.len() < len {
-                out.push(if half >= threshold { 1.0 } else { 0.0 });
-            }
-        }
+    bytes.resize(4 * dst.len().div_ceil(2), 0);
+    rng.fill_bytes(bytes);
+    for (d, c) in dst.iter_mut().zip(bytes.chunks_exact(2)) {
+        *d = if u32::from(u16::from_le_bytes([c[0], c[1]])) >= threshold { 1.0 } else { 0.0 };
     }
 }
 
@@ -493,14 +490,13 @@ impl Masks {
                 }
             }
             Dropout::Drawn { rates, seed, step } => {
-                let mut buf = Vec::new();
+                let mut bytes = Vec::new();
                 for w in 0..nb {
                     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xd7_0000_0000_0005 ^ step.rotate_left(32));
                     rng.set_stream((w0 + w) as u64);
                     let mut put = |dst: &mut Vec<f32>, p: f64, per: usize, rng: &mut ChaCha8Rng| {
                         if p > 0.0 {
-                            draw_keep(rng, p, per, &mut buf);
-                            dst[w * per..(w + 1) * per].copy_from_slice(&buf);
+                            draw_keep(rng, p, &mut dst[w * per..(w + 1) * per], &mut bytes);
                         }
                     };
                     put(&mut self.embd, rates.embd, tok, &mut rng);
