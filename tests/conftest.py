@@ -1,5 +1,6 @@
 """Shared fixtures: the ../shared Minari hopper datasets, read with h5py (independent of seabo)."""
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -9,6 +10,20 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def load_benchmark(name: str):
+    """The script `benchmarks/{name}.py` as a module (its folder on `sys.path`: the reference
+    scripts import their peers from there)."""
+    if str(BENCHMARKS) not in sys.path:
+        sys.path.insert(0, str(BENCHMARKS))
+    spec = importlib.util.spec_from_file_location(name, BENCHMARKS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
 
 SHARED = Path(os.environ.get("SEABO_SHARED", Path(__file__).resolve().parents[1] / ".." / "shared")).resolve()
 MINARI_ROOT = SHARED / "minari"

@@ -3,15 +3,13 @@ actions, rewards scaled, not_done) are those of a `seabo.train` run bit for bit 
 fingerprint, FNV-1a over every float32 the sampler can return), on the true and on SEABO rewards;
 its evaluation of that run's policy gives the run's returns; its table scores runs by final10."""
 
-import importlib.util
 import json
 import pathlib
-import sys
 
 import numpy as np
 import pytest
 import seabo
-from conftest import shared_hopper_root
+from conftest import load_benchmark, shared_hopper_root
 from safetensors import safe_open
 from safetensors.numpy import load_file
 from seabo.runfiles import read_jsonl
@@ -20,10 +18,7 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("minari")
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "benchmarks"))  # cql_reference imports cql_torch from there
-_spec = importlib.util.spec_from_file_location("cql_reference", ROOT / "benchmarks" / "cql_reference.py")
-ref = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(ref)
+ref = load_benchmark("cql_reference")
 
 SEED = 3
 

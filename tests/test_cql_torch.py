@@ -5,7 +5,6 @@ along the gradient of the loss it reports at the start-of-step parameters, the t
 equals it, statistics and every tensor, over two updates of small networks."""
 
 import copy
-import importlib.util
 import json
 import math
 import os
@@ -14,14 +13,13 @@ import subprocess
 
 import numpy as np
 import pytest
+from conftest import load_benchmark
 from _update_compare import assert_matches
 
 torch = pytest.importorskip("torch")
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("cql_torch", ROOT / "benchmarks" / "cql_torch.py")
-cql_torch = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(cql_torch)
+cql_torch = load_benchmark("cql_torch")
 TorchCQL, STATS = cql_torch.TorchCQL, cql_torch.STATS
 
 SMALL = {"hidden_size": 16, "actor_layers": 2, "critic_layers": 2, "n_actions": 3}

@@ -6,7 +6,6 @@ run's, its expert the run's; its initial states are the first state of every epi
 union (read again with h5py); its evaluation of that run's policy gives the run's returns; its
 defaults are the sweep's; its table scores runs by final10; and `--smoke` runs end to end."""
 
-import importlib.util
 import json
 import pathlib
 import sys
@@ -14,7 +13,7 @@ import sys
 import numpy as np
 import pytest
 from _seabo_cli import run as seabo_run
-from conftest import read_episodes, reference_smoke, shared_hopper_root
+from conftest import load_benchmark, read_episodes, reference_smoke, shared_hopper_root
 from safetensors import safe_open
 from safetensors.numpy import load_file
 from seabo.runfiles import read_jsonl
@@ -26,10 +25,7 @@ pytest.importorskip("minari")
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "benchmarks" / "demodice_reference.py"
 SWEEP = ROOT / "benchmarks" / "sweeps" / "hopper-demodice.toml"
-sys.path.insert(0, str(ROOT / "benchmarks"))  # demodice_reference imports cql_reference from there
-_spec = importlib.util.spec_from_file_location("demodice_reference", SCRIPT)
-ref = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(ref)
+ref = load_benchmark("demodice_reference")
 
 SEED = 3
 

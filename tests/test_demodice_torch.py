@@ -7,7 +7,6 @@ resumes Adam where it stopped; and seabo-learn's DemoDICE update (the `demodice_
 seabo-learn) equals it, statistics and every tensor, over two updates of small networks."""
 
 import copy
-import importlib.util
 import json
 import math
 import os
@@ -16,14 +15,13 @@ import subprocess
 
 import numpy as np
 import pytest
+from conftest import load_benchmark
 from _update_compare import assert_matches
 
 torch = pytest.importorskip("torch")
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("demodice_torch", ROOT / "benchmarks" / "demodice_torch.py")
-demodice_torch = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(demodice_torch)
+demodice_torch = load_benchmark("demodice_torch")
 TorchDemoDICE, STATS, BATCH_KEYS = demodice_torch.TorchDemoDICE, demodice_torch.STATS, demodice_torch.BATCH_KEYS
 EPS, EPS2 = demodice_torch.EPS, demodice_torch.EPS2
 

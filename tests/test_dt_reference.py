@@ -4,7 +4,6 @@ h5py), its state statistics and target return are those of a `seabo train --algo
 that run's checkpoint loaded into TorchDT, evaluated by the reference's protocol, gives the run's
 own evaluation returns; its defaults are the sweep's; and `--smoke` runs end to end."""
 
-import importlib.util
 import json
 import pathlib
 import subprocess
@@ -12,7 +11,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import read_episodes, reference_smoke, shared_hopper_root
+from conftest import load_benchmark, read_episodes, reference_smoke, shared_hopper_root
 
 torch = pytest.importorskip("torch")
 minari = pytest.importorskip("minari")
@@ -20,10 +19,7 @@ minari = pytest.importorskip("minari")
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "benchmarks" / "dt_reference.py"
 SWEEP = ROOT / "benchmarks" / "sweeps" / "hopper-dt.toml"
-sys.path.insert(0, str(ROOT / "benchmarks"))  # dt_reference imports its peers from there
-_spec = importlib.util.spec_from_file_location("dt_reference", SCRIPT)
-ref = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(ref)
+ref = load_benchmark("dt_reference")
 
 SEED = 3
 

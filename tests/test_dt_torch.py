@@ -9,7 +9,6 @@ run it) two equal models take equal updates; act pads a short history as get_act
 evaluate keeps evaluate_episode_rtg's returns-to-go."""
 
 import copy
-import importlib.util
 import json
 import math
 import os
@@ -18,14 +17,13 @@ import subprocess
 
 import numpy as np
 import pytest
+from conftest import load_benchmark
 from _update_compare import assert_matches
 
 torch = pytest.importorskip("torch")
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("dt_torch", ROOT / "benchmarks" / "dt_torch.py")
-dt_torch = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(dt_torch)
+dt_torch = load_benchmark("dt_torch")
 TorchDT, get_batch = dt_torch.TorchDT, dt_torch.get_batch
 
 S, A, K = 3, 2, 5

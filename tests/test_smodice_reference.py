@@ -8,7 +8,6 @@ minibatch cut to its size; the first layer untouched); its batches are the autho
 exists, the arrays are its run's bit for bit and the evaluation of its policy gives the run's
 returns; its defaults are the sweep's (once there is one); and `--smoke` runs end to end."""
 
-import importlib.util
 import json
 import pathlib
 import subprocess
@@ -16,7 +15,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import read_episodes, reference_smoke, shared_hopper_root
+from conftest import load_benchmark, read_episodes, reference_smoke, shared_hopper_root
 
 torch = pytest.importorskip("torch")
 pytest.importorskip("minari")
@@ -24,10 +23,7 @@ pytest.importorskip("minari")
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "benchmarks" / "smodice_reference.py"
 SWEEP = ROOT / "benchmarks" / "sweeps" / "hopper-smodice.toml"
-sys.path.insert(0, str(ROOT / "benchmarks"))  # smodice_reference imports its peers from there
-_spec = importlib.util.spec_from_file_location("smodice_reference", SCRIPT)
-ref = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(ref)
+ref = load_benchmark("smodice_reference")
 
 SEED = 3
 

@@ -9,7 +9,6 @@ resumes Adam where it stopped; and seabo-learn's SMODICE update (the `smodice_up
 seabo-learn) equals it, discriminator steps, statistics and every tensor, on small networks."""
 
 import copy
-import importlib.util
 import json
 import math
 import os
@@ -18,14 +17,13 @@ import subprocess
 
 import numpy as np
 import pytest
+from conftest import load_benchmark
 from _update_compare import assert_matches
 
 torch = pytest.importorskip("torch")
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("smodice_torch", ROOT / "benchmarks" / "smodice_torch.py")
-smodice_torch = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(smodice_torch)
+smodice_torch = load_benchmark("smodice_torch")
 TorchSMODICE, STATS, DISC_STATS = smodice_torch.TorchSMODICE, smodice_torch.STATS, smodice_torch.DISC_STATS
 stats_names, EPS, ATANH_BOUND = smodice_torch.stats_names, smodice_torch.EPS, smodice_torch.ATANH_BOUND
 

@@ -6,7 +6,6 @@ SEABO rewards, with no state normalisation (the authors'); its evaluation of tha
 to their priorities as the authors' buffer does; its defaults are the sweep's; its table scores
 runs by final10; and `--smoke` runs end to end."""
 
-import importlib.util
 import json
 import pathlib
 import sys
@@ -14,7 +13,7 @@ import sys
 import numpy as np
 import pytest
 import seabo
-from conftest import reference_smoke, shared_hopper_root
+from conftest import load_benchmark, reference_smoke, shared_hopper_root
 from safetensors import safe_open
 from safetensors.numpy import load_file
 from seabo.runfiles import read_jsonl
@@ -26,10 +25,7 @@ pytest.importorskip("minari")
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "benchmarks" / "td7_reference.py"
 SWEEP = ROOT / "benchmarks" / "sweeps" / "hopper-td7.toml"
-sys.path.insert(0, str(ROOT / "benchmarks"))  # td7_reference imports cql_reference, td7_torch from there
-_spec = importlib.util.spec_from_file_location("td7_reference", SCRIPT)
-ref = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(ref)
+ref = load_benchmark("td7_reference")
 
 SEED = 3
 

@@ -9,7 +9,6 @@ update (the `td7_update` example of seabo-learn) equals it, statistics, prioriti
 tensor, on small networks at several steps and settings."""
 
 import copy
-import importlib.util
 import json
 import math
 import os
@@ -18,14 +17,13 @@ import subprocess
 
 import numpy as np
 import pytest
+from conftest import load_benchmark
 from _update_compare import assert_matches
 
 torch = pytest.importorskip("torch")
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("td7_torch", ROOT / "benchmarks" / "td7_torch.py")
-td7_torch = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(td7_torch)
+td7_torch = load_benchmark("td7_torch")
 TorchTD7, STATS = td7_torch.TorchTD7, td7_torch.STATS
 
 SMALL = {"hidden_size": 16, "zs_dim": 8}
