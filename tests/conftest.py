@@ -25,6 +25,19 @@ def load_benchmark(name: str):
     return module
 
 
+def built_example(name: str) -> Path:
+    """seabo-learn's example `name`, built (release); the test skips when the example is missing
+    or does not build."""
+    root = BENCHMARKS.parent
+    if not (root / "crates" / "seabo-learn" / "examples" / f"{name}.rs").exists():
+        pytest.skip(f"no example {name} (crates/seabo-learn/examples/{name}.rs)")
+    cmd = ["cargo", "build", "--release", "-q", "--workspace", "--example", name]
+    p = subprocess.run(cmd, cwd=root, capture_output=True, text=True)
+    if p.returncode != 0:
+        pytest.skip(f"the {name} example does not build ({' '.join(cmd)}):\n{p.stderr[-3000:]}")
+    return Path(os.environ.get("CARGO_TARGET_DIR", root / "target")) / "release" / "examples" / name
+
+
 SHARED = Path(os.environ.get("SEABO_SHARED", Path(__file__).resolve().parents[1] / ".." / "shared")).resolve()
 MINARI_ROOT = SHARED / "minari"
 

@@ -11,13 +11,12 @@ evaluate keeps evaluate_episode_rtg's returns-to-go."""
 import copy
 import json
 import math
-import os
 import pathlib
 import subprocess
 
 import numpy as np
 import pytest
-from conftest import load_benchmark
+from conftest import built_example, load_benchmark
 from _update_compare import assert_matches
 
 torch = pytest.importorskip("torch")
@@ -697,14 +696,7 @@ def test_evaluate_runs_hopper_v5():
 def dt_update():
     """seabo-learn's `dt_update` example, built: updates and an episode's actions of a JSON
     document. Skips when the example is missing or does not build."""
-    if not (ROOT / "crates" / "seabo-learn" / "examples" / "dt_update.rs").exists():
-        pytest.skip("no example dt_update (crates/seabo-learn/examples/dt_update.rs)")
-    exe = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target")) / "release" / "examples" / "dt_update"
-    cmd = ["cargo", "build", "--release", "-q", "--workspace", "--example", "dt_update"]
-    p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
-    if p.returncode != 0:
-        pytest.skip(f"the dt_update example does not build ({' '.join(cmd)}):\n{p.stderr[-3000:]}")
-    return exe
+    return built_example("dt_update")
 
 
 def f32(x):

@@ -11,13 +11,12 @@ seabo-learn) equals it, discriminator steps, statistics and every tensor, on sma
 import copy
 import json
 import math
-import os
 import pathlib
 import subprocess
 
 import numpy as np
 import pytest
-from conftest import load_benchmark
+from conftest import built_example, load_benchmark
 from _update_compare import assert_matches
 
 torch = pytest.importorskip("torch")
@@ -495,14 +494,7 @@ def test_load_state_resumes_adam():
 def smodice_update():
     """seabo-learn's `smodice_update` example, built: discriminator steps and an update of a JSON
     document. Skips when the example is missing or does not build."""
-    if not (ROOT / "crates" / "seabo-learn" / "examples" / "smodice_update.rs").exists():
-        pytest.skip("no example smodice_update (crates/seabo-learn/examples/smodice_update.rs)")
-    exe = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target")) / "release" / "examples" / "smodice_update"
-    cmd = ["cargo", "build", "--release", "-q", "--workspace", "--example", "smodice_update"]
-    p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
-    if p.returncode != 0:
-        pytest.skip(f"the smodice_update example does not build ({' '.join(cmd)}):\n{p.stderr[-3000:]}")
-    return exe
+    return built_example("smodice_update")
 
 
 def rust_run(exe, cfg, o, a, step, state, disc_steps=(), batch=None, draws=None):
